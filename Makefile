@@ -1,0 +1,62 @@
+# petlab pipeline. Only python3 and make are assumed; everything else comes from environment.lock.
+# `make figures` and `make test` each build the environment first, so either one alone works on a fresh clone.
+
+PYTHON      ?= python3
+VENV        := .venv
+BIN         := $(VENV)/bin
+PY          := $(BIN)/python
+KERNEL      := petlab
+STAMP       := $(VENV)/.petlab-env-stamp
+UV_VERSION  := 0.13.8
+TOOLS       := .venv-tools
+NOTEBOOKS   := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
+LIB         := $(wildcard petlab/*.py)
+# Headless, reproducible runs: no display, no user config, fixed hash seed.
+export MPLBACKEND := agg
+export PYTHONHASHSEED := 0
+export PYDEVD_DISABLE_FILE_VALIDATION := 1
+export JUPYTER_PLATFORM_DIRS := 1
+
+.PHONY: help env figures test lab lock lock-check bench clean distclean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
+
+env: $(STAMP) ## build .venv from environment.lock (skipped while the venv is newer than the lock)
+
+$(STAMP): environment.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade --no-deps pip==24.3.1
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (petlab)"
+	touch $(STAMP)
+
+figures: $(STAMP) ## run every notebook headless with papermill; writes figures/ and data/reproduction/
+	$(PY) -m petlab.pipeline figures --kernel $(KERNEL)
+
+test: $(STAMP) ## unit tests, then nbval over the committed notebooks
+	$(PY) -m pytest -q tests
+ifneq ($(NOTEBOOKS),)
+	$(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg \
+	    --nbval-kernel-name $(KERNEL) $(NOTEBOOKS)
+endif
+
+lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel
+	$(BIN)/jupyter lab --notebook-dir=notebooks
+
+bench: $(STAMP) ## benchmark the engines; writes data/bench/bench.json
+	$(PY) -m petlab.bench
+
+lock: ## re-compile environment.lock from pyproject.toml (needs the package registry)
+	$(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/pip install --quiet uv==$(UV_VERSION)
+	$(TOOLS)/bin/uv pip compile pyproject.toml --all-extras --generate-hashes \
+	    --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o environment.lock
+
+clean: ## remove caches and executed scratch output (never source data)
+	rm -rf .pytest_cache .hypothesis build *.egg-info
+	find . -name __pycache__ -prune -exec rm -rf {} +
+
+distclean: clean ## also remove the virtual environments
+	rm -rf $(VENV) $(TOOLS)

@@ -1,0 +1,65 @@
+"""Command line: ``python -m petlab simulate --config FILE [--strategy S] [--horizon T] [--seed K] --out DIR``.
+
+Every option is also settable in the TOML file; options given here win.  A bad input
+prints one line ``petlab: error: <message>`` to stderr and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._validate import PetlabError
+from .strategies import STRATEGY_NAMES
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="petlab", description="Periodic event-triggered consensus with delays")
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="simulate one configuration and write meta.json, events.csv, states.npz")
+    s.add_argument("--config", required=True, help="TOML run configuration (see data/paper_example.toml)")
+    s.add_argument("--strategy", choices=STRATEGY_NAMES, help="triggering strategy (overrides [run] strategy)")
+    s.add_argument("--horizon", type=float, help="final time in seconds (overrides [run] horizon)")
+    s.add_argument("--seed", type=int, help="random seed (overrides [run] seed)")
+    s.add_argument("--eta", type=float, help="eta of the threshold (overrides [trigger] eta)")
+    s.add_argument("--sigma", type=float, help="sigma in (0, 1) (overrides [trigger] sigma)")
+    s.add_argument("--b", type=float, help="b > 0 (overrides [trigger] b)")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--progress", action="store_true", help="show a progress bar")
+    return ap
+
+
+def _simulate(args) -> int:
+    from .config import load_config, run_config
+    from .io import write_run
+
+    cfg = load_config(args.config)
+    overrides = {k: getattr(args, k) for k in ("strategy", "horizon", "seed", "eta", "sigma", "b")
+                 if getattr(args, k) is not None}
+    if overrides:
+        cfg = cfg.replace(**overrides)
+    result = run_config(cfg, progress=args.progress)
+    write_run(result, args.out, extra_meta={"delay_set_steps": cfg.delay_set_steps, "config": cfg.source})
+    s = result.summary()
+    print(f"{result.strategy}: broadcasts {s['broadcasts']}, final disagreement {s['final_disagreement']:.4g}"
+          f" -> {args.out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+    except PetlabError as exc:
+        msg = str(exc).replace("\n", " ")
+        print(f"{ap.prog}: error: {msg}", file=sys.stderr)
+        return 2
+    return 2  # pragma: no cover
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

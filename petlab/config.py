@@ -1,0 +1,276 @@
+"""Run configurations in TOML (the user-facing file format; see data/paper_example.toml).
+
+Tables and keys::
+
+    [system]   A, B
+    [graph]    agents, edges (1-based pairs), weights (optional)
+    [design]   P (optional: solved from eq:LMI when absent), alpha, c (default 1/λ2)
+    [trigger]  sampling_period, delay_bound, eta, sigma, b
+    [delays]   set (random from a finite set) or fixed (seconds); mode = "same" | "per-neighbour"
+    [initial]  x0 (N rows of n)
+    [run]      horizon, seed, strategy
+    [faults]   loss_probability, blackouts = [[agent, t_start, t_end], ...], allow_delay_above_bound
+
+A key the loader does not know is an error, never ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._validate import PetlabTypeError, PetlabValueError, as_bool, as_choice, as_int, as_matrix, as_scalar
+from .consensus import MultiAgentSystem
+from .delays import DelayModel, FixedDelay, NoDelay, RandomDelay
+from .graph import Graph
+from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, SimulationResult, simulate
+from .strategies import STRATEGY_NAMES
+from .system import AgentDynamics
+
+__all__ = ["Config", "load_config", "load_paper_example", "config_from_dict", "run_config", "SCHEMA"]
+
+#: Allowed keys per table (the file format's contract).
+SCHEMA: dict[str, tuple[str, ...]] = {
+    "system": ("A", "B"),
+    "graph": ("agents", "edges", "weights"),
+    "design": ("P", "alpha", "c"),
+    "trigger": ("sampling_period", "delay_bound", "eta", "sigma", "b"),
+    "delays": ("set", "fixed", "mode"),
+    "initial": ("x0",),
+    "run": ("horizon", "seed", "strategy"),
+    "faults": ("loss_probability", "blackouts", "allow_delay_above_bound"),
+}
+_REQUIRED = {"system": ("A", "B"), "graph": ("edges",), "trigger": ("sampling_period", "eta"), "initial": ("x0",)}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated run configuration (typed view of one TOML file)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    agents: int
+    edges: list
+    weights: list | None
+    P: np.ndarray | None
+    alpha: float | None
+    c: float | None
+    sampling_period: float
+    delay_bound: float
+    eta: float
+    sigma: float
+    b: float
+    delay_set: list | None
+    delay_fixed: float | None
+    delay_mode: str
+    x0: np.ndarray
+    horizon: float
+    seed: int
+    strategy: str
+    faults: Faults = field(default_factory=Faults)
+    source: str | None = None
+
+    # -- objects ------------------------------------------------------------------------------
+    def graph(self) -> Graph:
+        return Graph.from_edges(self.edges, agents=self.agents, weights=self.weights)
+
+    def system(self) -> MultiAgentSystem:
+        return MultiAgentSystem(AgentDynamics(self.A, self.B), self.graph(), P=self.P, alpha=self.alpha, c=self.c)
+
+    def delay_model(self) -> DelayModel:
+        if self.delay_set is not None:
+            return RandomDelay(self.delay_set, mode=self.delay_mode)
+        if self.delay_fixed is not None and self.delay_fixed > 0:
+            return FixedDelay(self.delay_fixed)
+        return NoDelay()
+
+    @property
+    def delay_set_steps(self) -> list[int]:
+        from .delays import seconds_to_steps
+
+        if self.delay_set is not None:
+            return seconds_to_steps(self.delay_set, self.sampling_period).tolist()
+        if self.delay_fixed:
+            return [int(seconds_to_steps(self.delay_fixed, self.sampling_period))]
+        return [0]
+
+    def replace(self, **changes) -> "Config":
+        """A copy with some fields changed, validated again (e.g. ``cfg.replace(strategy="zoh")``)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise PetlabValueError(
+                f"unknown config field(s) {sorted(unknown)}; allowed: {[f.name for f in dataclasses.fields(self)]}"
+            )
+        d = self.to_dict()
+        flat = {
+            "A": ("system", "A"), "B": ("system", "B"), "agents": ("graph", "agents"), "edges": ("graph", "edges"),
+            "weights": ("graph", "weights"), "P": ("design", "P"), "alpha": ("design", "alpha"), "c": ("design", "c"),
+            "sampling_period": ("trigger", "sampling_period"), "delay_bound": ("trigger", "delay_bound"),
+            "eta": ("trigger", "eta"), "sigma": ("trigger", "sigma"), "b": ("trigger", "b"),
+            "delay_set": ("delays", "set"), "delay_fixed": ("delays", "fixed"), "delay_mode": ("delays", "mode"),
+            "x0": ("initial", "x0"), "horizon": ("run", "horizon"), "seed": ("run", "seed"),
+            "strategy": ("run", "strategy"),
+        }
+        for key, value in changes.items():
+            if key == "faults":
+                f = value if isinstance(value, Faults) else Faults(**value)
+                d["faults"] = {"loss_probability": f.loss_probability, "blackouts": [list(x) for x in f.blackouts],
+                               "allow_delay_above_bound": f.allow_delay_above_bound}
+            elif key == "source":
+                continue
+            else:
+                table, k = flat[key]
+                d.setdefault(table, {})
+                if value is None:
+                    d[table].pop(k, None)
+                else:
+                    d[table][k] = value.tolist() if isinstance(value, np.ndarray) else value
+            if key == "delay_set" and value is not None:
+                d["delays"].pop("fixed", None)
+            if key == "delay_fixed" and value is not None:
+                d["delays"].pop("set", None)
+        return config_from_dict(d, source=self.source)
+
+    def to_dict(self) -> dict:
+        """The TOML tables as plain Python (lists, floats); round-trips through :func:`config_from_dict`."""
+        d: dict[str, Any] = {
+            "system": {"A": self.A.tolist(), "B": self.B.tolist()},
+            "graph": {"agents": self.agents, "edges": [list(e) for e in self.edges]},
+            "design": {},
+            "trigger": {"sampling_period": self.sampling_period, "delay_bound": self.delay_bound,
+                        "eta": self.eta, "sigma": self.sigma, "b": self.b},
+            "delays": {"mode": self.delay_mode},
+            "initial": {"x0": self.x0.tolist()},
+            "run": {"horizon": self.horizon, "seed": self.seed, "strategy": self.strategy},
+            "faults": {"loss_probability": self.faults.loss_probability,
+                       "blackouts": [list(x) for x in self.faults.blackouts],
+                       "allow_delay_above_bound": self.faults.allow_delay_above_bound},
+        }
+        if self.weights is not None:
+            d["graph"]["weights"] = list(self.weights)
+        if self.P is not None:
+            d["design"]["P"] = self.P.tolist()
+        if self.alpha is not None:
+            d["design"]["alpha"] = self.alpha
+        if self.c is not None:
+            d["design"]["c"] = self.c
+        if self.delay_set is not None:
+            d["delays"]["set"] = list(self.delay_set)
+        if self.delay_fixed is not None:
+            d["delays"]["fixed"] = self.delay_fixed
+        return d
+
+
+def _table(raw: dict, name: str, where: str) -> dict:
+    t = raw.get(name, {})
+    if not isinstance(t, dict):
+        raise PetlabTypeError(f"{where}: [{name}] must be a table; got {type(t).__name__}")
+    unknown = sorted(set(t) - set(SCHEMA[name]))
+    if unknown:
+        raise PetlabValueError(
+            f"{where}: unknown key(s) {unknown} in [{name}]; allowed keys: {', '.join(SCHEMA[name])}"
+        )
+    for k in _REQUIRED.get(name, ()):
+        if k not in t:
+            raise PetlabValueError(f"{where}: [{name}] is missing the required key {k!r}")
+    return t
+
+
+def config_from_dict(raw: dict, source: str | None = None) -> Config:
+    """Validate a dict with the TOML tables (see :data:`SCHEMA`) into a :class:`Config`."""
+    where = source or "config"
+    if not isinstance(raw, dict):
+        raise PetlabTypeError(f"{where}: a configuration must be a table of tables")
+    unknown = sorted(set(raw) - set(SCHEMA))
+    if unknown:
+        raise PetlabValueError(f"{where}: unknown table(s) {unknown}; allowed tables: {', '.join(SCHEMA)}")
+    for name in _REQUIRED:
+        if name not in raw:
+            raise PetlabValueError(f"{where}: the table [{name}] is missing")
+    sy, gr, de, tr, dl, ini, ru, fa = (_table(raw, k, where) for k in SCHEMA)
+    A = as_matrix("system.A", sy["A"], ndim=2)
+    if A.shape[0] != A.shape[1]:
+        raise PetlabValueError(f"{where}: system.A must be square; got shape {A.shape}")
+    n = A.shape[0]
+    B = as_matrix("system.B", sy["B"], shape=(n, None))
+    edges = gr["edges"]
+    if not isinstance(edges, list):
+        raise PetlabTypeError("graph.edges must be a list of [i, j] pairs")
+    e = np.asarray(edges)
+    agents = as_int("graph.agents", gr["agents"], low=2) if "agents" in gr else int(np.max(e)) if e.size else 0
+    weights = gr.get("weights")
+    P = as_matrix("design.P", de["P"], shape=(n, n), symmetric=True) if "P" in de else None
+    alpha = as_scalar("design.alpha", de["alpha"], low=0, low_open=True) if "alpha" in de else None
+    c = as_scalar("design.c", de["c"], low=0, low_open=True) if "c" in de else None
+    h = as_scalar("trigger.sampling_period", tr["sampling_period"], low=0, low_open=True)
+    eta = as_scalar("trigger.eta", tr["eta"], low=0, low_open=True)
+    sigma = as_scalar("trigger.sigma", tr.get("sigma", DEFAULT_SIGMA), low=0, high=1, low_open=True, high_open=True)
+    b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=0, low_open=True)
+    if "set" in dl and "fixed" in dl:
+        raise PetlabValueError(f"{where}: [delays] takes either 'set' or 'fixed', not both")
+    dset = as_matrix("delays.set", dl["set"], ndim=1).tolist() if "set" in dl else None
+    if dset is not None and min(dset) < 0:
+        raise PetlabValueError(f"delays.set has a negative delay {min(dset):g}; delays must be >= 0")
+    dfix = as_scalar("delays.fixed", dl["fixed"], low=0) if "fixed" in dl else None
+    mode = as_choice("delays.mode", dl.get("mode", "same"), ("same", "per-neighbour"))
+    largest = max(dset) if dset else (dfix or 0.0)
+    d = as_scalar("trigger.delay_bound", tr.get("delay_bound", largest), low=0)
+    faults = Faults(
+        loss_probability=fa.get("loss_probability", 0.0),
+        blackouts=tuple(tuple(x) if isinstance(x, list) else x for x in fa.get("blackouts", [])),
+        allow_delay_above_bound=fa.get("allow_delay_above_bound", False),
+    )
+    faults = faults.validated(agents)
+    if largest > d * (1 + 1e-12) and not faults.allow_delay_above_bound:
+        raise PetlabValueError(
+            f"{where}: the delays go up to {largest:g} s, above trigger.delay_bound = {d:g} s; raise the bound or "
+            "set faults.allow_delay_above_bound = true to test a violated assumption"
+        )
+    x0 = as_matrix("initial.x0", ini["x0"], shape=(agents, n))
+    horizon = as_scalar("run.horizon", ru.get("horizon", 20.0), low=0, low_open=True)
+    seed = as_int("run.seed", ru.get("seed", 0), low=0)
+    strategy = as_choice("run.strategy", ru.get("strategy", "theorem3-state"), STRATEGY_NAMES)
+    cfg = Config(
+        A=A, B=B, agents=agents, edges=[[int(a), int(b_)] for a, b_ in e.tolist()] if e.ndim == 2 else edges,
+        weights=weights, P=P, alpha=alpha, c=c, sampling_period=h, delay_bound=d, eta=eta, sigma=sigma, b=b,
+        delay_set=dset, delay_fixed=dfix, delay_mode=mode, x0=x0, horizon=horizon, seed=seed,
+        strategy=strategy, faults=faults, source=source,
+    )
+    cfg.graph()  # validate the graph now (connected, no self loops, agents in range)
+    return cfg
+
+
+def load_config(path) -> Config:
+    """Read and validate a TOML run configuration."""
+    p = Path(path)
+    if not p.is_file():
+        raise PetlabValueError(f"config file {str(path)!r} does not exist")
+    try:
+        with p.open("rb") as fh:
+            raw = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise PetlabValueError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    return config_from_dict(raw, source=p.name)
+
+
+def load_paper_example() -> Config:
+    """The example of Section VI (data/paper_example.toml)."""
+    from .paths import PAPER_EXAMPLE
+
+    return load_config(PAPER_EXAMPLE)
+
+
+def run_config(cfg: Config, *, record_models: bool = False, progress: bool = False, **overrides) -> SimulationResult:
+    """Simulate a configuration; ``overrides`` replace config fields first (``strategy=``, ``eta=``, …)."""
+    if overrides:
+        cfg = cfg.replace(**overrides)
+    return simulate(
+        cfg.system(), cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
+        eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
+        seed=cfg.seed, faults=cfg.faults, record_models=record_models, progress=progress,
+    )

@@ -1,0 +1,152 @@
+"""Communication delay models (Section V).
+
+A delay model turns one broadcast of agent ``i`` at step μ into a delay, in sampling
+periods, for each neighbour.  Delays are given in seconds; a delay that is not a multiple
+of h is used at the next sampling instant (Section V), i.e. ``p = ⌈delay/h⌉``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ._validate import PetlabTypeError, PetlabValueError, as_choice, as_matrix, as_scalar
+
+__all__ = ["DelayModel", "NoDelay", "FixedDelay", "RandomDelay", "TraceDelay", "seconds_to_steps", "make_delay_model"]
+
+_TOL = 1e-9
+
+
+def seconds_to_steps(seconds, h: float) -> np.ndarray:
+    """``p = ⌈delay / h⌉`` sampling periods (a tolerance of 1e-9 periods absorbs rounding, so
+    0.014/0.002 is 7, not 8)."""
+    return np.ceil(np.asarray(seconds, dtype=float) / h - _TOL).astype(int)
+
+
+class DelayModel:
+    """Base class.  Subclasses implement :meth:`draw_seconds`.
+
+    ``mode = "same"``: one delay per broadcast to every neighbour (Section V);
+    ``mode = "per-neighbour"``: one delay per (broadcast, neighbour) (end of Section V).
+    """
+
+    mode = "same"
+
+    def draw_seconds(self, sender: int, receivers: np.ndarray, step: int, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+    def draw_steps(self, sender, receivers, step, rng, h) -> np.ndarray:
+        """Delays in sampling periods, one per receiver (0-based ``sender``/``receivers``)."""
+        d = np.asarray(self.draw_seconds(sender, receivers, step, rng), dtype=float)
+        d = np.broadcast_to(d, (len(receivers),)) if d.ndim == 0 or d.size == 1 else d
+        if d.shape != (len(receivers),) or not np.all(np.isfinite(d)) or np.any(d < 0):
+            raise PetlabValueError(
+                f"the delay model returned {d!r} for agent {sender + 1} at step {step}; "
+                f"expected {len(receivers)} finite delays >= 0 in seconds"
+            )
+        return seconds_to_steps(d, h)
+
+    @property
+    def max_seconds(self) -> float:
+        """Largest delay the model can produce (inf if unknown)."""
+        return float("inf")
+
+    def describe(self) -> dict:
+        return {"kind": type(self).__name__}
+
+
+class NoDelay(DelayModel):
+    """Negligible delays (Section IV, Theorem 2)."""
+
+    def draw_seconds(self, sender, receivers, step, rng):
+        return np.zeros(len(receivers))
+
+    @property
+    def max_seconds(self) -> float:
+        return 0.0
+
+    def describe(self):
+        return {"kind": "none"}
+
+
+class FixedDelay(DelayModel):
+    """The same delay for every message."""
+
+    def __init__(self, seconds: float):
+        self.seconds = as_scalar("delay", seconds, low=0)
+
+    def draw_seconds(self, sender, receivers, step, rng):
+        return np.full(len(receivers), self.seconds)
+
+    @property
+    def max_seconds(self) -> float:
+        return self.seconds
+
+    def describe(self):
+        return {"kind": "fixed", "seconds": self.seconds}
+
+
+class RandomDelay(DelayModel):
+    """Delays drawn uniformly from a finite set (the paper's {0.010, 0.012, 0.014} s).
+
+    Draws use the run's seeded ``numpy.random.Generator``, agents in increasing order
+    within a step, so a run is reproducible from its seed.
+    """
+
+    def __init__(self, values: Sequence[float], mode: str = "same"):
+        v = as_matrix("delays.set", values, ndim=1)
+        if np.any(v < 0):
+            raise PetlabValueError(f"delays.set has a negative delay {v[v < 0][0]:g}; delays must be >= 0")
+        self.values = v
+        self.mode = as_choice("delays.mode", mode, ("same", "per-neighbour"))
+
+    def draw_seconds(self, sender, receivers, step, rng):
+        k = 1 if self.mode == "same" else len(receivers)
+        idx = rng.integers(0, len(self.values), size=k)
+        return np.broadcast_to(self.values[idx], (len(receivers),)).copy()
+
+    @property
+    def max_seconds(self) -> float:
+        return float(self.values.max())
+
+    def describe(self):
+        return {"kind": "random", "set": self.values.tolist(), "mode": self.mode}
+
+
+class TraceDelay(DelayModel):
+    """User-supplied delays: ``func(sender, receivers, step, rng) -> seconds``.
+
+    ``sender`` and ``receivers`` are 1-based agent numbers, as in the paper; ``step`` is μ.
+    """
+
+    def __init__(self, func: Callable, max_seconds: float | None = None, mode: str = "per-neighbour"):
+        if not callable(func):
+            raise PetlabTypeError(f"TraceDelay needs a callable; got {type(func).__name__}")
+        self.func = func
+        self._max = float("inf") if max_seconds is None else as_scalar("max_seconds", max_seconds, low=0)
+        self.mode = mode
+
+    def draw_seconds(self, sender, receivers, step, rng):
+        return self.func(sender + 1, np.asarray(receivers) + 1, step, rng)
+
+    @property
+    def max_seconds(self) -> float:
+        return self._max
+
+    def describe(self):
+        return {"kind": "trace", "function": getattr(self.func, "__name__", repr(self.func))}
+
+
+def make_delay_model(spec) -> DelayModel:
+    """Accept a DelayModel, ``None``/0 (no delay), a number (fixed seconds), or a sequence (random set)."""
+    if spec is None:
+        return NoDelay()
+    if isinstance(spec, DelayModel):
+        return spec
+    if callable(spec):
+        return TraceDelay(spec)
+    if np.ndim(spec) == 0:
+        v = as_scalar("delays", spec, low=0)
+        return NoDelay() if v == 0 else FixedDelay(v)
+    return RandomDelay(spec)

@@ -1,0 +1,158 @@
+"""Result files (a contract other tools read) and provenance; every write is atomic.
+
+Files are written to a temporary file in the destination folder and renamed into place
+(``os.replace``), so an interrupted run never leaves a truncated file that looks complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import os
+import subprocess
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from .simulate import SimulationResult
+
+__all__ = ["atomic_write", "write_bytes_atomic", "provenance", "write_run", "EVENTS_HEADER", "package_versions"]
+
+EVENTS_HEADER = ("sender", "receiver", "event_step", "event_time", "delay_steps", "arrival_step")
+_PACKAGES = ("numpy", "scipy", "cvxpy", "control", "matplotlib")
+
+
+@contextlib.contextmanager
+def atomic_write(path, mode: str = "wb"):
+    """Open a temporary file beside ``path``; on success rename it onto ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
+    try:
+        with os.fdopen(fd, mode) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_bytes_atomic(path, data: bytes) -> None:
+    with atomic_write(path, "wb") as fh:
+        fh.write(data)
+
+
+def package_versions() -> dict:
+    out = {}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _git_commit() -> str | None:
+    from .paths import ROOT
+
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.strip() or None if r.returncode == 0 else None
+
+
+def provenance() -> dict:
+    """petlab version, git commit (if available) and the versions of the numerical packages."""
+    from . import __version__
+
+    return {"petlab_version": __version__, "git_commit": _git_commit(), "packages": package_versions()}
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def run_meta(result: SimulationResult) -> dict:
+    """The fully resolved run, as written to ``meta.json``."""
+    s = result.system
+    p = result.params
+    meta = {
+        "A": s.A, "B": s.B, "P": s.P, "F": s.F, "alpha": s.alpha, "c": s.c, "c1": s.c1,
+        "h": p["sampling_period"], "steps": p["steps"], "horizon": p["horizon"],
+        "x0": result.x[0], "edges": s.graph.edge_list(), "strategy": result.strategy,
+        "eta": p["eta"], "sigma": p["sigma"], "b": p["b"],
+        "delay_bound": p["delay_bound"], "delay_bound_steps": p["delay_bound_steps"],
+        "delays": p["delays"], "delay_set_steps": p.get("delay_set_steps"),
+        "seed": p["seed"], "faults": p["faults"],
+        "summary": result.summary(),
+    }
+    prov = provenance()
+    meta["petlab_version"] = prov["petlab_version"]
+    meta["git_commit"] = prov["git_commit"]
+    meta["package_versions"] = prov["packages"]
+    return meta
+
+
+def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None) -> dict:
+    """Write ``meta.json``, ``events.csv`` and ``states.npz`` into ``out_dir`` (atomically each).
+
+    ``events.csv``: one row per (event, neighbour), agents 1-based, initial exchange
+    included; ``arrival_step`` is empty for a lost message.  Byte-identical for the same
+    config and seed (no timestamps; npz members written with a fixed date).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = run_meta(result)
+    if extra_meta:
+        meta.update(extra_meta)
+    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
+    write_bytes_atomic(out / "meta.json", text.encode())
+
+    m = result.messages
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    wr.writerow(EVENTS_HEADER)
+    h = result.h
+    for s_, r_, e_, d_, a_ in zip(m["sender"], m["receiver"], m["event_step"], m["delay_steps"], m["arrival_step"]):
+        wr.writerow([int(s_), int(r_), int(e_), repr(round(float(e_) * h, 12)), int(d_), "" if a_ < 0 else int(a_)])
+    write_bytes_atomic(out / "events.csv", buf.getvalue().encode())
+
+    write_bytes_atomic(out / "states.npz", _npz_bytes(
+        t=result.t, x=result.x, delta=result.delta, threshold=result.threshold, triggered=result.triggered,
+        V=result.V, disagreement=result.disagreement,
+    ))
+    return meta
+
+
+def _npz_bytes(**arrays) -> bytes:
+    """An uncompressed .npz with fixed member timestamps (np.savez stamps the current time)."""
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, arr in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.ascontiguousarray(arr), allow_pickle=False)
+            zf.writestr(info, member.getvalue())
+    return buf.getvalue()
