@@ -168,6 +168,12 @@ class SimulationResult:
             raise PetlabValueError(f"times must lie in [0, {self.t[-1]:g}]")
         mu = np.minimum(np.floor(times / self.h + 1e-9).astype(int), self.steps)
         out = np.empty((len(times),) + self.x.shape[1:])
+        if self.strategy == "continuous":  # eq:ContInput: the closed loop χ̇ = A_c χ, not a held input
+            import scipy.linalg as sla
+
+            for k, (tk, m) in enumerate(zip(times, mu)):
+                out[k] = (sla.expm(self.system.Ac * (tk - self.t[m])) @ self.x[m].ravel()).reshape(self.x.shape[1:])
+            return out
         A, B = self.system.A, self.system.B
         for k, (tk, m) in enumerate(zip(times, mu)):
             tau = tk - self.t[m]
@@ -184,8 +190,11 @@ class SimulationResult:
         Returns ``(t, x)`` with ``len(t) = steps·substeps + 1``.
         """
         substeps = as_int("substeps", substeps, low=1)
-        A, B = self.system.A, self.system.B
         taus = np.arange(substeps) * self.h / substeps
+        if self.strategy == "continuous":
+            t = np.r_[(self.t[:-1, None] + taus[None, :]).ravel(), self.t[-1]]
+            return t, self.state_at(t)
+        A, B = self.system.A, self.system.B
         mats = [intersample_matrices(A, B, tau) for tau in taus]
         Phi = np.stack([m[0] for m in mats])  # (s, n, n)
         Gam = np.stack([m[1] for m in mats])  # (s, n, m)
@@ -348,7 +357,7 @@ def simulate(
     TRIG = np.zeros((steps + 1, N), dtype=bool)
     YS = np.empty((steps + 1, N, n)) if record_models else None
     YN = np.empty((steps + 1, E2, n)) if record_models else None
-    log = {k: [] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")}
+    log: list[tuple] = []  # per instant: (sender, receiver, event_step, delay_steps, arrival_step), 1-based agents
     pending: dict[int, list] = {}
     last_send = np.full(E2, -1)
 
@@ -368,13 +377,9 @@ def simulate(
         if mu == 0:
             TRIG[0] = True
             last_send[:] = 0
-            for i in range(N):
-                for k in out_links[i]:
-                    log["sender"].append(i + 1)
-                    log["receiver"].append(int(rcv[k]) + 1)
-                    log["event_step"].append(0)
-                    log["delay_steps"].append(0)
-                    log["arrival_step"].append(0)
+            order = np.lexsort((rcv, snd))  # sender by sender, receivers ascending
+            zeros = np.zeros(E2, dtype=int)
+            log.append((snd[order] + 1, rcv[order] + 1, zeros, zeros, zeros))
             z = deg * x - R @ y_nb
             THR[0] = strat.threshold(ctx, z)
             Z[0] = z
@@ -404,37 +409,34 @@ def simulate(
             fire &= ~blackout[mu]
             DELTA[mu], THR[mu], Z[mu] = dl, thr, z
             TRIG[mu] = fire
-            # 4. broadcasts
-            for i in np.flatnonzero(fire):
-                y_self[i] = x[i]
-                links = out_links[i]
-                p = dmodel.draw_steps(i, rcv[links], mu, delay_rng, h)
-                if not faults.allow_delay_above_bound and np.any(p > p_bound):
-                    raise PetlabValueError(
-                        f"the delay model gave {p.max() * h:g} s at step {mu} for agent {i + 1}, above "
-                        f"delay_bound = {d:g} s; set allow_delay_above_bound to test a violated assumption"
-                    )
-                lost = (
-                    loss_rng.random(len(links)) < faults.loss_probability
-                    if faults.loss_probability > 0
-                    else np.zeros(len(links), dtype=bool)
-                )
-                for k, pk, lk in zip(links, p, lost):
-                    log["sender"].append(i + 1)
-                    log["receiver"].append(int(rcv[k]) + 1)
-                    log["event_step"].append(mu)
-                    log["delay_steps"].append(int(pk))
-                    log["arrival_step"].append(-1 if lk else mu + int(pk))
+            # 4. broadcasts (delay and loss draws agent by agent, in increasing order: the seeded contract)
+            fired = np.flatnonzero(fire)
+            if fired.size:
+                y_self[fired] = x[fired]
+                parts = []
+                for i in fired:
+                    lk = out_links[i]
+                    p = dmodel.draw_steps(i, rcv[lk], mu, delay_rng, h)
+                    if not faults.allow_delay_above_bound and np.any(p > p_bound):
+                        raise PetlabValueError(
+                            f"the delay model gave {p.max() * h:g} s at step {mu} for agent {i + 1}, above "
+                            f"delay_bound = {d:g} s; set allow_delay_above_bound to test a violated assumption"
+                        )
+                    lost = (loss_rng.random(len(lk)) < faults.loss_probability) if faults.loss_probability > 0 \
+                        else np.zeros(len(lk), dtype=bool)
+                    parts.append((lk, p, lost))
+                links = np.concatenate([q[0] for q in parts])
+                p = np.concatenate([q[1] for q in parts]).astype(int)
+                lost = np.concatenate([q[2] for q in parts])
+                log.append((snd[links] + 1, rcv[links] + 1, np.full(len(links), mu), p, np.where(lost, -1, mu + p)))
                 now = (p == 0) & ~lost
                 if np.any(now):
-                    y_nb[links[now]] = x[i]
+                    y_nb[links[now]] = x[snd[links[now]]]
                     last_send[links[now]] = mu
                 later = (p > 0) & ~lost
                 for pk in np.unique(p[later]):
                     sel = later & (p == pk)
-                    pending.setdefault(mu + int(pk), []).append(
-                        (links[sel], mu, np.repeat(x[i][None, :], int(sel.sum()), axis=0))
-                    )
+                    pending.setdefault(mu + int(pk), []).append((links[sel], mu, x[snd[links[sel]]].copy()))
         if record_models:
             YS[mu], YN[mu] = y_self, y_nb
         if mu == steps:
@@ -453,7 +455,8 @@ def simulate(
                 f"{strat.name!r}; the agents diverged (unstable A with too little communication?)"
             )
 
-    messages = {k: np.asarray(v, dtype=int) for k, v in log.items()}
+    names = ("sender", "receiver", "event_step", "delay_steps", "arrival_step")
+    messages = {k: np.concatenate([np.asarray(chunk[c], dtype=int) for chunk in log]) for c, k in enumerate(names)}
     return SimulationResult(
         t=np.arange(steps + 1) * h, x=X, u=U, delta=DELTA, threshold=THR, z=Z, triggered=TRIG,
         messages=messages, V=system.V(X), disagreement=disagreement(X), strategy=strat.name,
