@@ -26,7 +26,6 @@ env: $(STAMP) ## build .venv from environment.lock (skipped while the venv is ne
 
 $(STAMP): environment.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade --no-deps pip==24.3.1
 	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (petlab)"
