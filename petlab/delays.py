@@ -137,6 +137,29 @@ class TraceDelay(DelayModel):
     def describe(self):
         return {"kind": "trace", "function": getattr(self.func, "__name__", repr(self.func))}
 
+    @classmethod
+    def from_sequence(cls, seconds, mode: str = "same") -> "TraceDelay":
+        """Replay a recorded delay trace: the k-th draw (broadcasts in simulation order, agents in
+        increasing order within a step) takes ``seconds[k]``; the trace must be long enough."""
+        trace = as_matrix("delay trace", seconds, ndim=1)
+        if np.any(trace < 0):
+            raise PetlabValueError("a delay trace must hold delays >= 0 (seconds)")
+        mode = as_choice("delays.mode", mode, ("same", "per-neighbour"))
+        state = {"k": 0}
+
+        def replay(sender, receivers, step, rng):
+            k = 1 if mode == "same" else len(receivers)
+            if state["k"] + k > len(trace):
+                raise PetlabValueError(
+                    f"the delay trace has {len(trace)} entries, too few for broadcast of agent {sender} at step {step}"
+                )
+            vals = trace[state["k"]: state["k"] + k]
+            state["k"] += k
+            return np.broadcast_to(vals, (len(receivers),)).copy()
+
+        replay.__name__ = f"trace[{len(trace)}]"
+        return cls(replay, max_seconds=float(trace.max()), mode=mode)
+
 
 def make_delay_model(spec) -> DelayModel:
     """Accept a DelayModel, ``None``/0 (no delay), a number (fixed seconds), or a sequence (random set)."""

@@ -209,3 +209,15 @@ def test_continuous_baseline_matches_lemma2(paper_system, paper_config):
     assert res.broadcast_counts.sum() == 0
     np.testing.assert_allclose(res.state_at([0.005])[0], petlab.simulate_continuous(
         paper_system, paper_config.x0, np.array([0.0, 0.005])).x[1], rtol=1e-10)
+
+
+def test_recorded_delay_trace_is_replayed(paper_system, paper_config):
+    trace = [0.010, 0.014, 0.012] * 200
+    res = petlab.simulate(paper_system, paper_config.x0, sampling_period=0.002, horizon=3.0, eta=10.85,
+                          delays=petlab.TraceDelay.from_sequence(trace), delay_bound=0.014)
+    m = res.messages
+    later = m["event_step"] > 0
+    # one draw per broadcast, the same to all neighbours, in simulation order
+    per_event = [m["delay_steps"][later & (m["event_step"] == e) & (m["sender"] == s)][0]
+                 for e, s in sorted(set(zip(m["event_step"][later], m["sender"][later])))]
+    np.testing.assert_array_equal(per_event, (np.array(trace[: len(per_event)]) / 0.002).round().astype(int))
