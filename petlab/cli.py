@@ -1,4 +1,5 @@
-"""Command line: ``python -m petlab simulate --config FILE [--strategy S] [--horizon T] [--seed K] --out DIR``.
+"""Command line: ``python -m petlab simulate --config FILE [--strategy S] [--horizon T] [--seed K] --out DIR``
+and ``python -m petlab sweep --grid GRID.toml --out DIR [--scheduler tcp://...] [--workers K]``.
 
 Every option is also settable in the TOML file; options given here win.  A bad input
 prints one line ``petlab: error: <message>`` to stderr and exits with status 2.
@@ -28,6 +29,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--b", type=float, help="b > 0 (overrides [trigger] b)")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--progress", action="store_true", help="show a progress bar")
+    w = sub.add_parser("sweep", help="run a parameter grid (local processes or dask); writes sweep.csv, meta.json, runs/")
+    w.add_argument("--grid", required=True, help="TOML grid file with [base], [grid], [sweep] (see data/sweep_example.toml)")
+    w.add_argument("--out", required=True, help="output folder (a sweep started again there resumes)")
+    w.add_argument("--scheduler", help="dask scheduler address tcp://host:port (default: local worker processes)")
+    w.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
+    w.add_argument("--no-resume", action="store_true", help="run every point again, ignoring results in --out")
+    w.add_argument("--progress", action="store_true", help="show a progress bar")
     return ap
 
 
@@ -48,15 +56,31 @@ def _simulate(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from .sweep import load_grid, run_sweep
+
+    res = run_sweep(load_grid(args.grid), args.out, scheduler=args.scheduler, workers=args.workers,
+                    resume=not args.no_resume, progress=args.progress)
+    print(f"sweep: {res.n_runs} runs ({res.n_reused} reused, {res.n_computed} computed; {res.executor}) "
+          f"in {res.wall_s:.1f} s -> {res.csv}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "sweep":
+            return _sweep(args)
     except PetlabError as exc:
         msg = str(exc).replace("\n", " ")
         print(f"{ap.prog}: error: {msg}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. --out names an existing file or a folder without write permission
+        where = f" {exc.filename!r}" if exc.filename else ""
+        print(f"{ap.prog}: error: cannot write the results{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     return 2  # pragma: no cover
 

@@ -118,7 +118,7 @@ class Config:
         }
         for key, value in changes.items():
             if key == "faults":
-                f = value if isinstance(value, Faults) else Faults(**value)
+                f = Faults.coerce(value)
                 d["faults"] = {"loss_probability": f.loss_probability, "blackouts": [list(x) for x in f.blackouts],
                                "allow_delay_above_bound": f.allow_delay_above_bound}
             elif key == "source":
@@ -198,13 +198,11 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
         raise PetlabValueError(f"{where}: system.A must be square; got shape {A.shape}")
     n = A.shape[0]
     B = as_matrix("system.B", sy["B"], shape=(n, None))
-    edges = gr["edges"]
-    if not isinstance(edges, list):
-        raise PetlabTypeError("graph.edges must be a list of [i, j] pairs")
-    e = np.asarray(edges)
+    edges = _edge_list(gr["edges"])
+    e = np.asarray(edges, dtype=int).reshape(-1, 2)
     agents = as_int("graph.agents", gr["agents"], low=2) if "agents" in gr else int(np.max(e)) if e.size else 0
-    weights = gr.get("weights")
-    P = as_matrix("design.P", de["P"], shape=(n, n), symmetric=True) if "P" in de else None
+    weights = as_matrix("graph.weights", gr["weights"], shape=(len(edges),)).tolist() if "weights" in gr else None
+    P = as_matrix("design.P", de["P"], shape=(n, n), positive_definite=True) if "P" in de else None
     alpha = as_scalar("design.alpha", de["alpha"], low=0, low_open=True) if "alpha" in de else None
     c = as_scalar("design.c", de["c"], low=0, low_open=True) if "c" in de else None
     h = as_scalar("trigger.sampling_period", tr["sampling_period"], low=0, low_open=True)
@@ -220,12 +218,7 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     mode = as_choice("delays.mode", dl.get("mode", "same"), ("same", "per-neighbour"))
     largest = max(dset) if dset else (dfix or 0.0)
     d = as_scalar("trigger.delay_bound", tr.get("delay_bound", largest), low=0)
-    faults = Faults(
-        loss_probability=fa.get("loss_probability", 0.0),
-        blackouts=tuple(tuple(x) if isinstance(x, list) else x for x in fa.get("blackouts", [])),
-        allow_delay_above_bound=fa.get("allow_delay_above_bound", False),
-    )
-    faults = faults.validated(agents)
+    faults = Faults.coerce(fa, name="faults").validated(agents, name="faults")
     if largest > d * (1 + 1e-12) and not faults.allow_delay_above_bound:
         raise PetlabValueError(
             f"{where}: the delays go up to {largest:g} s, above trigger.delay_bound = {d:g} s; raise the bound or "
@@ -241,20 +234,49 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
         delay_set=dset, delay_fixed=dfix, delay_mode=mode, x0=x0, horizon=horizon, seed=seed,
         strategy=strategy, faults=faults, source=source,
     )
-    cfg.graph()  # validate the graph now (connected, no self loops, agents in range)
+    # Validate the graph and the design now, before any work: connected, no self loops, agents in range,
+    # (A, B) controllable, P positive definite and satisfying eq:LMI, c >= 1/lambda2 (cheap: n x n matrices;
+    # without P this solves eq:LMI once, about 20 ms).
+    try:
+        cfg.system()
+    except PetlabValueError as exc:
+        raise PetlabValueError(f"{where}: {exc}") from None
     return cfg
+
+
+def _edge_list(edges) -> list:
+    """``graph.edges`` as ``[[i, j], ...]`` of whole 1-based agent numbers (checked pair by pair)."""
+    if not isinstance(edges, (list, tuple, np.ndarray)):
+        raise PetlabTypeError(f"graph.edges must be a list of [i, j] pairs of agent numbers; got {edges!r}")
+    if len(edges) == 0:
+        raise PetlabValueError("graph.edges is empty; the graph needs at least one edge [i, j]")
+    out = []
+    for k, pair in enumerate(edges):
+        ok = isinstance(pair, (list, tuple, np.ndarray)) and len(pair) == 2 and all(
+            isinstance(a, (int, np.integer)) and not isinstance(a, bool) for a in pair
+        )
+        if not ok:
+            raise PetlabValueError(
+                f"graph.edges[{k}] = {pair!r} is not a pair [i, j] of whole agent numbers (1-based)"
+            )
+        out.append([int(pair[0]), int(pair[1])])
+    return out
 
 
 def load_config(path) -> Config:
     """Read and validate a TOML run configuration."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise PetlabValueError(f"config file {str(path)!r} does not exist")
+    if not p.is_file():
+        raise PetlabValueError(f"config file {str(path)!r} is not a file; expected a TOML file")
     try:
         with p.open("rb") as fh:
             raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise PetlabValueError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise PetlabValueError(f"config file {str(path)!r} cannot be read: {exc.strerror or exc}") from None
     return config_from_dict(raw, source=p.name)
 
 
@@ -267,6 +289,8 @@ def load_paper_example() -> Config:
 
 def run_config(cfg: Config, *, record_models: bool = False, progress: bool = False, **overrides) -> SimulationResult:
     """Simulate a configuration; ``overrides`` replace config fields first (``strategy=``, ``eta=``, …)."""
+    if not isinstance(cfg, Config):
+        raise PetlabTypeError(f"cfg must be a petlab.Config (from load_config/config_from_dict); got {type(cfg).__name__}")
     if overrides:
         cfg = cfg.replace(**overrides)
     return simulate(

@@ -93,7 +93,11 @@ class Graph:
         weights : sequence of float, optional
             One positive weight per edge (default 1, the paper's ``a_ij = 1``).
         """
-        e = np.asarray(edges)
+        try:
+            e = np.asarray(edges)
+        except ValueError:  # ragged pairs such as [[1, 2], [3]]
+            raise PetlabValueError("edges must be a non-empty list of pairs [i, j] of agent numbers; "
+                                   "some entries are not pairs") from None
         if e.ndim != 2 or e.shape[1] != 2 or e.shape[0] == 0 or not np.issubdtype(e.dtype, np.number):
             raise PetlabValueError(
                 f"edges must be a non-empty list of pairs [i, j] of agent numbers; got shape {e.shape}"

@@ -39,6 +39,7 @@ import scipy.sparse as sp
 
 from ._validate import (
     NonFiniteStateError,
+    PetlabTypeError,
     PetlabValueError,
     as_bool,
     as_int,
@@ -78,21 +79,43 @@ class Faults:
     blackouts: tuple = ()
     allow_delay_above_bound: bool = False
 
-    def validated(self, N: int) -> "Faults":
-        q = as_scalar("loss_probability", self.loss_probability, low=0, high=1, high_open=True)
+    @classmethod
+    def coerce(cls, value, name: str = "faults") -> "Faults":
+        """A :class:`Faults` from ``None``, a Faults, or a mapping with its field names (the TOML table)."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        allowed = [f.name for f in dataclasses.fields(cls)]
+        if isinstance(value, dict):
+            unknown = sorted(set(value) - set(allowed))
+            if unknown:
+                raise PetlabValueError(f"unknown key(s) {unknown} in {name}; allowed keys: {', '.join(allowed)}")
+            return cls(**value)
+        raise PetlabTypeError(
+            f"{name} must be a petlab.Faults or a dict with keys {', '.join(allowed)}; got {type(value).__name__}"
+        )
+
+    def validated(self, N: int, name: str = "faults") -> "Faults":
+        q = as_scalar(f"{name}.loss_probability", self.loss_probability, low=0, high=1, high_open=True)
+        if not isinstance(self.blackouts, (list, tuple, np.ndarray)):
+            raise PetlabTypeError(
+                f"{name}.blackouts must be a list of [agent, t_start, t_end]; got {self.blackouts!r}"
+            )
         out = []
         for k, item in enumerate(self.blackouts):
             try:
                 agent, t0, t1 = item
             except (TypeError, ValueError):
                 raise PetlabValueError(
-                    f"blackouts[{k}] must be [agent, t_start, t_end]; got {item!r}"
+                    f"{name}.blackouts[{k}] must be [agent, t_start, t_end]; got {item!r}"
                 ) from None
-            agent = as_int(f"blackouts[{k}] agent", agent, low=1, high=N)
-            t0 = as_scalar(f"blackouts[{k}] t_start", t0, low=0)
-            t1 = as_scalar(f"blackouts[{k}] t_end", t1, low=t0)
+            agent = as_int(f"{name}.blackouts[{k}] agent", agent, low=1, high=N)
+            t0 = as_scalar(f"{name}.blackouts[{k}] t_start", t0, low=0)
+            t1 = as_scalar(f"{name}.blackouts[{k}] t_end", t1, low=t0)
             out.append((agent, t0, t1))
-        return Faults(q, tuple(out), as_bool("allow_delay_above_bound", self.allow_delay_above_bound))
+        allow = as_bool(f"{name}.allow_delay_above_bound", self.allow_delay_above_bound)
+        return Faults(q, tuple(out), allow)
 
     @property
     def any(self) -> bool:
@@ -123,6 +146,7 @@ class SimulationResult:
     y_self: np.ndarray | None = field(default=None, repr=False)  # (steps+1, N, n) y_ii after updates at t_μ
     y_neighbors: np.ndarray | None = field(default=None, repr=False)  # (steps+1, 2|E|, n) y_ji as seen by i
     neighbor_links: tuple | None = field(default=None, repr=False)  # (sender, receiver) 0-based per row of y_neighbors
+    suppressed: np.ndarray | None = field(default=None, repr=False)  # (steps+1, N) bool, trigger fired in a blackout
     theorem3: Any = field(default=None, repr=False)  # bounds.Theorem3Constants when used
 
     # -- events -----------------------------------------------------------------------------
@@ -203,8 +227,28 @@ class SimulationResult:
         t = (self.t[:-1, None] + taus[None, :]).ravel()
         return np.r_[t, self.t[-1]], np.concatenate([xs, self.x[-1:]], axis=0)
 
+    def disagreement_bound(self) -> float | None:
+        """Ultimate bound of eq:disagreement, ``sqrt(N η / (β λ_min(P)))`` on ``‖x_i − x_j‖``.
+
+        Theorems 2 and 3 claim ``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη / (β λ_min(P))``.  ``None``
+        when ``N·n > 1000`` (β needs the dense eigenvalues of L̄ of eq:Lbar, too costly for a summary).
+        """
+        s = self.system
+        if s.N * s.n > 1000:
+            return None
+        return float(np.sqrt(s.N * self.params["eta"] / (s.beta * np.linalg.eigvalsh(s.P)[0])))
+
     def summary(self) -> dict:
-        """Counts, minimum inter-event times and final disagreement, as plain numbers."""
+        """Counts, minimum inter-event times, disagreement and a consensus verdict, as plain numbers.
+
+        ``consensus_kept``: the largest disagreement over the last 10 % of the samples is within
+        :meth:`disagreement_bound` (eq:disagreement is a limit; the tail of a finite run stands in
+        for it).  ``None`` when the bound is not computed.  ``messages_above_bound`` counts messages
+        whose delay exceeds ``delay_bound`` (only with ``allow_delay_above_bound``);
+        ``broadcasts_suppressed`` counts triggers that fired during a blackout (no message sent).
+        """
+        bound = self.disagreement_bound()
+        tail = self.disagreement[-max(1, len(self.disagreement) // 10):]
         return {
             "strategy": self.strategy,
             "broadcasts": self.broadcast_counts.tolist(),
@@ -212,6 +256,10 @@ class SimulationResult:
             "final_disagreement": float(self.disagreement[-1]),
             "max_disagreement": float(self.disagreement.max()),
             "messages_lost": int(np.sum(self.messages["arrival_step"] < 0)),
+            "messages_above_bound": int(np.sum(self.messages["delay_steps"] > self.params["delay_bound_steps"])),
+            "broadcasts_suppressed": 0 if self.suppressed is None else int(self.suppressed.sum()),
+            "disagreement_bound": bound,
+            "consensus_kept": None if bound is None else bool(np.max(tail) <= bound),
         }
 
 
@@ -288,7 +336,7 @@ def simulate(
     seed = as_int("seed", seed, low=0)
     dmodel = make_delay_model(delays)
     d = _resolve_delay_bound(dmodel, delay_bound, h)
-    faults = (faults or Faults()).validated(N)
+    faults = Faults.coerce(faults).validated(N)
     p_bound = int(seconds_to_steps(d, h))
     if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
         if seconds_to_steps(dmodel.max_seconds, h) > p_bound:
@@ -314,6 +362,11 @@ def simulate(
         "faults": dataclasses.asdict(faults),
     }
     if strat.continuous:
+        if faults.loss_probability > 0 or faults.blackouts:
+            raise PetlabValueError(
+                "faults.loss_probability and faults.blackouts need a sampled strategy; the 'continuous' "
+                "baseline (eq:ContInput) sends no messages, so there is nothing to lose or black out"
+            )
         return _continuous_result(system, x0, h, steps, params)
 
     G, Gamma = c2d_zoh(system.A, system.B, h)
@@ -355,6 +408,7 @@ def simulate(
     THR = np.empty((steps + 1, N))
     Z = np.empty((steps + 1, N, n))
     TRIG = np.zeros((steps + 1, N), dtype=bool)
+    SUPP = np.zeros((steps + 1, N), dtype=bool)
     YS = np.empty((steps + 1, N, n)) if record_models else None
     YN = np.empty((steps + 1, E2, n)) if record_models else None
     log: list[tuple] = []  # per instant: (sender, receiver, event_step, delay_steps, arrival_step), 1-based agents
@@ -406,6 +460,7 @@ def simulate(
             else:
                 dl = strat.delta(ctx, e, zc, ec)
                 fire = dl > thr
+            SUPP[mu] = fire & blackout[mu]
             fire &= ~blackout[mu]
             DELTA[mu], THR[mu], Z[mu] = dl, thr, z
             TRIG[mu] = fire
@@ -461,7 +516,7 @@ def simulate(
         t=np.arange(steps + 1) * h, x=X, u=U, delta=DELTA, threshold=THR, z=Z, triggered=TRIG,
         messages=messages, V=system.V(X), disagreement=disagreement(X), strategy=strat.name,
         params=params, system=system, y_self=YS, y_neighbors=YN,
-        neighbor_links=(snd, rcv) if record_models else None, theorem3=k3,
+        neighbor_links=(snd, rcv) if record_models else None, theorem3=k3, suppressed=SUPP,
     )
 
 
