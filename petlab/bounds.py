@@ -1,13 +1,34 @@
 """Constants of Theorems 2 and 3 (Sections IV–V), each from its equation.
 
 This module holds the quantities the triggering rules need (``E``, ``Υ``, ``Υ_h``,
-``b_e``, ``λ̄``, ``V_M``, ``z̄_i``).  The lower bounds on η and the consensus envelope
-are built on them (see the functions below and the reproduction report).
+``b_e``, ``λ̄``, ``V_M``, ``z̄_i``), the lower bounds on η (eq:eta, eq:etadel) read as
+fixed-point conditions, and the consensus bounds eq:disagreement / eq:Voft evaluated
+along a trajectory.
+
+The lower bounds on η
+---------------------
+Both right-hand sides are proportional to ``V_M = max{V(0), Nη/β}``: with
+``z̄_i² ∝ V_M`` every term is ``K_i·V_M``, with ``K_i`` independent of η
+(:class:`EtaCondition`).  The condition ``η > K_i V_M(η)`` therefore holds for some η iff
+``s = max_i K_i N/β < 1`` (the ratio RHS/η as η → ∞), and then for every
+``η > max_i K_i V(0)``; when ``s ≥ 1`` it fails for every η, by at least
+``inf_η (RHS(η) − η) = (βV(0)/N)(s − 1)``, attained at ``η = βV(0)/N``.
+eq:eta and eq:etadel are per agent (``N_i``, ``b_e``); the maximum over agents is used.
+
+Deviations and readings (collected in the reproduction report)
+--------------------------------------------------------------
+* ``λ_min(L̂)`` is read as the smallest non-zero eigenvalue ``λ₂(ℒ)λ_min(P)``
+  (L̂ is singular; see :attr:`MultiAgentSystem.lambda_min_nonzero_Lhat`).
+* E is printed with ``c`` while the inputs use ``c₁ = 2c`` (see :func:`E_matrix`).
+* The 2nd and 3rd terms of eq:etadel carry no ``λ̄``, although the constant terms of
+  eq:deltadd / eq:deltacur they bound do; computed as printed
+  (``include_lambda_bar=True`` in :func:`eta_condition_theorem3` multiplies them by λ̄).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import scipy.integrate as sint
@@ -29,6 +50,20 @@ __all__ = [
     "zbar_theorem3",
     "Theorem3Constants",
     "theorem3_constants",
+    "lambda_min_Lhat",
+    "V0",
+    "upsilon_gauss_legendre",
+    "UpsilonCondition",
+    "upsilon_condition",
+    "EtaCondition",
+    "eta_condition_theorem2",
+    "eta_condition_theorem3",
+    "eta_slope_floor",
+    "disagreement_bound",
+    "V_envelope",
+    "ConsensusCheck",
+    "consensus_check",
+    "consensus_check_result",
 ]
 
 #: Relative tolerance requested from ``scipy.integrate.quad`` for the norm integrals Υ, Υ_h.
@@ -64,8 +99,16 @@ def upsilon(system: MultiAgentSystem, tau: float) -> NormIntegral:
     tau = as_scalar("tau", tau, low=0)
     if tau == 0:
         return NormIntegral(0.0, 0.0)
-    cBF = system.c * system.B @ system.F
-    A = system.A
+    cBF = np.ascontiguousarray(system.c * system.B @ system.F, dtype=float)
+    A = np.ascontiguousarray(system.A, dtype=float)
+    return _upsilon_quad(A.tobytes(), A.shape, cBF.tobytes(), cBF.shape, float(tau))
+
+
+@lru_cache(maxsize=256)
+def _upsilon_quad(A_bytes, A_shape, cBF_bytes, cBF_shape, tau) -> NormIntegral:
+    # cached on the exact bytes of A and cBF: the report and the η tables ask for the same Υ often
+    A = np.frombuffer(A_bytes).reshape(A_shape)
+    cBF = np.frombuffer(cBF_bytes).reshape(cBF_shape)
 
     def integrand(s):
         return np.linalg.norm(sla.expm(A * s) @ cBF, 2)
@@ -201,3 +244,371 @@ def theorem3_constants(
         Upsilon=Ups, Upsilon_h=Ups_h, lambda_bar=lambda_bar(system),
         b_e=b_e(system.graph.neighbor_counts, system.N, b), V0=V0, V_M=VM, zbar=zbar,
     )
+
+
+# -- the remaining constants of Theorems 2 and 3 ------------------------------------------------
+def lambda_min_Lhat(system: MultiAgentSystem) -> float:
+    """``λ_min(L̂)`` of eq:zibar, eq:Lapnx and eq:etadel, read as the smallest **non-zero** eigenvalue.
+
+    ``L̂ = ℒ ⊗ P`` is singular (``n`` zero eigenvalues on the consensus subspace), so the
+    printed ``λ_min(L̂) = 0`` would make z̄_i infinite.  The bound it serves,
+    ``‖ℒ_n x‖ ≤ λ_max(ℒ) sqrt(V/λ_min(L̂))`` (eq:Lapnx), holds with the smallest non-zero
+    eigenvalue ``λ₂(ℒ)λ_min(P)`` because ``ℒ_n x`` only sees the disagreement part of x.
+    """
+    return float(system.lambda_min_nonzero_Lhat)
+
+
+def V0(system: MultiAgentSystem, x0) -> float:
+    """``V(0) = x(0)ᵀL̂x(0)`` (eq:LyapV with Q = P; Theorem 2's ``V_M`` and eq:Voft)."""
+    return float(system.V(as_matrix("x0", x0, shape=(system.N, system.n))))
+
+
+def upsilon_gauss_legendre(system: MultiAgentSystem, tau: float, panels: int = 8, order: int = 16) -> float:
+    """``Υ(τ) = ∫_0^τ ‖e^{As} cBF‖₂ ds`` by composite Gauss–Legendre quadrature (Theorem 3).
+
+    An independent second method for :func:`upsilon` (which uses adaptive Gauss–Kronrod):
+    ``panels`` equal sub-intervals, ``order`` nodes each.  The integrand is analytic in s,
+    so the error falls geometrically with ``order``; the defaults give about 1e-15
+    relative error on the paper's example.
+    """
+    tau = as_scalar("tau", tau, low=0)
+    if tau == 0:
+        return 0.0
+    nodes, weights = np.polynomial.legendre.leggauss(order)
+    edges = np.linspace(0.0, tau, panels + 1)
+    cBF = system.c * system.B @ system.F
+    total = 0.0
+    for a, bnd in zip(edges[:-1], edges[1:]):
+        half, mid = (bnd - a) / 2, (bnd + a) / 2
+        vals = [np.linalg.norm(sla.expm(system.A * (mid + half * u)) @ cBF, 2) for u in nodes]
+        total += half * float(np.dot(weights, vals))
+    return total
+
+
+@dataclass(frozen=True)
+class UpsilonCondition:
+    """Theorem 3's standing condition ``Υ < 1/b_e`` per agent.
+
+    Attributes
+    ----------
+    Upsilon : NormIntegral
+        ``Υ = Υ(p h)`` with ``p = ⌈d/h⌉``.
+    inv_b_e : (N,) ndarray
+        ``1/b_e`` per agent.
+    """
+
+    Upsilon: NormIntegral
+    inv_b_e: np.ndarray
+
+    @property
+    def holds(self) -> bool:
+        return bool(np.all(self.Upsilon.value < self.inv_b_e))
+
+    @property
+    def margin(self) -> float:
+        """``min_i 1/b_e,i − Υ`` (positive when the condition holds)."""
+        return float(np.min(self.inv_b_e) - self.Upsilon.value)
+
+
+def upsilon_condition(system: MultiAgentSystem, h: float, d: float, b: float) -> UpsilonCondition:
+    """Check ``Υ = ∫_0^d ‖e^{A(d−s)}cBF‖ds < 1/b_e`` (Theorem 3), d quantised to ``⌈d/h⌉h``."""
+    h = as_scalar("sampling_period", h, low=0, low_open=True)
+    d = as_scalar("delay_bound", d, low=0)
+    p = int(np.ceil(d / h - 1e-9))
+    be = b_e(system.graph.neighbor_counts, system.N, b)
+    return UpsilonCondition(upsilon(system, p * h), 1.0 / be)
+
+
+# -- the lower bounds on η as fixed-point conditions --------------------------------------------
+@dataclass(frozen=True)
+class EtaCondition:
+    """``η > RHS_i(η) = K_i V_M(η)`` for every agent, ``V_M = max{V(0), Nη/β}`` (eq:eta, eq:etadel).
+
+    Attributes
+    ----------
+    equation : str
+        ``"eq:eta"`` (Theorem 2) or ``"eq:etadel"`` (Theorem 3).
+    h, d, b : float
+        Sampling period, delay bound (0 for Theorem 2) and b.
+    coefficients : (N,) ndarray
+        ``K_i`` with ``RHS_i(η) = K_i V_M(η)``.
+    terms : dict of name -> (N,) ndarray
+        The printed terms of the right-hand side, each divided by ``V_M`` (they sum to K_i).
+    V0, beta : float
+        ``V(0)`` and β.
+    N : int
+    upsilon_ok : bool
+        Theorem 3's ``Υ < 1/b_e`` (always True for Theorem 2).  When False the right-hand
+        side is undefined, ``coefficients`` are ``inf`` and no η satisfies the condition.
+    """
+
+    equation: str
+    h: float
+    d: float
+    b: float
+    coefficients: np.ndarray
+    terms: dict
+    V0: float
+    beta: float
+    N: int
+    upsilon_ok: bool = True
+
+    @property
+    def K(self) -> float:
+        """``max_i K_i`` (the binding agent's coefficient)."""
+        return float(np.max(self.coefficients))
+
+    @property
+    def binding_agent(self) -> int:
+        """1-based agent with the largest right-hand side."""
+        return int(np.argmax(self.coefficients)) + 1
+
+    @property
+    def slope(self) -> float:
+        """``lim_{η→∞} RHS(η)/η = max_i K_i N/β``; the condition is satisfiable iff it is < 1."""
+        return self.K * self.N / self.beta
+
+    @property
+    def feasible(self) -> bool:
+        """Whether some η satisfies ``η > RHS_i(η)`` for every agent."""
+        return bool(self.upsilon_ok and self.slope < 1)
+
+    @property
+    def eta_min(self) -> float:
+        """Infimum of the admissible η, ``max_i K_i V(0)`` (not attained: the inequality is strict); NaN if none."""
+        return self.K * self.V0 if self.feasible else float("nan")
+
+    @property
+    def eta_star(self) -> float:
+        """``βV(0)/N``: where ``V_M`` switches from ``V(0)`` to ``Nη/β`` and ``RHS(η) − η`` is smallest when s ≥ 1."""
+        return self.beta * self.V0 / self.N
+
+    @property
+    def gap(self) -> float:
+        """``inf_η (max_i RHS_i(η) − η)``: by how much the condition fails at best (−inf when feasible).
+
+        ``= (βV(0)/N)(s − 1)`` when ``s ≥ 1``, attained at ``η = βV(0)/N``.
+        """
+        if not self.upsilon_ok:
+            return float("inf")
+        return float("-inf") if self.slope < 1 else self.eta_star * (self.slope - 1)
+
+    def V_M(self, eta) -> np.ndarray:
+        """``V_M = max{V(0), Nη/β}`` (Theorem 2)."""
+        return np.maximum(self.V0, self.N * np.asarray(eta, dtype=float) / self.beta)
+
+    def rhs(self, eta) -> np.ndarray:
+        """``RHS_i(η)`` per agent (last axis) for scalar or array ``eta``."""
+        return np.asarray(self.V_M(eta))[..., None] * self.coefficients
+
+    def margin(self, eta) -> np.ndarray:
+        """``max_i RHS_i(η) − η`` (negative where the condition holds)."""
+        return self.rhs(eta).max(axis=-1) - np.asarray(eta, dtype=float)
+
+    def holds(self, eta) -> bool:
+        """Whether ``η > RHS_i(η)`` for every agent."""
+        return bool(self.upsilon_ok and np.all(self.margin(eta) < 0))
+
+
+def _L2_over_lmin(system: MultiAgentSystem) -> float:
+    return system.graph.lambda_max**2 / lambda_min_Lhat(system)
+
+
+def eta_condition_theorem2(system: MultiAgentSystem, x0, h: float, b: float) -> EtaCondition:
+    """The lower bound on η of Theorem 2 (eq:eta) as a fixed-point condition.
+
+    ``η > (2c₁N_i(b(N−1) + N/b)‖E‖² + c₁(1+2bN_i)(2 + b_e‖E‖)²) ‖PBBᵀP‖ z̄_i²`` with
+    ``z̄_i² = λ_max(ℒ)² V_M/λ_min(L̂)`` (eq:zibar), per agent.
+
+    ``h = 0`` gives the limit ``h → 0`` (``E = 0``), which the Remark after Theorem 2
+    says makes η arbitrarily small.  The z̆ term ``c₁(1+2bN_i)(2 + b_e‖E‖)²`` tends to
+    ``4c₁(1+2bN_i)``, not 0: it comes from eq:Lapy, which bounds ``‖ℒ_n x̆‖`` by
+    ``2λ_max(ℒ)sqrt(V_M/λ_min(L̂))`` whatever h is.
+    """
+    h = as_scalar("sampling_period", h, low=0)
+    b = as_scalar("b", b, low=0, low_open=True)
+    N = system.N
+    Ni = system.graph.neighbor_counts.astype(float)
+    nE = float(np.linalg.norm(E_matrix(system, h), 2)) if h > 0 else 0.0
+    be = b_e(Ni, N, b)
+    scale = float(np.linalg.norm(system.PBBP, 2)) * _L2_over_lmin(system)
+    c1 = system.c1
+    terms = {
+        "e (||E||^2)": 2 * c1 * Ni * (b * (N - 1) + N / b) * nE**2 * scale,
+        "z-breve ((2 + b_e||E||)^2)": c1 * (1 + 2 * b * Ni) * (2 + be * nE) ** 2 * scale,
+    }
+    return EtaCondition(
+        equation="eq:eta", h=h, d=0.0, b=b, coefficients=sum(terms.values()), terms=terms,
+        V0=V0(system, x0), beta=system.beta, N=N,
+    )
+
+
+def eta_condition_theorem3(
+    system: MultiAgentSystem, x0, h: float, d: float, b: float, *, include_lambda_bar: bool = False
+) -> EtaCondition:
+    """The lower bound on η of Theorem 3 (eq:etadel) as a fixed-point condition.
+
+    ``η > c₁(1+b)²‖PBBᵀP‖ λ_max²(ℒ)/λ_min(L̂) V_M (1/(1−b_eΥ) + 1/(1−b_eΥ_h))²
+    + c₁(1+1/b)(‖G^p‖+1)²Υ² z̄_i² + c₁(1+b)(1+1/b)(‖(G−I)G^{p−1}‖Υ + ‖G−I‖Υ_h + ‖E‖)² z̄_i²``
+    with Theorem 3's ``z̄_i² = λ_max(ℒ)²V_M/((1−b_eΥ)²λ_min(L̂))``, per agent;
+    ``p = ⌈d/h⌉`` and d is used as ``p h`` (as in :func:`theorem3_constants`).
+
+    Parameters
+    ----------
+    include_lambda_bar : bool
+        Multiply the 2nd and 3rd terms by λ̄ (the constant terms of eq:deltadd and
+        eq:deltacur carry it; the printed eq:etadel does not).  Default: as printed.
+    """
+    h = as_scalar("sampling_period", h, low=0, low_open=True)
+    d = as_scalar("delay_bound", d, low=0)
+    b = as_scalar("b", b, low=0, low_open=True)
+    p = int(np.ceil(d / h - 1e-9))
+    if p < 1:
+        raise PetlabValueError(
+            f"eq:etadel needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g}"
+        )
+    N, n = system.N, system.n
+    Ni = system.graph.neighbor_counts.astype(float)
+    be = b_e(Ni, N, b)
+    G, _ = c2d_zoh(system.A, system.B, h)
+    Ups = upsilon(system, p * h).value
+    Ups_h = upsilon(system, (p - 1) * h).value
+    nE = float(np.linalg.norm(E_matrix(system, h), 2))
+    nGp = float(np.linalg.norm(np.linalg.matrix_power(G, p), 2))
+    nGmI = float(np.linalg.norm(G - np.eye(n), 2))
+    nGmIGp1 = float(np.linalg.norm((G - np.eye(n)) @ np.linalg.matrix_power(G, p - 1), 2))
+    c1 = system.c1
+    L2 = _L2_over_lmin(system)
+    ok = bool(np.all(be * Ups < 1) and np.all(be * Ups_h < 1))
+    lb = lambda_bar(system) if include_lambda_bar else 1.0
+    with np.errstate(divide="ignore"):
+        zbar2 = np.where(be * Ups < 1, L2 / (1 - be * Ups) ** 2, np.inf)  # z̄_i² / V_M
+        first = np.where(
+            ok, c1 * (1 + b) ** 2 * float(np.linalg.norm(system.PBBP, 2)) * L2
+            * (1 / (1 - be * Ups) + 1 / (1 - be * Ups_h)) ** 2, np.inf,
+        )
+    terms = {
+        "z-breve ((1/(1-b_e U) + 1/(1-b_e U_h))^2)": first,
+        "delta_d ((||G^p||+1)^2 U^2)": lb * c1 * (1 + 1 / b) * (nGp + 1) ** 2 * Ups**2 * zbar2,
+        "delta-breve ((||(G-I)G^(p-1)||U + ||G-I||U_h + ||E||)^2)": lb * c1 * (1 + b) * (1 + 1 / b)
+        * (nGmIGp1 * Ups + nGmI * Ups_h + nE) ** 2 * zbar2,
+    }
+    return EtaCondition(
+        equation="eq:etadel", h=h, d=p * h, b=b, coefficients=sum(terms.values()), terms=terms,
+        V0=V0(system, x0), beta=system.beta, N=N, upsilon_ok=ok,
+    )
+
+
+def eta_slope_floor(system: MultiAgentSystem) -> float:
+    """A lower bound on the slope ``max_i K_i N/β`` of eq:eta **and** eq:etadel, valid for every h, d, b.
+
+    Both right-hand sides contain the z̆ term with ``K_i ≥ 4c₁‖PBBᵀP‖λ_max(ℒ)²/λ_min(L̂)``
+    (eq:eta: ``(1+2bN_i)(2+b_e‖E‖)² ≥ 4``; eq:etadel: ``(1+b)²(1/(1−b_eΥ)+1/(1−b_eΥ_h))² ≥ 4``),
+    the value approached as ``h, d, b → 0``.  If this floor is ≥ 1, no choice of h, d, b
+    and η satisfies either condition for this system.
+    """
+    return 4 * system.c1 * float(np.linalg.norm(system.PBBP, 2)) * _L2_over_lmin(system) * system.N / system.beta
+
+
+# -- the consensus bounds along a trajectory ---------------------------------------------------
+def disagreement_bound(system: MultiAgentSystem, eta: float) -> float:
+    """``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη/(βλ_min(P))`` (eq:disagreement), the squared distance."""
+    eta = as_scalar("eta", eta, low=0, low_open=True)
+    return float(system.N * eta / (system.beta * np.linalg.eigvalsh(system.P)[0]))
+
+
+def V_envelope(system: MultiAgentSystem, V_initial: float, eta: float, t) -> np.ndarray:
+    """``V(t) ≤ (V(0) − Nη/β)e^{−βt} + Nη/β`` (eq:Voft)."""
+    eta = as_scalar("eta", eta, low=0, low_open=True)
+    t = np.asarray(t, dtype=float)
+    Vinf = system.N * eta / system.beta
+    return (float(V_initial) - Vinf) * np.exp(-system.beta * t) + Vinf
+
+
+@dataclass(frozen=True)
+class ConsensusCheck:
+    """eq:Voft and eq:disagreement evaluated on a trajectory (intersample instants included when given).
+
+    Attributes
+    ----------
+    t, V, envelope : (T,) ndarray
+        Times, ``V(t)`` and the right-hand side of eq:Voft.
+    sq_disagreement : (T,) ndarray
+        ``max_{i,j} ‖x_i − x_j‖²`` over **all** pairs.
+    sq_disagreement_adjacent : (T,) ndarray
+        The same over neighbouring pairs only (what the proof's
+        ``λ_min(P)‖x_i − x_j‖² ≤ (x_i − x_j)ᵀP(x_i − x_j) ≤ V`` covers).
+    pair_bound : (T,) ndarray
+        ``envelope/λ_min(P)``: the proof's bound on ``‖x_i − x_j‖²`` at time t.
+    limit_bound : float
+        ``Nη/(βλ_min(P))`` (eq:disagreement).
+    """
+
+    t: np.ndarray
+    V: np.ndarray
+    envelope: np.ndarray
+    sq_disagreement: np.ndarray
+    sq_disagreement_adjacent: np.ndarray
+    pair_bound: np.ndarray
+    limit_bound: float
+
+    @property
+    def max_V_ratio(self) -> float:
+        """``max_t V(t)/envelope(t)`` (≤ 1 when eq:Voft holds)."""
+        return float(np.max(self.V / self.envelope))
+
+    @property
+    def V_under_envelope(self) -> bool:
+        return bool(np.all(self.V <= self.envelope * (1 + 1e-9) + 1e-12))
+
+    @property
+    def max_pair_ratio(self) -> float:
+        """``max_t max_{i,j}‖x_i − x_j‖² / pair_bound(t)`` over all pairs."""
+        return float(np.max(self.sq_disagreement / self.pair_bound))
+
+    @property
+    def max_adjacent_ratio(self) -> float:
+        return float(np.max(self.sq_disagreement_adjacent / self.pair_bound))
+
+    @property
+    def max_limit_ratio(self) -> float:
+        """``max_t max_{i,j}‖x_i − x_j‖² / (Nη/(βλ_min(P)))`` ("for any t ≥ 0")."""
+        return float(np.max(self.sq_disagreement) / self.limit_bound)
+
+    @property
+    def all_pairs_under_bound(self) -> bool:
+        return bool(np.all(self.sq_disagreement <= self.pair_bound * (1 + 1e-9)))
+
+    @property
+    def all_pairs_under_limit(self) -> bool:
+        return bool(np.all(self.sq_disagreement <= self.limit_bound * (1 + 1e-9)))
+
+
+def consensus_check(system: MultiAgentSystem, t, x, eta: float) -> ConsensusCheck:
+    """Evaluate eq:Voft and eq:disagreement on states ``x`` (shape (T, N, n)) at times ``t``.
+
+    ``V(0)`` is taken from ``x[0]`` (``t[0]`` must be 0).
+    """
+    from .consensus import disagreement
+
+    t = as_matrix("t", t, ndim=1)
+    x = as_matrix("x", x, shape=(len(t), system.N, system.n))
+    if t[0] != 0:
+        raise PetlabValueError(f"t must start at 0 (V(0) is taken from x[0]); got t[0] = {t[0]:g}")
+    V = np.asarray(system.V(x), dtype=float)
+    env = V_envelope(system, V[0], eta, t)
+    e = system.graph.edges
+    diffs = x[:, e[:, 0], :] - x[:, e[:, 1], :]
+    adj = np.max(np.sum(diffs**2, axis=-1), axis=-1)
+    lmin = float(np.linalg.eigvalsh(system.P)[0])
+    return ConsensusCheck(
+        t=t, V=V, envelope=env, sq_disagreement=disagreement(x) ** 2, sq_disagreement_adjacent=adj,
+        pair_bound=env / lmin, limit_bound=disagreement_bound(system, eta),
+    )
+
+
+def consensus_check_result(result, substeps: int = 10) -> ConsensusCheck:
+    """:func:`consensus_check` on a :class:`~petlab.SimulationResult`, with ``substeps`` exact
+    intersample states per sampling period (``result.dense``)."""
+    t, x = result.dense(substeps)
+    return consensus_check(result.system, t, x, result.params["eta"])
