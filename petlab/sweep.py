@@ -1,0 +1,670 @@
+"""Parameter sweeps: a grid of runs, in local worker processes or on a dask cluster, resumable.
+
+A grid file is TOML with three tables::
+
+    [base]            # the configuration every run starts from
+    config = "paper_example.toml"   # a run config (path relative to the grid file), and/or
+    [base.run]                      # inline tables of a run config (see petlab.config.SCHEMA),
+    horizon = 5.0                   # which replace the same keys of the file's tables
+
+    [grid]            # lists; the runs are their Cartesian product (one row per run)
+    eta = [2.0, 10.85]
+    delay_bound = [0.006, 0.014]
+    seed = [0, 1, 2]
+
+    [sweep]           # options (all optional)
+    delays = "scale"  # "scale": the base delay set times delay_bound / base delay_bound; "keep": unchanged
+    graph_seed = 0    # seed of the random chords of graph = "ring_with_chords"
+
+Grid keys (:data:`GRID_KEYS`): ``strategy``, ``graph`` (``"base"``, ``"path"``, ``"ring"``,
+``"ring_with_chords"``), ``agents`` (N), ``sampling_period`` (h), ``delay_bound`` (d),
+``delay_set`` (lists of delays in seconds, given instead of scaled), ``eta``, ``sigma``, ``b``,
+``horizon``, ``seed``.  A key the loader does not know is an error.
+
+Decisions (also written in the report):
+
+* Rows are in the order of the Cartesian product over :data:`GRID_KEYS` in that fixed order
+  (seed varies fastest), whatever the order of the keys in the file.
+* ``delays = "scale"`` multiplies the base delay set (or fixed delay) by ``d / d_base`` and rounds
+  to 1e-12 s, so the largest delay stays at the bound (the paper's {0.010, 0.012, 0.014} s with
+  d = 0.014 s becomes {0.005, 0.006, 0.007} s at d = 0.007 s).  ``"keep"`` leaves the set alone
+  (every d must then be at least its largest delay).
+* When N differs from the base config's N, the initial states are drawn (ASSUMPTION, the paper
+  has only N = 4) uniformly in ``[min x0_base, max x0_base]`` from
+  ``numpy.random.default_rng(SeedSequence([seed, N]))``, so they are deterministic in (seed, N);
+  the ``x0`` column says ``"base"`` or ``"drawn"``.  With the base N the base x0 is used.
+* ``c`` is the base config's (default ``1/λ2`` of each run's own graph); ``P`` and ``alpha`` are
+  the base config's (P solves eq:LMI, which does not depend on the graph).
+* A run that raises a :class:`~petlab._validate.PetlabError` while simulating (e.g. a diverging
+  state) becomes a row with ``status`` = the message and NaN metrics; any other exception stops
+  the sweep (a bug, not a result).  Every configuration is validated before any run starts.
+
+Each run's row is written atomically to ``DIR/runs/<key>.json`` as soon as it completes, where
+``key`` is a SHA-256 of the run's fully resolved configuration; a sweep started again skips
+every run that already has its file (resume).  At the end ``DIR/sweep.csv`` (the tidy table)
+and ``DIR/meta.json`` (grid, base config, seeds, provenance) are written, atomically.
+The wall-time column ``wall_s`` is the only one that differs between two executions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ._validate import (
+    PetlabError,
+    PetlabTypeError,
+    PetlabValueError,
+    as_choice,
+    as_int,
+    as_matrix,
+    as_scalar,
+)
+from .config import SCHEMA, Config, config_from_dict, load_config, run_config
+from .delays import seconds_to_steps
+from .strategies import STRATEGY_NAMES, get_strategy
+
+__all__ = [
+    "GRID_KEYS",
+    "GRAPH_FAMILIES",
+    "TABLE_COLUMNS",
+    "SweepGrid",
+    "SweepResult",
+    "load_grid",
+    "grid_from_dict",
+    "run_sweep",
+    "run_one",
+    "run_key",
+    "read_table",
+    "disagreement_bound",
+    "etadel_rhs",
+]
+
+#: Grid axes in the order of the Cartesian product (the last varies fastest).
+GRID_KEYS = (
+    "strategy", "graph", "agents", "sampling_period", "delay_bound", "delay_set",
+    "eta", "sigma", "b", "horizon", "seed",
+)
+GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")
+_SWEEP_OPTIONS = ("delays", "graph_seed")
+_TOP_TABLES = ("base", "grid", "sweep")
+#: Version of the per-run file format (part of every run key: a new format redoes the runs).
+SWEEP_FORMAT = 1
+
+#: Columns of ``sweep.csv`` in order.
+TABLE_COLUMNS = (
+    # parameters
+    "run", "key", "strategy", "graph", "agents", "edges", "sampling_period", "delay_bound", "delay_steps",
+    "delay_set", "eta", "sigma", "b", "c", "horizon", "seed", "x0",
+    # outcome
+    "status", "broadcasts_mean", "broadcasts_max", "broadcasts_total", "min_inter_event_time",
+    "min_inter_event_above_d", "final_disagreement", "max_disagreement",
+    # bounds (petlab.bounds)
+    "beta", "V0", "V_M", "disagreement_bound", "final_within_bound", "upsilon", "be_upsilon_max",
+    "upsilon_condition", "etadel_rhs", "etadel_holds",
+    # the only non-deterministic column
+    "wall_s",
+)
+
+
+# ------------------------------------------------------------------------------------------------
+# grid file
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweepGrid:
+    """A validated sweep: the base configuration, the axes and the options.
+
+    Use :func:`load_grid` or :func:`grid_from_dict`; :meth:`runs` expands the grid into
+    fully resolved run configurations (validated, before any work is done).
+    """
+
+    base: Config
+    axes: dict
+    delays: str = "scale"
+    graph_seed: int = 0
+    source: str | None = None
+    raw: dict = field(default_factory=dict, repr=False)
+
+    def __len__(self) -> int:
+        return math.prod(len(v) for v in self.axes.values()) if self.axes else 1
+
+    def points(self) -> list[dict]:
+        """The grid points (dicts over the given axes) in table order."""
+        keys = [k for k in GRID_KEYS if k in self.axes]
+        return [dict(zip(keys, combo)) for combo in itertools.product(*(self.axes[k] for k in keys))]
+
+    def runs(self) -> list[dict]:
+        """Every run as a spec ``{"run", "key", "labels", "config"}`` (plain, picklable)."""
+        specs = []
+        for k, point in enumerate(self.points()):
+            cfg, labels = self._resolve(point, k)
+            cdict = cfg.to_dict()
+            specs.append({"run": k, "key": run_key(cdict), "labels": labels, "config": cdict})
+        return specs
+
+    # -- one grid point -> one Config ------------------------------------------------------------
+    def _resolve(self, point: dict, k: int) -> tuple[Config, dict]:
+        base = self.base
+        where = f"run {k} {point}"
+        fam = point.get("graph", "base")
+        N = point.get("agents", base.agents)
+        changes: dict[str, Any] = {}
+        if fam == "base":
+            if N != base.agents:
+                raise PetlabValueError(
+                    f"{where}: agents = {N} differs from the base graph's {base.agents}; give a graph family "
+                    f"in [grid] graph (one of {', '.join(repr(g) for g in GRAPH_FAMILIES[1:])})"
+                )
+            edges = base.edges
+        else:
+            edges = _family_edges(fam, N, self.graph_seed, where)
+            changes.update(agents=N, edges=edges, weights=None)
+        if N == base.agents:
+            x0_label = "base"
+        else:
+            lo, hi = float(base.x0.min()), float(base.x0.max())
+            rng = np.random.default_rng(np.random.SeedSequence([int(point.get("seed", base.seed)), int(N)]))
+            changes["x0"] = rng.uniform(lo, hi, size=(N, base.x0.shape[1]))
+            x0_label = "drawn"
+        for name in ("strategy", "sampling_period", "eta", "sigma", "b", "horizon", "seed"):
+            if name in point:
+                changes[name] = point[name]
+        # delays and their bound
+        if "delay_set" in point:
+            dset = list(point["delay_set"])
+            changes.update(delay_set=dset, delay_bound=point.get("delay_bound", max(dset)))
+        elif "delay_bound" in point:
+            d = point["delay_bound"]
+            changes["delay_bound"] = d
+            if self.delays == "scale" and (base.delay_set is not None or base.delay_fixed):
+                if base.delay_bound <= 0:
+                    raise PetlabValueError(
+                        f"{where}: [sweep] delays = 'scale' needs a base delay_bound > 0 to scale from; "
+                        "give [grid] delay_set, or delays = 'keep'"
+                    )
+                factor = d / base.delay_bound
+                if base.delay_set is not None:
+                    changes["delay_set"] = [round(v * factor, 12) for v in base.delay_set]
+                else:
+                    changes["delay_fixed"] = round(base.delay_fixed * factor, 12)
+        try:
+            cfg = base.replace(**changes)
+        except PetlabError as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        strat = get_strategy(cfg.strategy)
+        if strat.needs_theorem3 and int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period)) < 1:
+            raise PetlabValueError(
+                f"{where}: strategy {cfg.strategy!r} needs delay_bound > 0 (Theorem 3's p = ceil(d/h) >= 1); "
+                f"got delay_bound = {cfg.delay_bound:g}, sampling_period = {cfg.sampling_period:g}"
+            )
+        cfg.system()  # checks c >= 1/lambda2 and the design on this graph, before any run starts
+        labels = {"graph": fam, "x0": x0_label}
+        return cfg, labels
+
+
+def _family_edges(fam: str, N: int, graph_seed: int, where: str) -> list:
+    from .graph import path_graph, ring_graph, ring_with_chords
+
+    try:
+        if fam == "path":
+            g = path_graph(N)
+        elif fam == "ring":
+            g = ring_graph(N)
+        else:
+            g = ring_with_chords(N, seed=graph_seed)
+    except PetlabError as exc:
+        raise type(exc)(f"{where}: graph {fam!r}: {exc}") from None
+    return g.edge_list()
+
+
+def _axis(name: str, values, where: str) -> list:
+    """Validate one [grid] list (every entry with the same check the config loader uses)."""
+    if not isinstance(values, list) or not values:
+        raise PetlabTypeError(f"{where}: [grid] {name} must be a non-empty list; got {values!r}")
+    out = []
+    for j, v in enumerate(values):
+        label = f"grid.{name}[{j}]"
+        if name == "strategy":
+            out.append(as_choice(label, v, STRATEGY_NAMES))
+        elif name == "graph":
+            out.append(as_choice(label, v, GRAPH_FAMILIES))
+        elif name == "agents":
+            out.append(as_int(label, v, low=2))
+        elif name == "seed":
+            out.append(as_int(label, v, low=0))
+        elif name in ("sampling_period", "eta", "b", "horizon"):
+            out.append(as_scalar(label, v, low=0, low_open=True))
+        elif name == "sigma":
+            out.append(as_scalar(label, v, low=0, high=1, low_open=True, high_open=True))
+        elif name == "delay_bound":
+            out.append(as_scalar(label, v, low=0))
+        elif name == "delay_set":
+            arr = as_matrix(label, v, ndim=1, nonnegative=True)
+            out.append([float(x) for x in arr])
+        else:  # pragma: no cover - guarded by the caller
+            raise PetlabValueError(f"unknown grid key {name!r}")
+    if len({json.dumps(x) for x in out}) != len(out):
+        raise PetlabValueError(f"{where}: [grid] {name} has repeated values {values!r}; each run must be distinct")
+    return out
+
+
+def grid_from_dict(raw: dict, *, base_dir: str | Path | None = None, source: str | None = None) -> SweepGrid:
+    """Validate a parsed grid file (see the module docstring) into a :class:`SweepGrid`.
+
+    ``base_dir`` resolves a relative ``[base] config`` path (default: the current folder).
+    """
+    where = source or "grid"
+    if not isinstance(raw, dict):
+        raise PetlabTypeError(f"{where}: a grid must be a table of tables")
+    unknown = sorted(set(raw) - set(_TOP_TABLES))
+    if unknown:
+        raise PetlabValueError(f"{where}: unknown table(s) {unknown}; allowed tables: {', '.join(_TOP_TABLES)}")
+    if "base" not in raw:
+        raise PetlabValueError(f"{where}: the table [base] is missing (a config path and/or inline config tables)")
+    for name in _TOP_TABLES:
+        if name in raw and not isinstance(raw[name], dict):
+            raise PetlabTypeError(f"{where}: [{name}] must be a table; got {type(raw[name]).__name__}")
+    base_raw = dict(raw["base"])
+    bad = sorted(set(base_raw) - set(SCHEMA) - {"config"})
+    if bad:
+        raise PetlabValueError(
+            f"{where}: unknown key(s) {bad} in [base]; allowed: 'config' and the config tables {', '.join(SCHEMA)}"
+        )
+    cfg_path = base_raw.pop("config", None)
+    if cfg_path is not None:
+        if not isinstance(cfg_path, str):
+            raise PetlabTypeError(f"{where}: [base] config must be a path string; got {cfg_path!r}")
+        p = Path(cfg_path)
+        if not p.is_absolute():
+            p = Path(base_dir or ".") / p
+        base = load_config(p)
+        merged = base.to_dict()
+        for table, values in base_raw.items():
+            if not isinstance(values, dict):
+                raise PetlabTypeError(f"{where}: [base.{table}] must be a table")
+            merged.setdefault(table, {}).update(values)
+            if table == "delays" and ("set" in values or "fixed" in values):
+                merged["delays"].pop("fixed" if "set" in values else "set", None)
+        base = config_from_dict(merged, source=f"{where} [base] ({p})")
+    else:
+        base = config_from_dict(base_raw, source=f"{where} [base]")
+    grid_raw = raw.get("grid", {})
+    bad = sorted(set(grid_raw) - set(GRID_KEYS))
+    if bad:
+        raise PetlabValueError(f"{where}: unknown key(s) {bad} in [grid]; allowed keys: {', '.join(GRID_KEYS)}")
+    axes = {k: _axis(k, grid_raw[k], where) for k in GRID_KEYS if k in grid_raw}
+    opts = raw.get("sweep", {})
+    bad = sorted(set(opts) - set(_SWEEP_OPTIONS))
+    if bad:
+        raise PetlabValueError(f"{where}: unknown key(s) {bad} in [sweep]; allowed keys: {', '.join(_SWEEP_OPTIONS)}")
+    delays = as_choice("sweep.delays", opts.get("delays", "scale"), ("scale", "keep"))
+    graph_seed = as_int("sweep.graph_seed", opts.get("graph_seed", 0), low=0)
+    grid = SweepGrid(base=base, axes=axes, delays=delays, graph_seed=graph_seed, source=source,
+                     raw=json.loads(json.dumps(raw, default=str)))
+    grid.runs()  # resolve and validate every run before any work is done
+    return grid
+
+
+def load_grid(path) -> SweepGrid:
+    """Read and validate a grid TOML file (relative ``[base] config`` paths are taken from its folder)."""
+    p = Path(path)
+    if not p.is_file():
+        raise PetlabValueError(f"grid file {str(p)!r} does not exist")
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise PetlabValueError(f"grid file {str(p)!r} is not valid TOML: {exc}") from None
+    return grid_from_dict(raw, base_dir=p.parent, source=str(p))
+
+
+def run_key(config_dict: dict) -> str:
+    """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration as sorted JSON."""
+    text = json.dumps({"format": SWEEP_FORMAT, "config": config_dict}, sort_keys=True, default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# ------------------------------------------------------------------------------------------------
+# bounds of one run
+# ------------------------------------------------------------------------------------------------
+def disagreement_bound(system, eta: float) -> float:
+    """``sqrt(N η / (β λ_min(P)))``, the limit of ``‖x_i − x_j‖`` in eq:disagreement (Theorems 2, 3)."""
+    return float(np.sqrt(system.N * eta / (system.beta * np.linalg.eigvalsh(system.P)[0])))
+
+
+def etadel_rhs(system, k3) -> np.ndarray:
+    """Right-hand side of eq:etadel per agent (Theorem 3's condition for ``d < t_{k_i+1} − t_{k_i}``).
+
+    ``c₁(1+b)²‖PBBᵀP‖ λ_max²(ℒ)/λ_min(L̂) V_M (1/(1−b_eΥ) + 1/(1−b_eΥ_h))²
+    + c₁(1+1/b)(‖G^p‖+1)²Υ² z̄_i² + c₁(1+b)(1+1/b)(‖(G−I)G^{p−1}‖Υ + ‖G−I‖Υ_h + ‖E‖)² z̄_i²``
+    with Theorem 3's ``z̄_i`` and ``V_M`` at the run's η (``k3`` from
+    :func:`petlab.bounds.theorem3_constants`); λ_min(L̂) is the smallest non-zero eigenvalue.
+    NaN where ``b_eΥ ≥ 1`` or ``b_eΥ_h ≥ 1`` (z̄_i undefined).
+
+    Note: V_M depends on η, so "η > RHS" at a given η is checked here as printed; whether
+    *some* η satisfies it (a fixed-point question) is :mod:`petlab.bounds`' business.
+    """
+    c1, b = system.c1, k3.b
+    be = np.asarray(k3.b_e, dtype=float)
+    ups, ups_h = k3.Upsilon.value, k3.Upsilon_h.value
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok = (be * ups < 1) & (be * ups_h < 1)
+        norm_pbbp = float(np.linalg.eigvalsh(system.PBBP)[-1])
+        t1 = (c1 * (1 + b) ** 2 * norm_pbbp * system.graph.lambda_max ** 2 / system.lambda_min_nonzero_Lhat * k3.V_M
+              * (1 / (1 - be * ups) + 1 / (1 - be * ups_h)) ** 2)
+        norm_Gp = float(np.linalg.norm(k3.Gp, 2))
+        norm_GmIGp1 = float(np.linalg.norm(k3.GmIGp1, 2))
+        zb = np.asarray(k3.zbar, dtype=float)
+        t2 = c1 * (1 + 1 / b) * (norm_Gp + 1) ** 2 * ups ** 2 * zb ** 2
+        t3 = c1 * (1 + b) * (1 + 1 / b) * (norm_GmIGp1 * ups + k3.norm_GmI * ups_h + k3.norm_E) ** 2 * zb ** 2
+    return np.where(ok, t1 + t2 + t3, np.nan)
+
+
+def _bounds_row(system, cfg: Config, k3) -> dict:
+    from .bounds import theorem3_constants
+
+    out = {"beta": float(system.beta), "V0": float(system.V(cfg.x0))}
+    out["V_M"] = float(max(out["V0"], system.N * cfg.eta / system.beta))
+    out["disagreement_bound"] = disagreement_bound(system, cfg.eta)
+    if k3 is None and int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period)) >= 1:
+        k3 = theorem3_constants(system, cfg.x0, cfg.sampling_period, cfg.delay_bound, cfg.b, cfg.eta, strict=False)
+    if k3 is None:  # d < h: Theorem 3 does not apply
+        out.update(upsilon=math.nan, be_upsilon_max=math.nan, upsilon_condition=False, etadel_rhs=math.nan,
+                   etadel_holds=False)
+        return out
+    be_ups = np.asarray(k3.b_e) * k3.Upsilon.value
+    rhs = etadel_rhs(system, k3)
+    rhs_max = float(np.max(rhs)) if np.all(np.isfinite(rhs)) else math.nan
+    out.update(
+        upsilon=float(k3.Upsilon.value), be_upsilon_max=float(be_ups.max()), upsilon_condition=bool(np.all(be_ups < 1)),
+        etadel_rhs=rhs_max, etadel_holds=bool(np.isfinite(rhs_max) and cfg.eta > rhs_max),
+    )
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# one run (executed in a worker)
+# ------------------------------------------------------------------------------------------------
+def run_one(spec: dict) -> dict:
+    """Simulate one run spec (from :meth:`SweepGrid.runs`) and return its table row.
+
+    Pure function of ``spec`` except for ``wall_s`` (the run's wall time, including its bounds).
+    """
+    t0 = time.perf_counter()
+    cfg = config_from_dict(spec["config"], source=f"sweep run {spec['run']}")
+    system = cfg.system()
+    h = cfg.sampling_period
+    row: dict[str, Any] = {
+        "run": spec["run"], "key": spec["key"], "strategy": cfg.strategy, "graph": spec["labels"]["graph"],
+        "agents": cfg.agents, "edges": len(cfg.edges), "sampling_period": h, "delay_bound": cfg.delay_bound,
+        "delay_steps": int(seconds_to_steps(cfg.delay_bound, h)),
+        "delay_set": ";".join(repr(float(v)) for v in (cfg.delay_set if cfg.delay_set is not None
+                                                       else [cfg.delay_fixed or 0.0])),
+        "eta": cfg.eta, "sigma": cfg.sigma, "b": cfg.b, "c": float(system.c), "horizon": cfg.horizon,
+        "seed": cfg.seed, "x0": spec["labels"]["x0"],
+    }
+    try:
+        res = run_config(cfg)
+    except PetlabError as exc:
+        res = None
+        row["status"] = str(exc).replace("\n", " ")
+    if res is not None:
+        counts = res.broadcast_counts
+        miet = float(np.min(res.min_inter_event_time))
+        row.update(
+            status="ok", broadcasts_mean=float(np.mean(counts)), broadcasts_max=int(np.max(counts)),
+            broadcasts_total=int(np.sum(counts)), min_inter_event_time=miet,
+            min_inter_event_above_d=bool(miet > cfg.delay_bound),
+            final_disagreement=float(res.disagreement[-1]), max_disagreement=float(np.max(res.disagreement)),
+        )
+    else:
+        row.update(broadcasts_mean=math.nan, broadcasts_max=math.nan, broadcasts_total=math.nan,
+                   min_inter_event_time=math.nan, min_inter_event_above_d=False,
+                   final_disagreement=math.nan, max_disagreement=math.nan)
+    row.update(_bounds_row(system, cfg, None if res is None else res.theorem3))
+    row["final_within_bound"] = bool(row["final_disagreement"] <= row["disagreement_bound"])
+    row["wall_s"] = time.perf_counter() - t0
+    return {k: row[k] for k in TABLE_COLUMNS}
+
+
+# ------------------------------------------------------------------------------------------------
+# the sweep
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did: the table, where it is, and how many runs were reused."""
+
+    table: Any  # pandas.DataFrame, one row per run in grid order
+    out_dir: Path
+    n_runs: int
+    n_reused: int
+    n_computed: int
+    executor: str
+    wall_s: float
+
+    @property
+    def csv(self) -> Path:
+        return self.out_dir / "sweep.csv"
+
+
+def _run_file(out: Path, key: str) -> Path:
+    return out / "runs" / f"{key}.json"
+
+
+def _read_run(path: Path, spec: dict) -> dict | None:
+    """A finished run's row, or None when missing or not this spec's (then it is run again)."""
+    try:
+        data = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(data, dict) or data.get("key") != spec["key"] or data.get("config") != spec["config"]:
+        return None
+    row = data.get("row")
+    return row if isinstance(row, dict) and set(row) == set(TABLE_COLUMNS) else None
+
+
+def _write_run(out: Path, spec: dict, row: dict) -> None:
+    from .io import write_bytes_atomic
+
+    # the stored row is the one the table is built from, so a resumed and a fresh sweep agree
+    row = dict(row, run=spec["run"])
+    text = json.dumps({"key": spec["key"], "config": spec["config"], "labels": spec["labels"], "row": row},
+                      sort_keys=True, default=_json_default) + "\n"
+    write_bytes_atomic(_run_file(out, spec["key"]), text.encode())
+
+
+def _local_executor(workers: int):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn, not fork: the caller may hold threads (a dask client, a Jupyter kernel)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+
+
+def _iter_local(todo: list[dict], workers: int):
+    if workers == 1:
+        for spec in todo:
+            yield spec, run_one(spec)
+        return
+    from concurrent.futures import as_completed
+
+    ex = _local_executor(workers)
+    try:
+        futs = {ex.submit(run_one, spec): spec for spec in todo}
+        for fut in as_completed(futs):
+            yield futs[fut], fut.result()
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _iter_dask(todo: list[dict], client):
+    from distributed import as_completed
+
+    futs = [client.submit(run_one, spec, key=f"petlab-sweep-{spec['key']}", pure=False) for spec in todo]
+    by_key = {f.key: spec for f, spec in zip(futs, todo)}
+    try:
+        for fut in as_completed(futs):
+            yield by_key[fut.key], fut.result()
+    finally:
+        client.cancel([f for f in futs if not f.done()])
+
+
+def run_sweep(
+    grid: SweepGrid | str | Path,
+    out_dir,
+    *,
+    scheduler=None,
+    workers: int | None = None,
+    resume: bool = True,
+    progress: bool = False,
+    on_result: Callable[[dict], None] | None = None,
+) -> SweepResult:
+    """Run every point of ``grid``, write ``out_dir/runs/*.json``, ``sweep.csv`` and ``meta.json``.
+
+    Parameters
+    ----------
+    grid : SweepGrid or path
+        A grid (or a grid TOML file).
+    out_dir : path
+        Output folder; created if needed.
+    scheduler : str or distributed.Client, optional
+        A dask scheduler address (``"tcp://host:port"``) or a connected client: the runs are
+        submitted to that cluster.  Default: local worker processes.
+    workers : int, optional
+        Number of local worker processes (default ``os.cpu_count()``; 1 runs in this process).
+        Ignored with a scheduler (the cluster decides).
+    resume : bool
+        Skip runs whose result file exists (default).  ``False`` runs everything again.
+    progress : bool
+        A tqdm bar over runs (quiet by default).
+    on_result : callable, optional
+        Called with each new row after its file is written (e.g. to watch or interrupt).
+
+    Returns
+    -------
+    SweepResult
+    """
+    import pandas as pd
+
+    if not isinstance(grid, SweepGrid):
+        grid = load_grid(grid)
+    out = Path(out_dir)
+    workers = as_int("workers", workers if workers is not None else (os.cpu_count() or 1), low=1)
+    resume = bool(resume)
+    specs = grid.runs()
+    t_start = time.perf_counter()
+
+    rows: dict[int, dict] = {}
+    todo = []
+    for spec in specs:
+        row = _read_run(_run_file(out, spec["key"]), spec) if resume else None
+        if row is None:
+            todo.append(spec)
+        else:
+            rows[spec["run"]] = row
+    n_reused = len(rows)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+
+    client, own_client = None, False
+    if scheduler is not None:
+        from distributed import Client
+
+        if isinstance(scheduler, Client):
+            client = scheduler
+        elif isinstance(scheduler, str):
+            client, own_client = Client(scheduler, set_as_default=False), True
+        else:
+            raise PetlabTypeError(
+                f"scheduler must be a dask scheduler address 'tcp://host:port' or a distributed.Client; "
+                f"got {type(scheduler).__name__}"
+            )
+        executor = f"dask {getattr(client.scheduler, 'address', 'cluster')}"
+    else:
+        executor = "in-process" if workers == 1 or len(todo) <= 1 else f"local processes ({workers})"
+
+    bar = None
+    if progress and todo:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(todo), desc="sweep", unit="run", mininterval=0.5)
+    it: Any = ()
+    try:
+        if not todo:
+            pass
+        elif client is not None:
+            it = _iter_dask(todo, client)
+        else:
+            it = _iter_local(todo, 1 if len(todo) <= 1 else workers)
+        for spec, row in it:
+            _write_run(out, spec, row)
+            rows[spec["run"]] = json.loads(json.dumps(dict(row, run=spec["run"]), default=_json_default))
+            if bar is not None:
+                bar.update(1)
+            if on_result is not None:
+                on_result(rows[spec["run"]])
+    finally:
+        if hasattr(it, "close"):  # stop the workers now, also when on_result or Ctrl-C interrupted the loop
+            it.close()
+        if bar is not None:
+            bar.close()
+        if own_client:
+            client.close()
+
+    table = pd.DataFrame([rows[s["run"]] for s in specs], columns=list(TABLE_COLUMNS))
+    _write_outputs(out, grid, specs, table)
+    return SweepResult(table=table, out_dir=out, n_runs=len(specs), n_reused=n_reused,
+                       n_computed=len(specs) - n_reused, executor=executor,
+                       wall_s=time.perf_counter() - t_start)
+
+
+def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None:
+    from .io import provenance, write_bytes_atomic
+
+    write_bytes_atomic(out / "sweep.csv", table.to_csv(index=False, lineterminator="\n").encode())
+    seeds = sorted({int(s["config"]["run"]["seed"]) for s in specs})
+    meta = {
+        "what": "petlab parameter sweep: one row per run in sweep.csv, per-run results in runs/<key>.json",
+        "grid_file": grid.source,
+        "grid": grid.raw,
+        "axes": grid.axes,
+        "options": {"delays": grid.delays, "graph_seed": grid.graph_seed},
+        "base": grid.base.to_dict(),
+        "runs": len(specs),
+        "seeds": seeds,
+        "keys": [s["key"] for s in specs],
+        "columns": list(TABLE_COLUMNS),
+        "nondeterministic_columns": ["wall_s"],
+        "format": SWEEP_FORMAT,
+        "provenance": provenance(),
+    }
+    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
+    write_bytes_atomic(out / "meta.json", text.encode())
+
+
+def read_table(out_dir):
+    """Read ``out_dir/sweep.csv`` back as a DataFrame."""
+    import pandas as pd
+
+    p = Path(out_dir) / "sweep.csv"
+    if not p.is_file():
+        raise PetlabValueError(f"no sweep table at {str(p)!r}; run the sweep first")
+    return pd.read_csv(p)
