@@ -245,7 +245,8 @@ class SimulationResult:
         :meth:`disagreement_bound` (eq:disagreement is a limit; the tail of a finite run stands in
         for it).  ``None`` when the bound is not computed.  ``messages_above_bound`` counts messages
         whose delay exceeds ``delay_bound`` (only with ``allow_delay_above_bound``);
-        ``broadcasts_suppressed`` counts triggers that fired during a blackout (no message sent).
+        ``triggers_suppressed`` counts (instant, agent) pairs where the trigger condition held during
+        a blackout, so no message was sent (the error is not reset, so it holds at almost every sample).
         """
         bound = self.disagreement_bound()
         tail = self.disagreement[-max(1, len(self.disagreement) // 10):]
@@ -257,7 +258,7 @@ class SimulationResult:
             "max_disagreement": float(self.disagreement.max()),
             "messages_lost": int(np.sum(self.messages["arrival_step"] < 0)),
             "messages_above_bound": int(np.sum(self.messages["delay_steps"] > self.params["delay_bound_steps"])),
-            "broadcasts_suppressed": 0 if self.suppressed is None else int(self.suppressed.sum()),
+            "triggers_suppressed": 0 if self.suppressed is None else int(self.suppressed.sum()),
             "disagreement_bound": bound,
             "consensus_kept": None if bound is None else bool(np.max(tail) <= bound),
         }
