@@ -454,13 +454,16 @@ def simulate(
             ysc = y_self_prev - y_self_prev @ M.T
             zc = deg * xc - R @ ync
             ec = ysc - xc
-            thr = strat.threshold(ctx, z)
-            if strat.always:
-                dl = np.zeros(N)
-                fire = np.ones(N, dtype=bool)
-            else:
-                dl = strat.delta(ctx, e, zc, ec)
-                fire = dl > thr
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+                thr = strat.threshold(ctx, z)
+                dl = np.zeros(N) if strat.always else strat.delta(ctx, e, zc, ec)
+            if not (np.all(np.isfinite(thr)) and np.all(np.isfinite(dl))):
+                raise NonFiniteStateError(
+                    f"the trigger quantities (delta_i, threshold) overflowed at step {mu} (t = {mu * h:.6g} s) "
+                    f"with strategy {strat.name!r}, largest |x| = {np.max(np.abs(x)):.3g}; the agents diverged "
+                    "(unstable A with too little communication?)"
+                )
+            fire = np.ones(N, dtype=bool) if strat.always else dl > thr
             SUPP[mu] = fire & blackout[mu]
             fire &= ~blackout[mu]
             DELTA[mu], THR[mu], Z[mu] = dl, thr, z
