@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
@@ -119,14 +120,16 @@ def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None)
     ``events.csv``: one row per (event, neighbour), agents 1-based, initial exchange
     included; ``arrival_step`` is empty for a lost message.  Byte-identical for the same
     config and seed (no timestamps; npz members written with a fixed date).
+
+    All three files are rendered in memory first, so a failure (or Ctrl-C) while they are
+    prepared changes nothing on disk; ``meta.json`` is written last and records the SHA-256
+    of the two data files (``files``), so a folder whose data files do not match its
+    ``meta.json`` (a run interrupted between two renames) can be detected.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     meta = run_meta(result)
     if extra_meta:
         meta.update(extra_meta)
-    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
-    write_bytes_atomic(out / "meta.json", text.encode())
 
     m = result.messages
     buf = io.StringIO()
@@ -135,12 +138,20 @@ def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None)
     h = result.h
     for s_, r_, e_, d_, a_ in zip(m["sender"], m["receiver"], m["event_step"], m["delay_steps"], m["arrival_step"]):
         wr.writerow([int(s_), int(r_), int(e_), repr(round(float(e_) * h, 12)), int(d_), "" if a_ < 0 else int(a_)])
-    write_bytes_atomic(out / "events.csv", buf.getvalue().encode())
+    data = {
+        "events.csv": buf.getvalue().encode(),
+        "states.npz": _npz_bytes(
+            t=result.t, x=result.x, delta=result.delta, threshold=result.threshold, triggered=result.triggered,
+            V=result.V, disagreement=result.disagreement,
+        ),
+    }
+    meta["files"] = {name: hashlib.sha256(blob).hexdigest() for name, blob in data.items()}
+    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
 
-    write_bytes_atomic(out / "states.npz", _npz_bytes(
-        t=result.t, x=result.x, delta=result.delta, threshold=result.threshold, triggered=result.triggered,
-        V=result.V, disagreement=result.disagreement,
-    ))
+    out.mkdir(parents=True, exist_ok=True)
+    for name, blob in data.items():
+        write_bytes_atomic(out / name, blob)
+    write_bytes_atomic(out / "meta.json", text.encode())
     return meta
 
 
