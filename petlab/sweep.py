@@ -86,8 +86,6 @@ __all__ = [
     "run_one",
     "run_key",
     "read_table",
-    "disagreement_bound",
-    "etadel_rhs",
 ]
 
 #: Grid axes in the order of the Cartesian product (the last varies fastest).
@@ -99,7 +97,7 @@ GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")
 _SWEEP_OPTIONS = ("delays", "graph_seed")
 _TOP_TABLES = ("base", "grid", "sweep")
 #: Version of the per-run file format (part of every run key: a new format redoes the runs).
-SWEEP_FORMAT = 1
+SWEEP_FORMAT = 2
 
 #: Columns of ``sweep.csv`` in order.
 TABLE_COLUMNS = (
@@ -110,8 +108,8 @@ TABLE_COLUMNS = (
     "status", "broadcasts_mean", "broadcasts_max", "broadcasts_total", "min_inter_event_time",
     "min_inter_event_above_d", "final_disagreement", "max_disagreement",
     # bounds (petlab.bounds)
-    "beta", "V0", "V_M", "disagreement_bound", "final_within_bound", "upsilon", "be_upsilon_max",
-    "upsilon_condition", "etadel_rhs", "etadel_holds",
+    "beta", "V0", "V_M", "disagreement_bound", "final_within_bound", "eta_rhs", "eta_holds", "upsilon",
+    "be_upsilon_max", "upsilon_condition", "etadel_rhs", "etadel_holds", "etadel_slope",
     # the only non-deterministic column
     "wall_s",
 )
@@ -346,57 +344,34 @@ def _json_default(o):
 # ------------------------------------------------------------------------------------------------
 # bounds of one run
 # ------------------------------------------------------------------------------------------------
-def disagreement_bound(system, eta: float) -> float:
-    """``sqrt(N η / (β λ_min(P)))``, the limit of ``‖x_i − x_j‖`` in eq:disagreement (Theorems 2, 3)."""
-    return float(np.sqrt(system.N * eta / (system.beta * np.linalg.eigvalsh(system.P)[0])))
+def _bounds_row(system, cfg: Config) -> dict:
+    """The theorems' bound values for one run, all from :mod:`petlab.bounds`.
 
-
-def etadel_rhs(system, k3) -> np.ndarray:
-    """Right-hand side of eq:etadel per agent (Theorem 3's condition for ``d < t_{k_i+1} − t_{k_i}``).
-
-    ``c₁(1+b)²‖PBBᵀP‖ λ_max²(ℒ)/λ_min(L̂) V_M (1/(1−b_eΥ) + 1/(1−b_eΥ_h))²
-    + c₁(1+1/b)(‖G^p‖+1)²Υ² z̄_i² + c₁(1+b)(1+1/b)(‖(G−I)G^{p−1}‖Υ + ‖G−I‖Υ_h + ‖E‖)² z̄_i²``
-    with Theorem 3's ``z̄_i`` and ``V_M`` at the run's η (``k3`` from
-    :func:`petlab.bounds.theorem3_constants`); λ_min(L̂) is the smallest non-zero eigenvalue.
-    NaN where ``b_eΥ ≥ 1`` or ``b_eΥ_h ≥ 1`` (z̄_i undefined).
-
-    Note: V_M depends on η, so "η > RHS" at a given η is checked here as printed; whether
-    *some* η satisfies it (a fixed-point question) is :mod:`petlab.bounds`' business.
+    ``disagreement_bound`` is the square root of eq:disagreement's ``Nη/(βλ_min(P))`` (a distance,
+    comparable with ``max_{i,j}‖x_i − x_j‖``).  ``eta_rhs``/``etadel_rhs`` are the right-hand sides of
+    eq:eta (Theorem 2) and eq:etadel (Theorem 3, as printed) at the run's η, maximised over agents;
+    ``*_holds`` says whether η exceeds them; ``etadel_slope`` is ``lim RHS(η)/η`` (some η satisfies
+    eq:etadel iff it is < 1 and Υ < 1/b_e).  NaN where a theorem does not apply (d < h for Theorem 3).
     """
-    c1, b = system.c1, k3.b
-    be = np.asarray(k3.b_e, dtype=float)
-    ups, ups_h = k3.Upsilon.value, k3.Upsilon_h.value
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = (be * ups < 1) & (be * ups_h < 1)
-        norm_pbbp = float(np.linalg.eigvalsh(system.PBBP)[-1])
-        t1 = (c1 * (1 + b) ** 2 * norm_pbbp * system.graph.lambda_max ** 2 / system.lambda_min_nonzero_Lhat * k3.V_M
-              * (1 / (1 - be * ups) + 1 / (1 - be * ups_h)) ** 2)
-        norm_Gp = float(np.linalg.norm(k3.Gp, 2))
-        norm_GmIGp1 = float(np.linalg.norm(k3.GmIGp1, 2))
-        zb = np.asarray(k3.zbar, dtype=float)
-        t2 = c1 * (1 + 1 / b) * (norm_Gp + 1) ** 2 * ups ** 2 * zb ** 2
-        t3 = c1 * (1 + b) * (1 + 1 / b) * (norm_GmIGp1 * ups + k3.norm_GmI * ups_h + k3.norm_E) ** 2 * zb ** 2
-    return np.where(ok, t1 + t2 + t3, np.nan)
+    from . import bounds
 
-
-def _bounds_row(system, cfg: Config, k3) -> dict:
-    from .bounds import theorem3_constants
-
-    out = {"beta": float(system.beta), "V0": float(system.V(cfg.x0))}
-    out["V_M"] = float(max(out["V0"], system.N * cfg.eta / system.beta))
-    out["disagreement_bound"] = disagreement_bound(system, cfg.eta)
-    if k3 is None and int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period)) >= 1:
-        k3 = theorem3_constants(system, cfg.x0, cfg.sampling_period, cfg.delay_bound, cfg.b, cfg.eta, strict=False)
-    if k3 is None:  # d < h: Theorem 3 does not apply
+    eta = cfg.eta
+    h, d, b = cfg.sampling_period, cfg.delay_bound, cfg.b
+    out: dict[str, Any] = {"beta": float(system.beta), "V0": float(bounds.V0(system, cfg.x0)),
+                           "V_M": float(bounds.V_M(system, cfg.x0, eta))}
+    out["disagreement_bound"] = float(np.sqrt(bounds.disagreement_bound(system, eta)))
+    c2 = bounds.eta_condition_theorem2(system, cfg.x0, h, b)
+    out.update(eta_rhs=float(np.max(c2.rhs(eta))), eta_holds=c2.holds(eta))
+    if int(seconds_to_steps(d, h)) < 1:  # Theorem 3 needs p = ceil(d/h) >= 1
         out.update(upsilon=math.nan, be_upsilon_max=math.nan, upsilon_condition=False, etadel_rhs=math.nan,
-                   etadel_holds=False)
+                   etadel_holds=False, etadel_slope=math.nan)
         return out
-    be_ups = np.asarray(k3.b_e) * k3.Upsilon.value
-    rhs = etadel_rhs(system, k3)
-    rhs_max = float(np.max(rhs)) if np.all(np.isfinite(rhs)) else math.nan
+    uc = bounds.upsilon_condition(system, h, d, b)
+    c3 = bounds.eta_condition_theorem3(system, cfg.x0, h, d, b)
     out.update(
-        upsilon=float(k3.Upsilon.value), be_upsilon_max=float(be_ups.max()), upsilon_condition=bool(np.all(be_ups < 1)),
-        etadel_rhs=rhs_max, etadel_holds=bool(np.isfinite(rhs_max) and cfg.eta > rhs_max),
+        upsilon=float(uc.Upsilon.value), be_upsilon_max=float(uc.Upsilon.value / np.min(uc.inv_b_e)),
+        upsilon_condition=uc.holds, etadel_rhs=float(np.max(c3.rhs(eta))), etadel_holds=c3.holds(eta),
+        etadel_slope=float(c3.slope),
     )
     return out
 
@@ -440,7 +415,7 @@ def run_one(spec: dict) -> dict:
         row.update(broadcasts_mean=math.nan, broadcasts_max=math.nan, broadcasts_total=math.nan,
                    min_inter_event_time=math.nan, min_inter_event_above_d=False,
                    final_disagreement=math.nan, max_disagreement=math.nan)
-    row.update(_bounds_row(system, cfg, None if res is None else res.theorem3))
+    row.update(_bounds_row(system, cfg))
     row["final_within_bound"] = bool(row["final_disagreement"] <= row["disagreement_bound"])
     row["wall_s"] = time.perf_counter() - t0
     return {k: row[k] for k in TABLE_COLUMNS}
@@ -496,8 +471,12 @@ def _local_executor(workers: int):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    # spawn, not fork: the caller may hold threads (a dask client, a Jupyter kernel)
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    import threading
+
+    # fork is cheap (no re-import of petlab in each worker) but unsafe when other threads exist
+    # (a dask client, a Jupyter kernel): a lock held at fork time stays locked in the child; spawn then
+    method = "fork" if threading.active_count() == 1 and "fork" in mp.get_all_start_methods() else "spawn"
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
 
 
 def _iter_local(todo: list[dict], workers: int):

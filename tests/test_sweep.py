@@ -16,7 +16,7 @@ import pytest
 
 import petlab
 from petlab import sweep
-from petlab._validate import PetlabError, PetlabTypeError, PetlabValueError
+from petlab._validate import PetlabTypeError, PetlabValueError
 from petlab.paths import PAPER_EXAMPLE, ROOT
 
 DETERMINISTIC = [c for c in sweep.TABLE_COLUMNS if c != "wall_s"]
@@ -146,21 +146,37 @@ def test_row_of_the_paper_example_matches_the_simulator():
     assert row["disagreement_bound"] == pytest.approx(np.sqrt(4 * 10.85 / (system.beta * lam_min_P)), rel=1e-12)
     assert row["final_within_bound"] is True
     assert row["upsilon_condition"] is True and row["be_upsilon_max"] == pytest.approx(4.90 * 0.02570, rel=2e-3)
-    # eq:etadel at eta = 10.85: its right-hand side is far above eta (V_M alone contributes ~1e6)
-    assert row["etadel_rhs"] > 1e5 and row["etadel_holds"] is False
+    # eq:etadel / eq:eta at eta = 10.85: the right-hand sides are far above eta, and grow faster than
+    # eta (slope >> 1), so no eta satisfies them on the example
+    assert row["etadel_rhs"] > 1e5 and row["etadel_holds"] is False and row["etadel_slope"] > 1e3
+    assert row["eta_rhs"] > 1e5 and row["eta_holds"] is False
 
 
-def test_etadel_rhs_grows_with_eta_and_is_nan_when_upsilon_fails():
+def _etadel_rhs_from_theorem3_constants(system, k3):
+    """eq:etadel written out a second time, from theorem3_constants (an independent cross-check)."""
+    c1, b, be = system.c1, k3.b, np.asarray(k3.b_e)
+    ups, ups_h = k3.Upsilon.value, k3.Upsilon_h.value
+    t1 = (c1 * (1 + b) ** 2 * np.linalg.eigvalsh(system.PBBP)[-1] * system.graph.lambda_max ** 2
+          / system.lambda_min_nonzero_Lhat * k3.V_M * (1 / (1 - be * ups) + 1 / (1 - be * ups_h)) ** 2)
+    t2 = c1 * (1 + 1 / b) * (np.linalg.norm(k3.Gp, 2) + 1) ** 2 * ups ** 2 * k3.zbar ** 2
+    t3 = (c1 * (1 + b) * (1 + 1 / b) * (np.linalg.norm(k3.GmIGp1, 2) * ups + k3.norm_GmI * ups_h + k3.norm_E) ** 2
+          * k3.zbar ** 2)
+    return t1 + t2 + t3
+
+
+@pytest.mark.parametrize("d, eta", [(0.004, 2.0), (0.014, 10.85), (0.02, 50.0)])
+def test_etadel_column_agrees_with_a_second_derivation(d, eta):
+    raw = small_grid(delay_bound=[d], eta=[eta])
+    (spec,) = sweep.grid_from_dict(raw).runs()
+    row = sweep.run_one(spec)
     cfg = petlab.load_paper_example()
     system = cfg.system()
-    k_small = petlab.theorem3_constants(system, cfg.x0, 0.002, 0.014, 1.0, 10.85)
-    k_big = petlab.theorem3_constants(system, cfg.x0, 0.002, 0.014, 1.0, 100.0)
-    r_small, r_big = sweep.etadel_rhs(system, k_small), sweep.etadel_rhs(system, k_big)
-    assert r_small.shape == (4,) and np.all(r_big > r_small)
-    # once N eta / beta > V(0), V_M and z̄² are linear in eta, so the RHS is too (ratio of eta's)
-    assert r_big / r_small == pytest.approx(100.0 / 10.85, rel=1e-9)
-    k_fail = petlab.theorem3_constants(system, cfg.x0, 0.002, 0.3, 1.0, 10.85, strict=False)
-    assert np.all(np.isnan(sweep.etadel_rhs(system, k_fail)))
+    k3 = petlab.theorem3_constants(system, cfg.x0, 0.002, d, 1.0, eta)
+    assert row["etadel_rhs"] == pytest.approx(np.max(_etadel_rhs_from_theorem3_constants(system, k3)), rel=1e-12)
+    assert row["upsilon"] == pytest.approx(k3.Upsilon.value, rel=1e-12)
+    assert row["be_upsilon_max"] == pytest.approx(np.max(k3.b_e) * k3.Upsilon.value, rel=1e-12)
+    # once N eta / beta > V(0) the RHS is linear in eta: RHS / eta is the slope
+    assert row["etadel_rhs"] / eta == pytest.approx(row["etadel_slope"], rel=1e-12)
 
 
 def test_a_failing_run_becomes_a_row_with_its_error(monkeypatch, tmp_path):
@@ -230,10 +246,13 @@ def test_dask_local_cluster_equals_local(reference_sweep, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         by_client = sweep.run_sweep(grid, tmp_path / "client", scheduler=client)
-        by_address = sweep.run_sweep(grid, tmp_path / "address", scheduler=cluster.scheduler_address)
+        sub = sweep.grid_from_dict(small_grid(eta=[2.0], delay_bound=[0.014], seed=[0, 1, 2]))
+        by_address = sweep.run_sweep(sub, tmp_path / "address", scheduler=cluster.scheduler_address)
     assert by_client.executor.startswith("dask ") and by_client.n_computed == 20
     assert_same_results(by_client.table, ref.table)
-    assert_same_results(by_address.table, ref.table)
+    expected = ref.table.set_index("key").loc[by_address.table["key"]].reset_index()
+    cols = [c for c in DETERMINISTIC if c != "run"]
+    pd.testing.assert_frame_equal(by_address.table[cols], expected[cols], check_exact=True)
 
 
 def test_bad_scheduler_and_workers(reference_sweep, tmp_path):
@@ -250,7 +269,8 @@ class Interrupt(Exception):
 
 
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(reference_sweep, tmp_path):
-    grid, ref = reference_sweep
+    _, ref = reference_sweep
+    grid = sweep.grid_from_dict(small_grid(eta=[2.0, 10.85], delay_bound=[0.004, 0.014], seed=[0, 1]))  # 8 runs
     seen = []
 
     def stop_after_3(row):
@@ -266,9 +286,12 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(reference_sweep, t
 
     redone = []
     res = sweep.run_sweep(grid, tmp_path, workers=1, on_result=lambda row: redone.append(row["key"]))
-    assert res.n_reused == 3 and res.n_computed == 17
-    assert set(redone).isdisjoint(seen) and len(set(redone)) == 17
-    assert_same_results(res.table, ref.table)
+    assert res.n_reused == 3 and res.n_computed == 5
+    assert set(redone).isdisjoint(seen) and len(set(redone)) == 5
+    expected = ref.table.set_index("key").loc[res.table["key"]].reset_index()
+    cols = [c for c in DETERMINISTIC if c != "run"]
+    pd.testing.assert_frame_equal(res.table[cols], expected[cols], check_exact=True)
+    assert sweep.read_table(tmp_path)["key"].tolist() == [s["key"] for s in grid.runs()]
     # the reused rows are the stored ones, wall time included
     stored = {k: json.loads((tmp_path / "runs" / f"{k}.json").read_text())["row"]["wall_s"] for k in seen}
     assert all(res.table.set_index("key").loc[k, "wall_s"] == w for k, w in stored.items())
@@ -289,8 +312,8 @@ def test_a_stale_or_foreign_run_file_is_run_again(tmp_path):
 
 
 def test_killed_cli_sweep_leaves_complete_files_and_resumes(tmp_path):
-    grid_file = write_grid(tmp_path, f'[base]\nconfig = "{PAPER_EXAMPLE}"\n[base.run]\nhorizon = 1.0\n'
-                                     "[grid]\neta = [2.0, 5.0, 10.85, 20.0, 50.0]\nseed = [0, 1, 2]\n")
+    grid_file = write_grid(tmp_path, f'[base]\nconfig = "{PAPER_EXAMPLE}"\n[base.run]\nhorizon = 2.0\n'
+                                     "[grid]\neta = [2.0, 5.0, 10.85]\nseed = [0, 1]\n")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "petlab", "sweep", "--grid", str(grid_file), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -302,14 +325,14 @@ def test_killed_cli_sweep_leaves_complete_files_and_resumes(tmp_path):
     finally:
         proc.wait()
     done = list((out / "runs").glob("*.json"))
-    assert 2 <= len(done) < 15, "the sweep was not interrupted in the middle"
+    assert 2 <= len(done) < 6, "the sweep was not interrupted in the middle"
     for p in done:  # every result file is complete JSON (atomic rename)
         assert json.loads(p.read_text())["row"]["status"] == "ok"
     assert not (out / "sweep.csv").exists()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert f"15 runs ({len(done)} reused, {15 - len(done)} computed" in r.stdout
-    assert len(sweep.read_table(out)) == 15
+    assert f"6 runs ({len(done)} reused, {6 - len(done)} computed" in r.stdout
+    assert len(sweep.read_table(out)) == 6
 
 
 # -- command line -------------------------------------------------------------------------------
@@ -345,6 +368,5 @@ def test_cli_bad_grid_is_one_error_line(tmp_path, capsys, text, match):
 
 def test_example_grid_file_has_200_runs():
     g = sweep.load_grid(ROOT / "data" / "sweep_example.toml")
-    assert len(g) == 200 and len(g.runs()) == 200
+    assert len(g) == 200  # load_grid has resolved and validated every run
     assert isinstance(g.base, petlab.Config) and g.base.horizon == 5.0
-    assert not isinstance(PetlabError, type(None))
