@@ -267,7 +267,9 @@ def simulate_continuous(system: MultiAgentSystem, x0, t) -> ContinuousResult:
     Ac = system.Ac
     chi = np.empty((len(t), system.N * system.n))
     dt = np.diff(t)
-    uniform = len(t) > 2 and np.allclose(dt, dt[0], rtol=1e-12, atol=0)
+    # a grid t_k = k·h in floating point has steps that differ by a few ulp of t (~2e-12 h at
+    # t = 20 s, h = 0.002 s); 1e-9 accepts it as uniform, at a time error far below h·1e-9
+    uniform = len(t) > 2 and np.allclose(dt, dt[0], rtol=1e-9, atol=0)
     chi[0] = sla.expm(Ac * t[0]) @ x0.ravel()
     if uniform:
         step = sla.expm(Ac * dt[0])
