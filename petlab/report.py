@@ -230,6 +230,11 @@ def _final_ratio(chk) -> float:
     return float(chk.V[-1] / chk.envelope[-1])
 
 
+def _zbreve_term(cond) -> np.ndarray:
+    """The z̆ term of eq:eta / eq:etadel (the one named ``z-breve …`` in ``cond.terms``)."""
+    return next(v for k, v in cond.terms.items() if k.startswith("z-breve"))
+
+
 def _rates(res, split: float) -> tuple[np.ndarray, np.ndarray]:
     """Broadcasts per second in (0, split] and (split, T] per agent (initial exchange excluded)."""
     T = res.t[-1]
@@ -374,7 +379,7 @@ def build_report(
             f"RHS({_g(eta)}) = {_g(rhs.max())} (agent {cond.binding_agent}); {fp}",
             "match" if ok else "differs",
             "RHS = K_i·V_M(η) is affine in η once Nη/β > V(0); "
-            + (f"the z̆ term carries {_g(100 * cond.terms[next(iter(cond.terms))][cond.binding_agent - 1] / cond.K, 3)}"
+            + (f"the z̆ term carries {_g(100 * _zbreve_term(cond)[cond.binding_agent - 1] / cond.K, 3)}"
                " % of K_i; " if np.isfinite(cond.K) else "Υ ≥ 1/b_e: the right-hand side is undefined; ")
             + "how 10.85 was computed is not said and no reading found here gives it")
 

@@ -44,6 +44,9 @@ def test_statuses_on_the_example(small_report):
     v = small_report.values
     assert not v["eta_theorem3"].feasible and not v["eta_theorem2"].feasible
     assert v["slope_floor"] > 5e4
+    for key in ("eta_eta", "eta_etadel"):  # the z̆ term dominates both right-hand sides
+        share = float(re.search(r"the z̆ term carries ([\d.]+) % of K_i", small_report.claim(key).explanation)[1])
+        assert share > 99, key
     r1, r2, n = v["one_step_error"]
     assert n > 10 and r1 == pytest.approx(1.0, rel=1e-6) and r2 < 1e-6  # e(t_k + h) = −2E z, not −E z
 
