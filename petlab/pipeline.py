@@ -20,6 +20,7 @@ from .paths import NOTEBOOKS, ROOT
 __all__ = ["notebook_paths", "run_notebooks", "normalise_notebook", "main"]
 
 _VOLATILE_CELL_KEYS = ("execution",)
+_WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
 
 
 def notebook_paths(folder: Path = NOTEBOOKS) -> list[Path]:
@@ -28,15 +29,19 @@ def notebook_paths(folder: Path = NOTEBOOKS) -> list[Path]:
 
 
 def normalise_notebook(path: Path) -> None:
-    """Strip timestamps and durations so that re-execution is byte-stable."""
+    """Strip timestamps, durations and widget state (random model ids) so that re-execution is byte-stable."""
     from .io import write_bytes_atomic
 
     nb = json.loads(path.read_text())
+    # widget state carries random model ids; headless it is meaningless (the text repr stays)
+    nb.get("metadata", {}).pop("widgets", None)
     pm = nb.get("metadata", {}).get("papermill")
     if pm is not None:
         for k in ("start_time", "end_time", "duration", "input_path", "output_path", "environment_variables"):
             pm.pop(k, None)
     for cell in nb.get("cells", []):
+        for out in cell.get("outputs", []):
+            out.get("data", {}).pop(_WIDGET_MIME, None)
         md = cell.get("metadata", {})
         for k in _VOLATILE_CELL_KEYS:
             md.pop(k, None)

@@ -43,7 +43,6 @@ __all__ = [
     "PAPER_FIGURES",
     "EXPLANATORY_FIGURES",
     "EXAMPLE_FIGURES",
-    "voft_envelope",
     "plot_states",
     "plot_broadcasts",
     "plot_lyapunov",
@@ -124,27 +123,6 @@ def _stride(n: int, target: int = 2500) -> int:
     return max(1, int(np.ceil(n / target)))
 
 
-# -- bounds drawn on the plots ------------------------------------------------------------------
-def voft_envelope(system, V0: float, eta: float, t) -> np.ndarray:
-    """``(V(0) − Nη/β) e^{−βt} + Nη/β`` (eq:Voft), the bound on V(t) of Theorems 2 and 3.
-
-    Parameters
-    ----------
-    system : MultiAgentSystem
-        Gives N and β (Theorem 2).
-    V0 : float
-        ``V(0) = χ(0)ᵀL̂χ(0)`` (eq:LyapV).
-    eta : float
-        η > 0 of eq:DecCond / eq:CondDelay.
-    t : array_like
-        Times (s).
-    """
-    V0 = as_scalar("V0", V0, low=0)
-    eta = as_scalar("eta", eta, low=0, low_open=True)
-    level = system.N * eta / system.beta
-    return (V0 - level) * np.exp(-system.beta * np.asarray(t, dtype=float)) + level
-
-
 # -- Figures 5-7 and the notebooks' plots ----------------------------------------------------------
 def plot_states(result, title: str | None = None):
     """States of every agent, one panel per state dimension (Fig. 5, fig:states).
@@ -206,7 +184,9 @@ def plot_lyapunov(result, eta: float | None = None, title: str | None = None):
         ax.semilogy(result.t[::k], V[0] * np.exp(-s.beta * result.t[::k]), "k--", label=r"$V(0)e^{-\beta t}$")
     else:
         eta = result.params["eta"] if eta is None else eta
-        ax.semilogy(result.t[::k], voft_envelope(s, V[0], eta, result.t[::k]), "k--", label="eq:Voft envelope")
+        from .bounds import V_envelope
+
+        ax.semilogy(result.t[::k], V_envelope(s, V[0], eta, result.t[::k]), "k--", label="eq:Voft envelope")
         ax.axhline(s.N * eta / s.beta, color="0.5", linestyle=":", label=r"$N\eta/\beta$")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("V")
@@ -513,8 +493,11 @@ def explanatory_figures(runs: dict | None = None) -> dict:
     }
 
 
-def example_figures(result=None) -> dict:
-    """Figures 5-7 of the paper's example as ``{file stem: Figure}`` (``run_config(load_paper_example())`` unless given)."""
+def example_figures(result=None, zoom: float = 3.0) -> dict:
+    """Figures 5-7 of the paper's example as ``{file stem: Figure}`` (``run_config(load_paper_example())`` unless given).
+
+    ``zoom``: the time window of Fig. 7 (the paper shows the first 3 s).
+    """
     if result is None:
         from .config import load_paper_example, run_config
 
@@ -522,7 +505,7 @@ def example_figures(result=None) -> dict:
     return {
         "fig5_states": plot_states(result, title="States of four second-order agents converging to a single trajectory"),
         "fig6_broadcasts": plot_broadcasts(result),
-        "fig7_broadcasts_zoom": plot_broadcasts(result, t_max=3.0),
+        "fig7_broadcasts_zoom": plot_broadcasts(result, t_max=zoom),
     }
 
 
