@@ -86,6 +86,8 @@ __all__ = [
     "run_one",
     "run_key",
     "read_table",
+    "sweep_summary",
+    "plot_sweep",
 ]
 
 #: Grid axes in the order of the Cartesian product (the last varies fastest).
@@ -501,7 +503,7 @@ def _iter_dask(todo: list[dict], client):
     futs = [client.submit(run_one, spec, key=f"petlab-sweep-{spec['key']}", pure=False) for spec in todo]
     by_key = {f.key: spec for f, spec in zip(futs, todo)}
     try:
-        for fut in as_completed(futs):
+        for fut in as_completed(futs, loop=client.loop):  # this client's loop: it need not be the default one
             yield by_key[fut.key], fut.result()
     finally:
         client.cancel([f for f in futs if not f.done()])
@@ -647,3 +649,61 @@ def read_table(out_dir):
     if not p.is_file():
         raise PetlabValueError(f"no sweep table at {str(p)!r}; run the sweep first")
     return pd.read_csv(p)
+
+
+# ------------------------------------------------------------------------------------------------
+# summaries and figures of a table (the numbers notebook 10 prints and draws)
+# ------------------------------------------------------------------------------------------------
+def sweep_summary(table, x: str, columns) -> "Any":
+    """Mean, min and max of ``columns`` over the successful runs sharing each value of ``x``.
+
+    Returns a DataFrame indexed by ``x`` with columns ``(column, "mean" | "min" | "max")``;
+    the runs that share an ``x`` differ in the other axes (typically the seeds).
+    """
+    import pandas as pd
+
+    columns = list(columns)
+    bad = sorted(set(columns + [x]) - set(table.columns))
+    if bad:
+        raise PetlabValueError(f"unknown column(s) {bad}; the table has: {', '.join(table.columns)}")
+    ok = table[table["status"] == "ok"]
+    g = ok.groupby(x)[columns]
+    out = pd.concat({"mean": g.mean(), "min": g.min(), "max": g.max()}, axis=1)
+    return out.swaplevel(axis=1)[[(c, s) for c in columns for s in ("mean", "min", "max")]]
+
+
+def plot_sweep(table, x: str, columns, *, labels: dict | None = None, references: dict | None = None,
+               logx: bool = False, logy=(), xlabel: str | None = None, title: str | None = None):
+    """One panel per column of ``columns`` against ``x``: mean over the other axes, min–max band.
+
+    ``references`` maps a panel's column to ``(reference column, label)`` drawn dashed (its mean
+    per ``x``), e.g. ``{"final_disagreement": ("disagreement_bound", "eq:disagreement")}``; a
+    reference column named ``"x"`` draws the line ``y = x`` (e.g. the delay bound against the
+    minimum inter-event time, eq:tkdelay).  Returns the Figure (never saves or shows).
+    """
+    import matplotlib.pyplot as plt
+
+    columns = list(columns)
+    labels, references = labels or {}, references or {}
+    summ = sweep_summary(table, x, columns + [r for r, _ in references.values() if r != "x"])
+    xs = summ.index.to_numpy(dtype=float)
+    fig, axes = plt.subplots(1, len(columns), figsize=(3.6 * len(columns), 3.2), squeeze=False)
+    for ax, col in zip(axes[0], columns):
+        ax.fill_between(xs, summ[(col, "min")], summ[(col, "max")], color="C0", alpha=0.2, linewidth=0,
+                        label="min–max over seeds")
+        ax.plot(xs, summ[(col, "mean")], "o-", color="C0", label="mean")
+        if col in references:
+            ref, ref_label = references[col]
+            ax.plot(xs, xs if ref == "x" else summ[(ref, "mean")], "--", color="C3", label=ref_label)
+        ax.set_xlabel(xlabel or x)
+        ax.set_ylabel(labels.get(col, col))
+        if logx:
+            ax.set_xscale("log")
+        if col in logy:
+            ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
