@@ -205,9 +205,26 @@ class Graph:
         """Algebraic connectivity λ2(ℒ) > 0 (the graph is connected)."""
         if self.N <= 4000:
             return float(self.laplacian_eigenvalues[1])
-        from scipy.sparse.linalg import eigsh
-        vals = eigsh(self.laplacian_sparse, k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
-        return float(np.sort(vals)[1])
+        return self._lambda2_sparse()
+
+    def _lambda2_sparse(self, tol: float = 1e-12) -> float:
+        """λ2 without factorising ℒ: the largest eigenvalue of ``λ_max I − ℒ`` on 1⊥ is ``λ_max − λ2``.
+
+        The all-ones direction is deflated in the operator (``ℒ1 = 0``), so Lanczos (``eigsh``,
+        matrix-vector products only) finds it quickly; shift-invert needed a sparse LU whose
+        fill-in made N = 10 000 take about a minute.
+        """
+        from scipy.sparse.linalg import LinearOperator, eigsh
+
+        L, lmax, N = self.laplacian_sparse, self.lambda_max, self.N
+
+        def matvec(v):
+            v = np.asarray(v).ravel()
+            return lmax * (v - v.mean()) - L @ v
+
+        op = LinearOperator((N, N), matvec=matvec, dtype=float)
+        mu = float(eigsh(op, k=1, which="LA", return_eigenvectors=False, tol=tol)[0])
+        return lmax - mu
 
     @cached_property
     def lambda_max(self) -> float:

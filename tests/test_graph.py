@@ -62,3 +62,10 @@ def test_bad_adjacency_is_named(adj, match):
 def test_bad_edge_list_is_named(edges, agents, match):
     with pytest.raises(ValueError, match=match):
         petlab.Graph.from_edges(edges, agents=agents)
+
+
+def test_sparse_lambda2_matches_the_dense_eigensolver():
+    g = petlab.ring_with_chords(1500, mean_degree=4, seed=3)
+    assert g._lambda2_sparse() == pytest.approx(float(g.laplacian_eigenvalues[1]), rel=1e-9)
+    p = petlab.path_graph(60)  # small gap: lambda2 = 2 - 2cos(pi/60)
+    assert p._lambda2_sparse() == pytest.approx(2 - 2 * np.cos(np.pi / 60), rel=1e-8)
