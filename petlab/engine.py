@@ -49,11 +49,11 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
-from ._validate import NonFiniteStateError, PetlabValueError, as_choice, as_int, as_matrix, as_scalar
+from ._validate import NonFiniteStateError, PetlabValueError, as_choice, as_int, as_matrix
 from .bounds import NormIntegral, Theorem3Constants, b_e, lambda_bar, theorem3_constants
 from .consensus import MultiAgentSystem, disagreement
-from .delays import FixedDelay, NoDelay, RandomDelay, make_delay_model, seconds_to_steps
-from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, _resolve_delay_bound
+from .delays import FixedDelay, NoDelay, RandomDelay, seconds_to_steps
+from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, resolve_run_parameters
 from .strategies import TriggerContext, get_strategy
 from .system import c2d_zoh
 
@@ -799,26 +799,13 @@ def simulate_batch(
         x0s = np.repeat(x0s, M, axis=0)
     if len(seeds_list) != M or x0s.shape[0] != M:
         raise PetlabValueError(f"seeds gives {len(seeds_list)} runs but x0 gives {x0s.shape[0]}; they must match")
-    h = as_scalar("sampling_period", sampling_period, low=0, low_open=True)
-    horizon = as_scalar("horizon", horizon, low=0, low_open=True)
-    eta = as_scalar("eta", eta, low=0, low_open=True)
-    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
-    b = as_scalar("b", b, low=0, low_open=True)
     record = as_choice("record", record, _RECORD)
     method = as_choice("method", method, _METHODS)
     if decimate is not None:
         decimate = as_int("decimate", decimate, low=1)
-    dmodel = make_delay_model(delays)
-    d = _resolve_delay_bound(dmodel, delay_bound, h)
-    faults = (faults or Faults()).validated(N)
-    p_bound = int(seconds_to_steps(d, h))
-    if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
-        if seconds_to_steps(dmodel.max_seconds, h) > p_bound:
-            raise PetlabValueError(
-                f"the delay model produces delays up to {dmodel.max_seconds:g} s, above delay_bound = {d:g} s; "
-                "raise delay_bound, or set allow_delay_above_bound to test a violated assumption"
-            )
-    steps = int(np.ceil(horizon / h - 1e-9))
+    run = resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, delay_bound, faults)
+    h, horizon, eta, sigma, b = run.h, run.horizon, run.eta, run.sigma, run.b
+    dmodel, d, faults, p_bound, steps = run.delays, run.delay_bound, run.faults, run.p_bound, run.steps
     # distinct initial states only matter to the printed theorem3 rule (z̄_i depends on V(0))
     distinct = x0s if (strat.needs_theorem3 and getattr(strat, "include_constants", False)) else x0s[:1]
     eng = _Engine(system, strat, h, steps, eta, sigma, b, d, p_bound, dmodel, faults, distinct)

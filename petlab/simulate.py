@@ -271,6 +271,47 @@ def _resolve_delay_bound(delays: DelayModel, delay_bound, h):
     return as_scalar("delay_bound", delay_bound, low=0)
 
 
+@dataclass(frozen=True)
+class RunParameters:
+    """The validated scalar parameters of one run (shared by :func:`simulate` and the engine)."""
+
+    h: float
+    horizon: float
+    eta: float
+    sigma: float
+    b: float
+    delays: DelayModel
+    delay_bound: float
+    faults: Faults
+    p_bound: int
+    steps: int
+
+
+def resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, delay_bound, faults) -> RunParameters:
+    """Validate h, T, η, σ, b, the delay model, the delay bound and the faults; ``steps = ⌈T/h⌉``.
+
+    Raises a :class:`~petlab.PetlabValueError` naming the parameter, and refuses a delay model whose
+    largest delay exceeds ``delay_bound`` unless the faults allow it (Theorem 3 assumes ``d_i ≤ d``).
+    """
+    h = as_scalar("sampling_period", sampling_period, low=0, low_open=True)
+    horizon = as_scalar("horizon", horizon, low=0, low_open=True)
+    eta = as_scalar("eta", eta, low=0, low_open=True)
+    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
+    b = as_scalar("b", b, low=0, low_open=True)
+    dmodel = make_delay_model(delays)
+    d = _resolve_delay_bound(dmodel, delay_bound, h)
+    faults = Faults.coerce(faults).validated(N)
+    p_bound = int(seconds_to_steps(d, h))
+    if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
+        if seconds_to_steps(dmodel.max_seconds, h) > p_bound:
+            raise PetlabValueError(
+                f"the delay model produces delays up to {dmodel.max_seconds:g} s, above delay_bound = {d:g} s; "
+                "raise delay_bound, or set allow_delay_above_bound to test a violated assumption"
+            )
+    steps = int(np.ceil(horizon / h - 1e-9))
+    return RunParameters(h, horizon, eta, sigma, b, dmodel, d, faults, p_bound, steps)
+
+
 def simulate(
     system: MultiAgentSystem,
     x0,
@@ -329,23 +370,10 @@ def simulate(
     strat = get_strategy(strategy)
     N, n = system.N, system.n
     x0 = as_matrix("x0", x0, shape=(N, n))
-    h = as_scalar("sampling_period", sampling_period, low=0, low_open=True)
-    horizon = as_scalar("horizon", horizon, low=0, low_open=True)
-    eta = as_scalar("eta", eta, low=0, low_open=True)
-    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
-    b = as_scalar("b", b, low=0, low_open=True)
     seed = as_int("seed", seed, low=0)
-    dmodel = make_delay_model(delays)
-    d = _resolve_delay_bound(dmodel, delay_bound, h)
-    faults = Faults.coerce(faults).validated(N)
-    p_bound = int(seconds_to_steps(d, h))
-    if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
-        if seconds_to_steps(dmodel.max_seconds, h) > p_bound:
-            raise PetlabValueError(
-                f"the delay model produces delays up to {dmodel.max_seconds:g} s, above delay_bound = {d:g} s; "
-                "raise delay_bound, or set allow_delay_above_bound to test a violated assumption"
-            )
-    steps = int(np.ceil(horizon / h - 1e-9))
+    run = resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, delay_bound, faults)
+    h, horizon, eta, sigma, b = run.h, run.horizon, run.eta, run.sigma, run.b
+    dmodel, d, faults, p_bound, steps = run.delays, run.delay_bound, run.faults, run.p_bound, run.steps
     params = {
         "strategy": strat.name,
         "sampling_period": h,
