@@ -15,6 +15,7 @@ A grid file is TOML with three tables::
     [sweep]           # options (all optional)
     delays = "scale"  # "scale": the base delay set times delay_bound / base delay_bound; "keep": unchanged
     graph_seed = 0    # seed of the random chords of graph = "ring_with_chords"
+    engine = "simulate"  # "simulate": petlab.simulate (exact, the oracle's twin); "batch": petlab.engine
 
 Grid keys (:data:`GRID_KEYS`): ``strategy``, ``graph`` (``"base"``, ``"path"``, ``"ring"``,
 ``"ring_with_chords"``), ``agents`` (N), ``sampling_period`` (h), ``delay_bound`` (d),
@@ -96,7 +97,8 @@ GRID_KEYS = (
     "eta", "sigma", "b", "horizon", "seed",
 )
 GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")
-_SWEEP_OPTIONS = ("delays", "graph_seed")
+_SWEEP_OPTIONS = ("delays", "graph_seed", "engine")
+ENGINES = ("simulate", "batch")
 _TOP_TABLES = ("base", "grid", "sweep")
 #: Version of the per-run file format (part of every run key: a new format redoes the runs).
 SWEEP_FORMAT = 2
@@ -105,7 +107,7 @@ SWEEP_FORMAT = 2
 TABLE_COLUMNS = (
     # parameters
     "run", "key", "strategy", "graph", "agents", "edges", "sampling_period", "delay_bound", "delay_steps",
-    "delay_set", "eta", "sigma", "b", "c", "horizon", "seed", "x0",
+    "delay_set", "eta", "sigma", "b", "c", "horizon", "seed", "x0", "engine",
     # outcome
     "status", "broadcasts_mean", "broadcasts_max", "broadcasts_total", "min_inter_event_time",
     "min_inter_event_above_d", "final_disagreement", "max_disagreement",
@@ -132,6 +134,7 @@ class SweepGrid:
     axes: dict
     delays: str = "scale"
     graph_seed: int = 0
+    engine: str = "simulate"
     source: str | None = None
     raw: dict = field(default_factory=dict, repr=False)
 
@@ -149,7 +152,8 @@ class SweepGrid:
         for k, point in enumerate(self.points()):
             cfg, labels = self._resolve(point, k)
             cdict = cfg.to_dict()
-            specs.append({"run": k, "key": run_key(cdict), "labels": labels, "config": cdict})
+            specs.append({"run": k, "key": run_key(cdict, self.engine), "labels": labels, "config": cdict,
+                          "engine": self.engine})
         return specs
 
     # -- one grid point -> one Config ------------------------------------------------------------
@@ -309,7 +313,8 @@ def grid_from_dict(raw: dict, *, base_dir: str | Path | None = None, source: str
         raise PetlabValueError(f"{where}: unknown key(s) {bad} in [sweep]; allowed keys: {', '.join(_SWEEP_OPTIONS)}")
     delays = as_choice("sweep.delays", opts.get("delays", "scale"), ("scale", "keep"))
     graph_seed = as_int("sweep.graph_seed", opts.get("graph_seed", 0), low=0)
-    grid = SweepGrid(base=base, axes=axes, delays=delays, graph_seed=graph_seed, source=source,
+    engine = as_choice("sweep.engine", opts.get("engine", "simulate"), ENGINES)
+    grid = SweepGrid(base=base, axes=axes, delays=delays, graph_seed=graph_seed, engine=engine, source=source,
                      raw=json.loads(json.dumps(raw, default=str)))
     grid.runs()  # resolve and validate every run before any work is done
     return grid
@@ -327,9 +332,12 @@ def load_grid(path) -> SweepGrid:
     return grid_from_dict(raw, base_dir=p.parent, source=str(p))
 
 
-def run_key(config_dict: dict) -> str:
-    """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration as sorted JSON."""
-    text = json.dumps({"format": SWEEP_FORMAT, "config": config_dict}, sort_keys=True, default=_json_default)
+def run_key(config_dict: dict, engine: str = "simulate") -> str:
+    """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration (and engine) as sorted JSON."""
+    what = {"format": SWEEP_FORMAT, "config": config_dict}
+    if engine != "simulate":  # the default engine leaves the keys of existing sweeps unchanged
+        what["engine"] = engine
+    text = json.dumps(what, sort_keys=True, default=_json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -381,6 +389,21 @@ def _bounds_row(system, cfg: Config) -> dict:
 # ------------------------------------------------------------------------------------------------
 # one run (executed in a worker)
 # ------------------------------------------------------------------------------------------------
+def _simulate_run(cfg: Config, system, engine: str):
+    """(broadcasts per agent, min inter-event time per agent, final and max disagreement) of one run."""
+    if engine == "batch":
+        from .engine import simulate_batch
+
+        er = simulate_batch(
+            system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
+            eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
+            seeds=[cfg.seed], faults=cfg.faults,
+        )
+        return er.broadcasts[0], er.min_inter_event_time[0], er.final_disagreement[0], er.max_disagreement[0]
+    res = run_config(cfg)
+    return res.broadcast_counts, res.min_inter_event_time, res.disagreement[-1], np.max(res.disagreement)
+
+
 def run_one(spec: dict) -> dict:
     """Simulate one run spec (from :meth:`SweepGrid.runs`) and return its table row.
 
@@ -399,19 +422,22 @@ def run_one(spec: dict) -> dict:
         "eta": cfg.eta, "sigma": cfg.sigma, "b": cfg.b, "c": float(system.c), "horizon": cfg.horizon,
         "seed": cfg.seed, "x0": spec["labels"]["x0"],
     }
+    # the batched engine does not run the continuous protocol (no events): simulate does
+    engine = "batch" if spec.get("engine") == "batch" and not get_strategy(cfg.strategy).continuous else "simulate"
+    row["engine"] = engine
     try:
-        res = run_config(cfg)
+        res = _simulate_run(cfg, system, engine)
     except PetlabError as exc:
         res = None
         row["status"] = str(exc).replace("\n", " ")
     if res is not None:
-        counts = res.broadcast_counts
-        miet = float(np.min(res.min_inter_event_time))
+        counts, miet_agents, final_dis, max_dis = res
+        miet = float(np.min(miet_agents))
         row.update(
             status="ok", broadcasts_mean=float(np.mean(counts)), broadcasts_max=int(np.max(counts)),
             broadcasts_total=int(np.sum(counts)), min_inter_event_time=miet,
             min_inter_event_above_d=bool(miet > cfg.delay_bound),
-            final_disagreement=float(res.disagreement[-1]), max_disagreement=float(np.max(res.disagreement)),
+            final_disagreement=float(final_dis), max_disagreement=float(max_dis),
         )
     else:
         row.update(broadcasts_mean=math.nan, broadcasts_max=math.nan, broadcasts_total=math.nan,
@@ -627,7 +653,7 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
         "grid_file": grid.source,
         "grid": grid.raw,
         "axes": grid.axes,
-        "options": {"delays": grid.delays, "graph_seed": grid.graph_seed},
+        "options": {"delays": grid.delays, "graph_seed": grid.graph_seed, "engine": grid.engine},
         "base": grid.base.to_dict(),
         "runs": len(specs),
         "seeds": seeds,

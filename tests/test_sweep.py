@@ -244,8 +244,10 @@ def test_dask_local_cluster_equals_local(reference_sweep, tmp_path):
     distributed = pytest.importorskip("distributed")
     grid, ref = reference_sweep
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        by_client = sweep.run_sweep(grid, tmp_path / "client", scheduler=client)
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            by_client = sweep.run_sweep(grid, tmp_path / "client", scheduler=client)
+        # an address, with no default client in this process (as from the command line)
         sub = sweep.grid_from_dict(small_grid(eta=[2.0], delay_bound=[0.014], seed=[0, 1, 2]))
         by_address = sweep.run_sweep(sub, tmp_path / "address", scheduler=cluster.scheduler_address)
     assert by_client.executor.startswith("dask ") and by_client.n_computed == 20
@@ -370,3 +372,20 @@ def test_example_grid_file_has_200_runs():
     g = sweep.load_grid(ROOT / "data" / "sweep_example.toml")
     assert len(g) == 200  # load_grid has resolved and validated every run
     assert isinstance(g.base, petlab.Config) and g.base.horizon == 5.0
+
+
+def test_batch_engine_option_agrees_with_simulate():
+    rows = {}
+    for engine in ("simulate", "batch"):
+        g = sweep.grid_from_dict({**small_grid(eta=[2.0, 10.85], strategy=["theorem3-state", "zoh"]),
+                                  "sweep": {"engine": engine}})
+        rows[engine] = [sweep.run_one(s) for s in g.runs()]
+    for a, b in zip(rows["simulate"], rows["batch"]):
+        assert a["key"] != b["key"] and (a["engine"], b["engine"]) == ("simulate", "batch")
+        assert a["broadcasts_total"] == b["broadcasts_total"] and a["broadcasts_max"] == b["broadcasts_max"]
+        assert a["min_inter_event_time"] == b["min_inter_event_time"]
+        for col in ("final_disagreement", "max_disagreement"):
+            assert b[col] == pytest.approx(a[col], rel=1e-10)
+        assert a["etadel_rhs"] == b["etadel_rhs"]  # the bounds do not depend on the engine
+    with pytest.raises(PetlabValueError, match="unknown sweep.engine 'fast'"):
+        sweep.grid_from_dict({**small_grid(), "sweep": {"engine": "fast"}})
