@@ -73,6 +73,7 @@ from ._validate import (
 )
 from .config import SCHEMA, Config, config_from_dict, load_config, run_config
 from .delays import seconds_to_steps
+from .io import _json_default
 from .strategies import STRATEGY_NAMES, get_strategy
 
 __all__ = [
@@ -339,16 +340,6 @@ def run_key(config_dict: dict, engine: str = "simulate") -> str:
         what["engine"] = engine
     text = json.dumps(what, sort_keys=True, default=_json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        return o.item()
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 # ------------------------------------------------------------------------------------------------
