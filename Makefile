@@ -42,7 +42,7 @@ ifneq ($(NOTEBOOKS),)
 endif
 
 lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel
-	$(BIN)/jupyter lab --notebook-dir=notebooks
+	$(BIN)/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
 bench: $(STAMP) ## benchmark the engines; writes data/bench/bench.json
 	$(PY) -m petlab.bench
