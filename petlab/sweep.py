@@ -535,6 +535,7 @@ def run_sweep(
     resume: bool = True,
     progress: bool = False,
     on_result: Callable[[dict], None] | None = None,
+    wall_times: bool = True,
 ) -> SweepResult:
     """Run every point of ``grid``, write ``out_dir/runs/*.json``, ``sweep.csv`` and ``meta.json``.
 
@@ -556,6 +557,10 @@ def run_sweep(
         A tqdm bar over runs (quiet by default).
     on_result : callable, optional
         Called with each new row after its file is written (e.g. to watch or interrupt).
+    wall_times : bool
+        Keep the ``wall_s`` column in the table (default).  ``False`` drops it from ``sweep.csv``
+        and the returned table, so that the written files are byte-identical between executions
+        (used by ``make figures``, whose outputs are committed); the per-run files keep it.
 
     Returns
     -------
@@ -627,7 +632,8 @@ def run_sweep(
         if own_client:
             client.close()
 
-    table = pd.DataFrame([rows[s["run"]] for s in specs], columns=list(TABLE_COLUMNS))
+    columns = [c for c in TABLE_COLUMNS if wall_times or c != "wall_s"]
+    table = pd.DataFrame([rows[s["run"]] for s in specs], columns=columns)
     _write_outputs(out, grid, specs, table)
     return SweepResult(table=table, out_dir=out, n_runs=len(specs), n_reused=n_reused,
                        n_computed=len(specs) - n_reused, executor=executor,
@@ -649,8 +655,8 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
         "runs": len(specs),
         "seeds": seeds,
         "keys": [s["key"] for s in specs],
-        "columns": list(TABLE_COLUMNS),
-        "nondeterministic_columns": ["wall_s"],
+        "columns": list(table.columns),
+        "nondeterministic_columns": [c for c in ("wall_s",) if c in table.columns],
         "format": SWEEP_FORMAT,
         "provenance": provenance(),
     }

@@ -389,3 +389,12 @@ def test_batch_engine_option_agrees_with_simulate():
         assert a["etadel_rhs"] == b["etadel_rhs"]  # the bounds do not depend on the engine
     with pytest.raises(PetlabValueError, match="unknown sweep.engine 'fast'"):
         sweep.grid_from_dict({**small_grid(), "sweep": {"engine": "fast"}})
+
+
+def test_without_wall_times_the_written_table_is_byte_identical(tmp_path):
+    grid = sweep.grid_from_dict({"base": {"config": str(PAPER_EXAMPLE), "run": {"horizon": 0.2}},
+                                 "grid": {"eta": [5.0, 10.85]}})
+    a = sweep.run_sweep(grid, tmp_path / "a", workers=1, wall_times=False)
+    b = sweep.run_sweep(grid, tmp_path / "b", workers=1, wall_times=False)
+    assert "wall_s" not in a.table.columns
+    assert (tmp_path / "a" / "sweep.csv").read_bytes() == (tmp_path / "b" / "sweep.csv").read_bytes()
