@@ -67,6 +67,8 @@ SMALL_N = 64
 JUMP_BLOCK_MIN = 16
 #: Above this many agents the dense matrices of MultiAgentSystem / bounds are not touched.
 DENSE_MAX_N = 1000
+#: Largest number of powers of T formed by one product when the jump path builds them.
+_POWER_CHUNK = 16
 _RECORD = ("summary", "full")
 _METHODS = ("auto", "jump", "step")
 
@@ -280,6 +282,7 @@ class _Engine:
         self.out_links = order
         self.out_ptr = np.r_[0, np.cumsum(np.bincount(snd, minlength=N))]
         self.out_deg = np.diff(self.out_ptr)
+        self.out_links_of = [order[self.out_ptr[i] : self.out_ptr[i + 1]] for i in range(N)]
         # Theorem 3's constants (per distinct x0 for the printed rule, whose z̄_i depends on V(0))
         self.k3 = None
         self.k3_zbar = None
@@ -386,6 +389,17 @@ class _Engine:
             return w[..., 0] ** 2
         return _mm(w * w, np.ones((K.shape[1], 1)))[..., 0]
 
+    def rule_vectors(self, x, ys, yn, xp, ysp, ynp) -> dict:
+        """z_i (eq:zidelay), e_i = y_ii − x_i and the discretisation errors z̆_i, ĕ_i (eq:DExiyj)
+        that enter eq:CondDelay / eq:kekz / eq:deltadel; leading axis: runs or instants."""
+        xc = xp - x
+        return {
+            "z": self.deg3 * x - self.agg(yn),
+            "e": ys - x,
+            "zc": self.deg3 * xc - self.agg(_mm(ynp, self.ImM_T)),
+            "ec": _mm(ysp, self.ImM_T) - xc,
+        }
+
     def trigger(self, x, ys, yn, xp, ysp, ynp):
         """δ_i, threshold and z_i (eq:zidelay) at an instant, from the models after arrivals and the
         previous instant's post-update values (eq:DExiyj); leading axis: runs or instants."""
@@ -437,6 +451,12 @@ class _Engine:
             p = np.zeros(total, dtype=int)
         elif self.delay_kind == "fixed":
             p = np.full(total, self.fixed_p, dtype=int)
+        elif self.delay_kind == "random" and len(st.delay_rngs) == 1:  # one run: one call, no grouping
+            same = self.dmodel.mode == "same"
+            idx = st.delay_rngs[0].integers(0, len(self.dmodel.values), size=len(agents) if same else total)
+            p = self.random_p[idx].astype(int)
+            if same:
+                p = np.repeat(p, counts)
         elif self.delay_kind == "random":
             same = self.dmodel.mode == "same"
             p = np.empty(total, dtype=int)
@@ -470,6 +490,8 @@ class _Engine:
 
     def broadcast(self, mu, st, fire) -> bool:
         """Step 4: resets ``y_ii ← x_i`` and sends; True if a zero-delay message changed a model."""
+        if fire.shape[0] == 1:
+            return self._broadcast_one(mu, st, np.flatnonzero(fire[0]))
         runs, agents = np.nonzero(fire)
         if len(runs) == 0:
             return False
@@ -509,11 +531,58 @@ class _Engine:
                 st.pending.setdefault(mu + int(pk), []).append((flat[sel], mu, vals[sel]))
         return changed
 
-    def instant(self, mu, st, pre=None):
+    def _broadcast_one(self, mu, st, agents) -> bool:
+        """:meth:`broadcast` for a single run (the jump path): the same updates and the same
+        draws from the run's delay and loss streams, with less array bookkeeping."""
+        if len(agents) == 0:
+            return False
+        x = st.x[0]
+        st.ys[0, agents] = x[agents]
+        counts = self.out_deg[agents]
+        if len(agents) == 1:
+            links = self.out_links_of[agents[0]]
+        else:
+            links = np.concatenate([self.out_links_of[i] for i in agents])
+        runs = np.zeros(len(agents), dtype=int)
+        p = self.draw_delays(mu, runs, agents, st)
+        if self.loss_q > 0:
+            lost = st.loss_rngs[0].random(len(links)) < self.loss_q
+        else:
+            lost = None
+        st.count[0, agents] += 1
+        gap = mu - st.last_event[0, agents]
+        st.min_gap[0, agents] = np.minimum(st.min_gap[0, agents], gap)
+        st.last_event[0, agents] = mu
+        st.ev_log.append((runs, np.full(len(agents), mu), agents))
+        msnd = np.repeat(agents, counts)
+        if st.msg_log is not None:
+            lost_ = np.zeros(len(p), dtype=bool) if lost is None else lost
+            st.msg_log.append((np.zeros(len(p), dtype=int), msnd, self.rcv[links], np.full(len(p), mu), p,
+                               np.where(lost_, -1, mu + p)))
+        vals = x[msnd]
+        now = p == 0
+        later = ~now
+        if lost is not None:
+            now &= ~lost
+            later &= ~lost
+        changed = False
+        if now.any():
+            st.yn.reshape(-1, self.n)[links[now]] = vals[now]
+            st.last_send[links[now]] = mu
+            changed = True
+        if later.any():
+            pl = p[later]
+            for pk in np.unique(pl) if len(pl) > 1 else pl:
+                sel = later & (p == pk)
+                st.pending.setdefault(mu + int(pk), []).append((links[sel], mu, vals[sel]))
+        return changed
+
+    def instant(self, mu, st, pre=None, inputs=True):
         """Steps 2-5 at μ ≥ 1 for all runs of ``st``; returns the inputs u (M, N, m).
 
-        ``pre`` = (δ, threshold, z, fire) already evaluated for this instant (jump path, no
-        arrival at μ)."""
+        ``pre`` = (δ, threshold, z, fire) already evaluated for this instant, after the
+        arrivals at μ (jump path; z may be None with ``inputs=False``, which returns None
+        instead of u)."""
         if pre is None:
             arrived = self.arrivals(mu, st)
             dl, thr, z, fire = self.trigger(st.x, st.ys, st.yn, st.xp, st.ysp, st.ynp)
@@ -525,6 +594,8 @@ class _Engine:
         if st.full:
             st.DELTA[:, mu], st.THR[:, mu], st.TRIG[:, mu] = dl, thr, fire
         changed = self.broadcast(mu, st, fire)
+        if not inputs:
+            return None
         z_in = self.deg3 * st.x - self.agg(st.yn) if changed else z
         return _mm(z_in, self.Kc1F.T)
 
@@ -631,14 +702,68 @@ class _Jump:
         T[self.sys_, self.sys_] = np.kron(np.eye(N), eng.Mm)
         T[self.syn, self.syn] = np.kron(np.eye(E2), eng.Mm)
         self.T = T
+        # rows j*D:(j+1)*D hold T^j, so S[j] = T^j s for j <= L is one product powers[:(L+1)D] @ s.
+        # Built in chunks: T^{m+i} = T^i T^m for i = 1..m is one (m D, D) @ (D, D) product; m is
+        # capped at _POWER_CHUNK so that the products stay small (a multi-threaded BLAS call on a
+        # busy 2-core machine costs milliseconds).
         pw = np.empty((jcap + 1, D, D))
         pw[0] = np.eye(D)
-        for j in range(1, jcap + 1):
-            pw[j] = T @ pw[j - 1]
-        # columns j*D:(j+1)*D hold (T^j)^T, so S[j] = T^j s for j <= L is one product s @ cat[:, :(L+1)D]
-        self.powers_cat = np.ascontiguousarray(pw.transpose(2, 0, 1)).reshape(D, (jcap + 1) * D)
+        pw[1] = T
+        m = 1
+        while m < jcap:
+            k = min(m, _POWER_CHUNK, jcap - m)
+            np.matmul(pw[m + 1 - k : m + 1].reshape(k * D, D), pw[k], out=pw[m + 1 : m + k + 1].reshape(k * D, D))
+            m += k
+        self.powers = pw.reshape((jcap + 1) * D, D)
         self.jcap = jcap
         self.N, self.n, self.E2 = N, n, E2
+        self._setup_trigger_maps(eng)
+
+    def _setup_trigger_maps(self, eng: _Engine):
+        """δ_i and the threshold of a block of instants as ``(V ∘ V) C`` with ``V = S_now Qn + S_prev Qp``.
+
+        Every vector inside the quadratic forms of the fast rules (z_i, e_i, z̆_i, ĕ_i of
+        eq:CondDelay, eq:kekz, eq:deltadel, eq:DExiyj, times the rule's ``K``) is linear in the
+        stacked state ``s`` at the instant and at the previous one, so the maps ``Qn``, ``Qp``
+        are read off by evaluating :meth:`_Engine.rule_vectors` on the unit vectors (exact:
+        the pieces are differences and products with the rules' small matrices).  ``C`` holds
+        the rules' per-agent coefficients (columns 0..N−1: δ_i; N..2N−1: σc₁‖z_iW‖², to which
+        η is added).  None (the strategy's own code through :meth:`_Engine.trigger`) for rules
+        without a fast form.
+        """
+        self.Qn = self.Qp = self.C = None
+        if eng.fast_rules is None or eng.strat.always:
+            return
+        N, D = self.N, self.D
+        I, Z = np.eye(D), np.zeros((D, D))
+        maps, cols = [], []
+        for now, prev in ((I, Z), (Z, I)):
+            vs = eng.rule_vectors(*self.unpack(now), *self.unpack(prev))
+            blocks = [_mm(vs["z"], eng.W).reshape(D, -1)]
+            blocks += [_mm(vs[name], K).reshape(D, -1) for name, _coef, K in eng.fast_rules]
+            maps.append(np.hstack(blocks))
+        self.Qn, self.Qp = (np.ascontiguousarray(q) for q in maps)
+        m = eng.W.shape[1]
+        C = [np.zeros((N * m, 2 * N))]
+        for i in range(N):
+            C[0][i * m : (i + 1) * m, N + i] = eng.thr_coef
+        for _name, coef, K in eng.fast_rules:
+            q = K.shape[1]
+            cf = np.broadcast_to(np.asarray(coef, dtype=float), (N,))
+            Ck = np.zeros((N * q, 2 * N))
+            for i in range(N):
+                Ck[i * q : (i + 1) * q, i] = cf[i]
+            C.append(Ck)
+        self.C = np.vstack(C)
+        self.eta = eng.ctx.eta
+
+    def trigger_block(self, S_now, S_prev):
+        """(δ, threshold, fire) (B, N) of B consecutive instants from the stacked states (B, D)."""
+        V = S_now @ self.Qn + S_prev @ self.Qp
+        out = (V * V) @ self.C
+        N = self.N
+        dl, thr = out[:, :N], out[:, N:] + self.eta
+        return dl, thr, dl > thr
 
     def unpack(self, S):
         """(B, D) -> x, ys (B, N, n), yn (B, 2|E|, n)."""
@@ -653,8 +778,9 @@ class _Jump:
 def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
     """Event-jump path for one run (``st`` has M = 1); returns (x at every step, disagreement per step)."""
     steps, h = eng.steps, eng.h
-    N, n = eng.N, eng.n
+    N, n, D = eng.N, eng.n, jmp.D
     X = np.empty((steps + 1, N, n))
+    Xf = X.reshape(steps + 1, N * n)
     X[0] = st.x[0]
     u = eng.initial(st)
     s = jmp.pack(st)  # s_0^+ (u is implied by s: T applies the input law eq:newinputs)
@@ -663,19 +789,25 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
     jcur = JUMP_BLOCK_MIN  # block length adapts: doubles after a quiet block, shrinks after an event
     bar = _bar(progress, steps, f"engine {eng.strat.name} (jump)")
     bo_any = bool(eng.blackouts)
+    fast = jmp.C is not None
+    powers, nx = jmp.powers, N * n
+    pending = st.pending
     while k < steps:
-        nxt = min(st.pending) if st.pending else steps + 1
+        nxt = min(pending) if pending else steps + 1
         L = min(jcur, steps - k, nxt - k)
-        S = (s @ jmp.powers_cat[:, : (L + 1) * jmp.D]).reshape(L + 1, jmp.D)  # S[j] = T^j s_k^+
-        if not np.all(np.isfinite(S)):
+        S = (powers[: (L + 1) * D] @ s).reshape(L + 1, D)  # S[j] = T^j s_k^+
+        if not np.isfinite(S.sum()) and not np.all(np.isfinite(S)):  # one reduction per block
             bad = int(np.flatnonzero(~np.all(np.isfinite(S), axis=1))[0])
             raise _nonfinite(k + bad, h, eng.strat)
-        xs, yss, yns = jmp.unpack(S)
         free = L if k + L != nxt else L - 1  # the arrival instant is processed by the step code
         jstar = None
         if free > 0:
-            dl, thr, z, fire = eng.trigger(xs[1 : free + 1], yss[1 : free + 1], yns[1 : free + 1],
-                                           xs[:free], yss[:free], yns[:free])
+            if fast:
+                dl, thr, fire = jmp.trigger_block(S[1 : free + 1], S[:free])
+            else:
+                xs, yss, yns = jmp.unpack(S)
+                dl, thr, _z, fire = eng.trigger(xs[1 : free + 1], yss[1 : free + 1], yns[1 : free + 1],
+                                                xs[:free], yss[:free], yns[:free])
             if bo_any:
                 for j in range(free):
                     bo = eng.blackout_mask(k + 1 + j)
@@ -688,7 +820,7 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
                 st.DELTA[0, k + 1 : k + 1 + quiet] = dl[:quiet]
                 st.THR[0, k + 1 : k + 1 + quiet] = thr[:quiet]
         if jstar is None and k + L != nxt:  # no event in the block: jump to its end
-            X[k + 1 : k + L + 1] = xs[1:]
+            Xf[k + 1 : k + L + 1] = S[1:, :nx]
             s = S[L]
             if bar is not None:
                 bar.update(L)
@@ -696,14 +828,19 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
             jcur = min(2 * jcur, jmp.jcap)
             continue
         mu = k + (jstar if jstar is not None else L)
-        X[k + 1 : mu + 1] = xs[1 : mu - k + 1]
         j = mu - k
-        st.x, st.ys, st.yn = (a[j : j + 1].copy() for a in (xs, yss, yns))
-        st.xp, st.ysp, st.ynp = (a[j - 1 : j] for a in (xs, yss, yns))
+        Xf[k + 1 : mu + 1] = S[1 : j + 1, :nx]
+        xs, yss, yns = jmp.unpack(S[j - 1 : j + 1])
+        st.x, st.ys, st.yn = xs[1:].copy(), yss[1:].copy(), yns[1:].copy()
+        st.xp, st.ysp, st.ynp = xs[:1], yss[:1], yns[:1]
         pre = None
         if jstar is not None:
-            pre = (dl[j - 1 : j], thr[j - 1 : j], z[j - 1 : j], fire[j - 1 : j])
-        eng.instant(mu, st, pre)
+            pre = (dl[j - 1 : j], thr[j - 1 : j], None, fire[j - 1 : j])
+        elif fast:  # an arrival instant: step 2 here, then the trigger from the maps of trigger_block
+            eng.arrivals(mu, st)
+            dlm, thrm, firem = jmp.trigger_block(jmp.pack(st)[None], S[j - 1 : j])
+            pre = (dlm, thrm, None, firem)
+        eng.instant(mu, st, pre, inputs=False)  # u is implied by the state s (T applies eq:newinputs)
         s = jmp.pack(st)
         if bar is not None:
             bar.update(j)
