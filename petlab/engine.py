@@ -22,7 +22,12 @@ Two paths, picked by size (``method="auto"``):
     ``J`` future instants are formed at once, the triggers of the whole block are
     evaluated vectorised with the same formulas, the engine jumps to the first instant
     where an agent fires or a message arrives, processes that instant exactly as the
-    step path does, and continues.  ``T`` is dense ((2N+2|E|) n squared), so this path
+    step path does, and continues.  For the rules with a fast form (theorem2,
+    theorem3-state and their ZOH variants) the vectors inside the quadratic forms are
+    linear in ``s``, so their maps are folded into the powers: one product
+    ``[Q_jᵀ; T^j[:Nn]] s`` per block gives the trigger inputs and the plants' states of
+    every instant, and the full state ``T^j s`` is formed only where the block ends or an
+    event happens.  ``T`` is dense ((2N+2|E|) n squared), so this path
     is only used while that dimension is small (:data:`JUMP_MAX_DIM`).
 
 Both paths agree with the oracle to ~1e-12 relative; ``T^j s`` differs from ``j``
@@ -65,6 +70,10 @@ JUMP_MAX_DIM = 160
 SMALL_N = 64
 #: Shortest block of candidate instants evaluated at once by the jump path.
 JUMP_BLOCK_MIN = 16
+#: Longest block of candidate instants (number of precomputed powers of T) of the jump path.
+JUMP_BLOCK_MAX = 256
+#: After an event the block length is divided by this (it doubles after every quiet block).
+_JUMP_SHRINK = 4
 #: Above this many agents the dense matrices of MultiAgentSystem / bounds are not touched.
 DENSE_MAX_N = 1000
 #: Largest number of powers of T formed by one product when the jump path builds them.
@@ -572,7 +581,7 @@ class _Engine:
             changed = True
         if later.any():
             pl = p[later]
-            for pk in np.unique(pl) if len(pl) > 1 else pl:
+            for pk in sorted(set(pl.tolist())):
                 sel = later & (p == pk)
                 st.pending.setdefault(mu + int(pk), []).append((links[sel], mu, vals[sel]))
         return changed
@@ -756,10 +765,20 @@ class _Jump:
             C.append(Ck)
         self.C = np.vstack(C)
         self.eta = eng.ctx.eta
+        # folded into the powers: rows (j-1)W:jW of ``block`` (W = q + N n, q the columns of Qn)
+        # give, for the instant k + j, V = (T^j s)ᵀQn + (T^{j-1} s)ᵀQp followed by x = (T^j s)[:N n]
+        pw = self.powers.reshape(self.jcap + 1, D, D)
+        now = np.matmul(self.Qn.T, pw[1:])
+        now += np.matmul(self.Qp.T, pw[:-1])
+        self.nq = now.shape[1]
+        self.block_w = self.nq + self.N * self.n
+        self.block = np.ascontiguousarray(np.concatenate([now, pw[1:, self.sx, :]], axis=1)).reshape(-1, D)
 
-    def trigger_block(self, S_now, S_prev):
-        """(δ, threshold, fire) (B, N) of B consecutive instants from the stacked states (B, D)."""
-        V = S_now @ self.Qn + S_prev @ self.Qp
+    def trigger_block(self, S_now, S_prev, V=None):
+        """(δ, threshold, fire) (B, N) of B consecutive instants from the stacked states (B, D)
+        (or from their ``V = S_now Qn + S_prev Qp`` (B, q) when given)."""
+        if V is None:
+            V = S_now @ self.Qn + S_prev @ self.Qp
         out = (V * V) @ self.C
         N = self.N
         dl, thr = out[:, :N], out[:, N:] + self.eta
@@ -792,18 +811,27 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
     fast = jmp.C is not None
     powers, nx = jmp.powers, N * n
     pending = st.pending
+    if fast:
+        block, W, nq = jmp.block, jmp.block_w, jmp.nq
     while k < steps:
         nxt = min(pending) if pending else steps + 1
         L = min(jcur, steps - k, nxt - k)
-        S = (powers[: (L + 1) * D] @ s).reshape(L + 1, D)  # S[j] = T^j s_k^+
-        if not np.isfinite(S.sum()) and not np.all(np.isfinite(S)):  # one reduction per block
-            bad = int(np.flatnonzero(~np.all(np.isfinite(S), axis=1))[0])
-            raise _nonfinite(k + bad, h, eng.strat)
+        if fast:  # rows j = 1..L: (V_j, x_j) of the instants k + 1 .. k + L, one product
+            B = (block[: L * W] @ s).reshape(L, W)
+            ok = np.isfinite(B.sum())
+        else:
+            S = (powers[: (L + 1) * D] @ s).reshape(L + 1, D)  # S[j] = T^j s_k^+
+            ok = np.isfinite(S.sum())
+        if not ok:
+            S = (powers[: (L + 1) * D] @ s).reshape(L + 1, D)
+            if not np.all(np.isfinite(S)):
+                bad = int(np.flatnonzero(~np.all(np.isfinite(S), axis=1))[0])
+                raise _nonfinite(k + bad, h, eng.strat)
         free = L if k + L != nxt else L - 1  # the arrival instant is processed by the step code
         jstar = None
         if free > 0:
             if fast:
-                dl, thr, fire = jmp.trigger_block(S[1 : free + 1], S[:free])
+                dl, thr, fire = jmp.trigger_block(None, None, B[:free, :nq])
             else:
                 xs, yss, yns = jmp.unpack(S)
                 dl, thr, _z, fire = eng.trigger(xs[1 : free + 1], yss[1 : free + 1], yns[1 : free + 1],
@@ -820,8 +848,12 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
                 st.DELTA[0, k + 1 : k + 1 + quiet] = dl[:quiet]
                 st.THR[0, k + 1 : k + 1 + quiet] = thr[:quiet]
         if jstar is None and k + L != nxt:  # no event in the block: jump to its end
-            Xf[k + 1 : k + L + 1] = S[1:, :nx]
-            s = S[L]
+            if fast:
+                Xf[k + 1 : k + L + 1] = B[:, nq:]
+                s = powers[L * D : (L + 1) * D] @ s
+            else:
+                Xf[k + 1 : k + L + 1] = S[1:, :nx]
+                s = S[L]
             if bar is not None:
                 bar.update(L)
             k += L
@@ -829,8 +861,13 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
             continue
         mu = k + (jstar if jstar is not None else L)
         j = mu - k
-        Xf[k + 1 : mu + 1] = S[1 : j + 1, :nx]
-        xs, yss, yns = jmp.unpack(S[j - 1 : j + 1])
+        if fast:
+            Xf[k + 1 : mu + 1] = B[:j, nq:]
+            S2 = (powers[(j - 1) * D : (j + 1) * D] @ s).reshape(2, D)  # T^{j-1} s, T^j s
+        else:
+            Xf[k + 1 : mu + 1] = S[1 : j + 1, :nx]
+            S2 = S[j - 1 : j + 1]
+        xs, yss, yns = jmp.unpack(S2)
         st.x, st.ys, st.yn = xs[1:].copy(), yss[1:].copy(), yns[1:].copy()
         st.xp, st.ysp, st.ynp = xs[:1], yss[:1], yns[:1]
         pre = None
@@ -838,14 +875,14 @@ def _run_jump(eng: _Engine, jmp: _Jump, st: _State, progress):
             pre = (dl[j - 1 : j], thr[j - 1 : j], None, fire[j - 1 : j])
         elif fast:  # an arrival instant: step 2 here, then the trigger from the maps of trigger_block
             eng.arrivals(mu, st)
-            dlm, thrm, firem = jmp.trigger_block(jmp.pack(st)[None], S[j - 1 : j])
+            dlm, thrm, firem = jmp.trigger_block(jmp.pack(st)[None], S2[:1])
             pre = (dlm, thrm, None, firem)
         eng.instant(mu, st, pre, inputs=False)  # u is implied by the state s (T applies eq:newinputs)
         s = jmp.pack(st)
         if bar is not None:
             bar.update(j)
         k = mu
-        jcur = max(JUMP_BLOCK_MIN, jcur // 4)
+        jcur = max(JUMP_BLOCK_MIN, jcur // _JUMP_SHRINK)
     if bar is not None:
         bar.close()
     dis = _disagreement_batch(X)
@@ -953,7 +990,9 @@ def simulate_batch(
     if full:
         rec_steps = np.arange(steps + 1)
     elif decimate is not None:
-        rec_steps = np.unique(np.r_[np.arange(0, steps + 1, decimate), steps])
+        rec_steps = np.arange(0, steps + 1, decimate)  # every decimate-th instant and the last
+        if rec_steps[-1] != steps:
+            rec_steps = np.r_[rec_steps, steps]
     else:
         rec_steps = np.zeros(0, dtype=int)
     params = {
@@ -974,7 +1013,7 @@ def _run(eng, method, x0s, seeds_list, full, rec_steps, D, progress):
         XR, dfinal, dmax = _run_step(eng, st, rec_steps, progress)
         states = [st]
     else:
-        jcap = int(max(8, min(512, 4e7 / (8.0 * D * D))))  # powers of T: at most ~40 MB
+        jcap = int(max(8, min(JUMP_BLOCK_MAX, 4e7 / (8.0 * D * D))))  # powers of T: at most ~40 MB
         jmp = _Jump(eng, jcap)
         states, XRs, dfs, dms = [], [], [], []
         single = eng.k3
