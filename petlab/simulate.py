@@ -117,10 +117,6 @@ class Faults:
         allow = as_bool(f"{name}.allow_delay_above_bound", self.allow_delay_above_bound)
         return Faults(q, tuple(out), allow)
 
-    @property
-    def any(self) -> bool:
-        return self.loss_probability > 0 or bool(self.blackouts) or self.allow_delay_above_bound
-
 
 @dataclass
 class SimulationResult:
@@ -264,13 +260,6 @@ class SimulationResult:
         }
 
 
-def _resolve_delay_bound(delays: DelayModel, delay_bound, h):
-    if delay_bound is None:
-        m = delays.max_seconds
-        delay_bound = 0.0 if not np.isfinite(m) else m
-    return as_scalar("delay_bound", delay_bound, low=0)
-
-
 @dataclass(frozen=True)
 class RunParameters:
     """The validated scalar parameters of one run (shared by :func:`simulate` and the engine)."""
@@ -299,7 +288,9 @@ def resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, d
     sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
     b = as_scalar("b", b, low=0, low_open=True)
     dmodel = make_delay_model(delays)
-    d = _resolve_delay_bound(dmodel, delay_bound, h)
+    if delay_bound is None:  # default: the delay model's largest delay (0 when it has no known maximum)
+        delay_bound = dmodel.max_seconds if np.isfinite(dmodel.max_seconds) else 0.0
+    d = as_scalar("delay_bound", delay_bound, low=0)
     faults = Faults.coerce(faults).validated(N)
     p_bound = int(seconds_to_steps(d, h))
     if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
