@@ -30,10 +30,10 @@ from .strategies import *  # noqa: F401,F403
 from .strategies import __all__ as _st
 from .system import *  # noqa: F401,F403
 from .system import __all__ as _sy
-from .engine import EnsembleResult, simulate_batch  # noqa: E402
+from .results import EnsembleResult, SimulationResult  # noqa: E402
 from .report import build_report, write_report  # noqa: E402
 from .sweep import load_grid, read_table, run_sweep  # noqa: E402
 
 # petlab.plotting (matplotlib), petlab.io, petlab.bench and petlab.pipeline stay submodules.
 __all__ = ["__version__", *_v, *_bo, *_cf, *_co, *_de, *_ds, *_gr, *_pa, *_si, *_st, *_sy,
-           "EnsembleResult", "simulate_batch", "build_report", "write_report", "load_grid", "read_table", "run_sweep"]
+           "EnsembleResult", "SimulationResult", "build_report", "write_report", "load_grid", "read_table", "run_sweep"]

@@ -1,5 +1,10 @@
 """Exact simulation of periodic event-triggered consensus with delays (Sections II, IV, V).
 
+:func:`simulate` runs one configuration, :func:`simulate_batch` M runs of one system at once
+(different seeds, initial states, η, σ or b); both drive the one compiled stepping kernel
+(:mod:`petlab.kernel`) and return :class:`~petlab.results.SimulationResult` /
+:class:`~petlab.results.EnsembleResult`.
+
 The plant between two sampling instants is linear with a constant input, so
 ``x(t_{μ+1}) = G x(t_μ) + Γ u(t_μ)`` is exact (``G = e^{Ah}``, Γ from ``c2d``); no ODE
 solver is involved.  The state between samples is available exactly from
@@ -16,7 +21,7 @@ Order of operations at each sampling instant t_μ (fixed, documented, tested):
 4. for each triggered agent: ``y_ii ← x_i(t_μ)``, send ``x_i(t_μ)`` to every neighbour
    with its delay (a zero delay is applied at once);
 5. compute ``u_i(t_μ) = c₁F Σ_j (x_i(t_μ) − y_ji(t_μ))`` (eq:newinputs) with the models
-   after step 4;
+   after step 4, and advance the rule's internal variable (dynamic rules only);
 6. step the plant exactly and propagate the models.
 
 "Just before the reset" (eq:DExiyj): a model jumps at t_μ only through steps 2 and 4.
@@ -31,33 +36,35 @@ recorded as each agent's first event; no trigger is evaluated at μ = 0.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
-from typing import Any
+import time
+from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
+from . import kernel as _k
 from ._validate import (
     NonFiniteStateError,
     PetlabTypeError,
     PetlabValueError,
     as_bool,
+    as_choice,
     as_int,
     as_matrix,
     as_scalar,
 )
-from .bounds import lambda_bar, theorem3_constants
-from .consensus import MultiAgentSystem, disagreement, simulate_continuous
-from .delays import DelayModel, NoDelay, make_delay_model, seconds_to_steps
-from .strategies import Strategy, TriggerContext, get_strategy, quad_form
-from .system import c2d_zoh, intersample_matrices
+from .delays import DelayModel, make_delay_model, seconds_to_steps
+from .links import BLOCK, DrawStreams, Links, blackout_arrays
+from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, SimulationResult, recording_bytes
+from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, get_strategy
 
-__all__ = ["Faults", "SimulationResult", "simulate", "DEFAULT_SIGMA", "DEFAULT_B"]
+__all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
 
 #: Default σ of eq:DecCond / eq:CondDelay (the paper does not print one; 0 < σ < 1).
 DEFAULT_SIGMA = 0.5
 #: Default b of eq:kekz / eq:deltadel (the paper does not print one; b > 0).
 DEFAULT_B = 1.0
+#: Above this many runs the kernel spreads runs over numba's threads.
+PARALLEL_MIN_RUNS = 4
 
 
 @dataclass(frozen=True)
@@ -97,6 +104,7 @@ class Faults:
         )
 
     def validated(self, N: int, name: str = "faults") -> "Faults":
+        """The faults with every field checked against a system of ``N`` agents."""
         q = as_scalar(f"{name}.loss_probability", self.loss_probability, low=0, high=1, high_open=True)
         if not isinstance(self.blackouts, (list, tuple, np.ndarray)):
             raise PetlabTypeError(
@@ -118,157 +126,12 @@ class Faults:
         return Faults(q, tuple(out), allow)
 
 
-@dataclass
-class SimulationResult:
-    """Everything a run produced; plot helpers live in :mod:`petlab.plotting`.
-
-    Arrays over sampling instants have ``steps + 1`` rows (t_0 … t_steps); agents are
-    0-based along axes, 1-based in :attr:`messages` and files.
-    """
-
-    t: np.ndarray  # (steps+1,)
-    x: np.ndarray  # (steps+1, N, n) states at the sampling instants
-    u: np.ndarray  # (steps, N, m) inputs held on [t_μ, t_{μ+1})
-    delta: np.ndarray  # (steps+1, N) δ_i at each t_μ (0 at μ = 0)
-    threshold: np.ndarray  # (steps+1, N) σc₁z_iᵀPBBᵀPz_i + η
-    z: np.ndarray  # (steps+1, N, n) z_i used by the trigger
-    triggered: np.ndarray  # (steps+1, N) bool, broadcast at t_μ (row 0: initial exchange)
-    messages: dict  # arrays sender, receiver (1-based), event_step, delay_steps, arrival_step (-1: lost)
-    V: np.ndarray  # (steps+1,) eq:LyapV with Q = P
-    disagreement: np.ndarray  # (steps+1,) max_{i,j} ‖x_i − x_j‖
-    strategy: str
-    params: dict  # resolved run parameters (sigma, b, eta, h, steps, delay_bound_steps, seed, ...)
-    system: MultiAgentSystem = field(repr=False)
-    y_self: np.ndarray | None = field(default=None, repr=False)  # (steps+1, N, n) y_ii after updates at t_μ
-    y_neighbors: np.ndarray | None = field(default=None, repr=False)  # (steps+1, 2|E|, n) y_ji as seen by i
-    neighbor_links: tuple | None = field(default=None, repr=False)  # (sender, receiver) 0-based per row of y_neighbors
-    suppressed: np.ndarray | None = field(default=None, repr=False)  # (steps+1, N) bool, trigger fired in a blackout
-    theorem3: Any = field(default=None, repr=False)  # bounds.Theorem3Constants when used
-
-    # -- events -----------------------------------------------------------------------------
-    @property
-    def h(self) -> float:
-        return self.params["sampling_period"]
-
-    @property
-    def steps(self) -> int:
-        return self.params["steps"]
-
-    def event_steps(self, agent: int) -> np.ndarray:
-        """Sampling indices μ of agent ``agent``'s broadcasts (1-based agent, initial exchange included)."""
-        return np.flatnonzero(self.triggered[:, as_int("agent", agent, low=1, high=self.x.shape[1]) - 1])
-
-    def event_times(self, agent: int) -> np.ndarray:
-        """Broadcast instants t_{k_i} of agent ``agent`` (1-based)."""
-        return self.t[self.event_steps(agent)]
-
-    @property
-    def broadcast_counts(self) -> np.ndarray:
-        """Broadcasts per agent, the initial exchange included."""
-        return self.triggered.sum(axis=0)
-
-    @property
-    def min_inter_event_time(self) -> np.ndarray:
-        """``min_k (t_{k_i+1} − t_{k_i})`` per agent (inf with fewer than two events)."""
-        out = np.full(self.x.shape[1], np.inf)
-        for i in range(self.x.shape[1]):
-            s = np.flatnonzero(self.triggered[:, i])
-            if len(s) > 1:
-                out[i] = np.min(np.diff(s)) * self.h
-        return out
-
-    # -- exact states between samples -----------------------------------------------------------
-    def state_at(self, times) -> np.ndarray:
-        """Exact ``x(t)`` for arbitrary ``t`` in ``[0, t_steps]`` (shape (len(t), N, n)).
-
-        ``x(t_μ + τ) = e^{Aτ}x(t_μ) + Γ(τ)u(t_μ)`` with the augmented matrix exponential.
-        """
-        times = np.atleast_1d(np.asarray(times, dtype=float))
-        if np.any(times < 0) or np.any(times > self.t[-1] + 1e-12):
-            raise PetlabValueError(f"times must lie in [0, {self.t[-1]:g}]")
-        mu = np.minimum(np.floor(times / self.h + 1e-9).astype(int), self.steps)
-        out = np.empty((len(times),) + self.x.shape[1:])
-        if self.strategy == "continuous":  # eq:ContInput: the closed loop χ̇ = A_c χ, not a held input
-            import scipy.linalg as sla
-
-            for k, (tk, m) in enumerate(zip(times, mu)):
-                out[k] = (sla.expm(self.system.Ac * (tk - self.t[m])) @ self.x[m].ravel()).reshape(self.x.shape[1:])
-            return out
-        A, B = self.system.A, self.system.B
-        for k, (tk, m) in enumerate(zip(times, mu)):
-            tau = tk - self.t[m]
-            if m == self.steps or abs(tau) < 1e-15:
-                out[k] = self.x[m]
-                continue
-            Phi, Gam = intersample_matrices(A, B, tau)
-            out[k] = self.x[m] @ Phi.T + self.u[m] @ Gam.T
-        return out
-
-    def dense(self, substeps: int = 10) -> tuple[np.ndarray, np.ndarray]:
-        """Exact states on a grid of ``substeps`` points per sampling interval.
-
-        Returns ``(t, x)`` with ``len(t) = steps·substeps + 1``.
-        """
-        substeps = as_int("substeps", substeps, low=1)
-        taus = np.arange(substeps) * self.h / substeps
-        if self.strategy == "continuous":
-            t = np.r_[(self.t[:-1, None] + taus[None, :]).ravel(), self.t[-1]]
-            return t, self.state_at(t)
-        A, B = self.system.A, self.system.B
-        mats = [intersample_matrices(A, B, tau) for tau in taus]
-        Phi = np.stack([m[0] for m in mats])  # (s, n, n)
-        Gam = np.stack([m[1] for m in mats])  # (s, n, m)
-        xs = np.einsum("snk,tik->tsin", Phi, self.x[:-1]) + np.einsum("snk,tik->tsin", Gam, self.u)
-        xs = xs.reshape(-1, *self.x.shape[1:])
-        t = (self.t[:-1, None] + taus[None, :]).ravel()
-        return np.r_[t, self.t[-1]], np.concatenate([xs, self.x[-1:]], axis=0)
-
-    def disagreement_bound(self) -> float | None:
-        """Ultimate bound of eq:disagreement, ``sqrt(N η / (β λ_min(P)))`` on ``‖x_i − x_j‖``.
-
-        Theorems 2 and 3 claim ``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη / (β λ_min(P))``.  ``None``
-        when ``N·n > 1000`` (β needs the dense eigenvalues of L̄ of eq:Lbar, too costly for a summary).
-        """
-        s = self.system
-        if s.N * s.n > 1000:
-            return None
-        return float(np.sqrt(s.N * self.params["eta"] / (s.beta * np.linalg.eigvalsh(s.P)[0])))
-
-    def summary(self) -> dict:
-        """Counts, minimum inter-event times, disagreement and a consensus verdict, as plain numbers.
-
-        ``consensus_kept``: the largest disagreement over the last 10 % of the samples is within
-        :meth:`disagreement_bound` (eq:disagreement is a limit; the tail of a finite run stands in
-        for it).  ``None`` when the bound is not computed.  ``messages_above_bound`` counts messages
-        whose delay exceeds ``delay_bound`` (only with ``allow_delay_above_bound``);
-        ``triggers_suppressed`` counts (instant, agent) pairs where the trigger condition held during
-        a blackout, so no message was sent (the error is not reset, so it holds at almost every sample).
-        """
-        bound = self.disagreement_bound()
-        tail = self.disagreement[-max(1, len(self.disagreement) // 10):]
-        return {
-            "strategy": self.strategy,
-            "broadcasts": self.broadcast_counts.tolist(),
-            "min_inter_event_time": [float(v) for v in self.min_inter_event_time],
-            "final_disagreement": float(self.disagreement[-1]),
-            "max_disagreement": float(self.disagreement.max()),
-            "messages_lost": int(np.sum(self.messages["arrival_step"] < 0)),
-            "messages_above_bound": int(np.sum(self.messages["delay_steps"] > self.params["delay_bound_steps"])),
-            "triggers_suppressed": 0 if self.suppressed is None else int(self.suppressed.sum()),
-            "disagreement_bound": bound,
-            "consensus_kept": None if bound is None else bool(np.max(tail) <= bound),
-        }
-
-
 @dataclass(frozen=True)
 class RunParameters:
-    """The validated scalar parameters of one run (shared by :func:`simulate` and the engine)."""
+    """The validated parameters a run (or every run of a batch) shares."""
 
     h: float
     horizon: float
-    eta: float
-    sigma: float
-    b: float
     delays: DelayModel
     delay_bound: float
     faults: Faults
@@ -276,48 +139,531 @@ class RunParameters:
     steps: int
 
 
-def resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, delay_bound, faults) -> RunParameters:
-    """Validate h, T, η, σ, b, the delay model, the delay bound and the faults; ``steps = ⌈T/h⌉``.
+def resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, faults) -> RunParameters:
+    """Validate h, T, the delay model, the delay bound and the faults; ``steps = ⌈T/h⌉``, ``p = ⌈d/h⌉``.
 
     Raises a :class:`~petlab.PetlabValueError` naming the parameter, and refuses a delay model whose
     largest delay exceeds ``delay_bound`` unless the faults allow it (Theorem 3 assumes ``d_i ≤ d``).
     """
     h = as_scalar("sampling_period", sampling_period, low=0, low_open=True)
     horizon = as_scalar("horizon", horizon, low=0, low_open=True)
-    eta = as_scalar("eta", eta, low=0, low_open=True)
-    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
-    b = as_scalar("b", b, low=0, low_open=True)
     dmodel = make_delay_model(delays)
     if delay_bound is None:  # default: the delay model's largest delay (0 when it has no known maximum)
         delay_bound = dmodel.max_seconds if np.isfinite(dmodel.max_seconds) else 0.0
     d = as_scalar("delay_bound", delay_bound, low=0)
     faults = Faults.coerce(faults).validated(N)
-    p_bound = int(seconds_to_steps(d, h))
+    steps = _count("horizon / sampling_period", horizon, h)
+    p_bound = _count("delay_bound / sampling_period", d, h)
     if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
-        if seconds_to_steps(dmodel.max_seconds, h) > p_bound:
+        if _count("largest delay / sampling_period", dmodel.max_seconds, h) > p_bound:
             raise PetlabValueError(
                 f"the delay model produces delays up to {dmodel.max_seconds:g} s, above delay_bound = {d:g} s; "
                 "raise delay_bound, or set allow_delay_above_bound to test a violated assumption"
             )
-    steps = int(np.ceil(horizon / h - 1e-9))
-    return RunParameters(h, horizon, eta, sigma, b, dmodel, d, faults, p_bound, steps)
+    return RunParameters(h, horizon, dmodel, d, faults, p_bound, steps)
 
 
-def simulate(
-    system: MultiAgentSystem,
+#: Largest number of sampling periods a run (or a delay) may span.
+MAX_STEPS = 2**40
+
+
+def _count(name: str, seconds: float, h: float) -> int:
+    """``⌈seconds / h⌉`` (the one place a count of sampling periods is derived), checked for size."""
+    ratio = seconds / h
+    if not np.isfinite(ratio) or ratio > MAX_STEPS:
+        raise PetlabValueError(f"{name} = {ratio:.3g} sampling periods is too many; at most {MAX_STEPS} are allowed")
+    return int(seconds_to_steps(seconds, h))
+
+
+# ----------------------------------------------------------------------------------------------
+# rules as arrays
+# ----------------------------------------------------------------------------------------------
+def _terms_arrays(term_lists: list, n: int, N: int, what: str, allowed_vectors) -> tuple:
+    """Stack one term list per run into the kernel's (kind, vector, matrix, coefficient) arrays.
+
+    Every run must declare the same terms (same kinds, vectors, matrices); coefficients may
+    differ per run and per agent.
+    """
+    first = term_lists[0]
+    T = len(first)
+    kind = np.array([KINDS.index(t.kind) for t in first], dtype=np.int64)
+    vec = np.array([VECTOR_INDEX.get(t.vector, 0) for t in first], dtype=np.int64)
+    mat = np.zeros((T, n, n))
+    for k, t in enumerate(first):
+        if t.kind in ("quad", "norm"):
+            if t.vector not in allowed_vectors:
+                raise PetlabValueError(f"{what} may use the vectors {', '.join(allowed_vectors)}; got {t.vector!r}")
+            if t.matrix.shape != (n, n):
+                raise PetlabValueError(f"{what}: a term's matrix has shape {t.matrix.shape}; expected ({n}, {n})")
+            mat[k] = t.matrix if t.kind == "quad" else t.matrix.T @ t.matrix
+    coef = np.empty((len(term_lists), T, N))
+    for r, terms in enumerate(term_lists):
+        if len(terms) != T or any(a.kind != b.kind or a.vector != b.vector for a, b in zip(terms, first)):
+            raise PetlabValueError(f"{what}: every run of a batch must declare the same terms")
+        for k, t in enumerate(terms):
+            c = np.broadcast_to(t.coefficient, (N,)) if t.coefficient.ndim == 0 or t.coefficient.size == 1 else t.coefficient
+            if c.shape != (N,):
+                raise PetlabValueError(f"{what}: a coefficient has {c.size} values; expected 1 or N = {N}")
+            coef[r, k] = c
+    if not np.all(np.isfinite(coef)):
+        raise PetlabValueError(f"{what}: a coefficient is not finite (check eta, sigma, b and the design)")
+    return kind, vec, mat, coef
+
+
+_TRIGGER_VECTORS = ("e", "z", "z_breve", "e_breve")
+_INTERNAL_VECTORS = ("z", "e_post")
+
+
+def _rules(strat: Strategy, ctxs: list, n: int, N: int):
+    """The kernel arrays of a rule's δ_i, threshold and internal variable for every run."""
+    if strat.always:
+        d = _terms_arrays([[]] * len(ctxs), n, N, "delta_terms", _TRIGGER_VECTORS)
+    else:
+        d = _terms_arrays([list(strat.delta_terms(c)) for c in ctxs], n, N, "delta_terms", _TRIGGER_VECTORS)
+    t = _terms_arrays([list(strat.threshold_terms(c)) for c in ctxs], n, N, "threshold_terms", _TRIGGER_VECTORS)
+    internals = [strat.internal(c) for c in ctxs]
+    if internals[0] is None:
+        f = _terms_arrays([[]] * len(ctxs), n, N, "internal forcing", _INTERNAL_VECTORS)
+        decay = np.zeros(len(ctxs))
+        xi0 = np.zeros((len(ctxs), N))
+    else:
+        f = _terms_arrays([list(i.forcing) for i in internals], n, N, "internal forcing", _INTERNAL_VECTORS)
+        decay = np.array([as_scalar("internal decay", i.decay) for i in internals])
+        xi0 = np.array([np.broadcast_to(np.asarray(i.initial, dtype=float), (N,)) for i in internals])
+    if np.any(d[0] == KINDS.index("internal")):
+        raise PetlabValueError("internal() terms belong in threshold_terms, not in delta_terms")
+    if np.any(t[0] == KINDS.index("internal")) and internals[0] is None:
+        raise PetlabValueError(f"strategy {strat.name!r} uses internal() in its threshold but declares no internal()")
+    return d, t, f, decay, xi0
+
+
+# ----------------------------------------------------------------------------------------------
+# the driver
+# ----------------------------------------------------------------------------------------------
+class _Run:
+    """Arrays of M runs of one system in the kernel's layout, and the loop that drives the kernel."""
+
+    def __init__(self, system, strat, run: RunParameters, x0s, seeds, etas, sigmas, bs, record, decimate,
+                 record_models):
+        N, n, m = system.N, system.n, system.dynamics.m
+        M = len(seeds)
+        h, steps = run.h, run.steps
+        self.system, self.strat, self.run, self.M, self.N, self.n = system, strat, run, M, N, n
+        self.links = L = Links.of(system.graph)
+        from .bounds import lambda_bar
+        from .system import c2d_zoh
+
+        G, Gam = c2d_zoh(system.A, system.B, h)
+        self.G, self.Gam = G, Gam
+        Mm = G if strat.propagate_models else np.eye(n)
+        lb = lambda_bar(system)
+        self.ctxs = []
+        for r in range(M):
+            self.ctxs.append(RuleContext(system=system, x0=x0s[r], h=h, eta=etas[r], sigma=sigmas[r], b=bs[r],
+                                         delay_bound=run.delay_bound, p=run.p_bound, G=Mm, lambda_bar=lb))
+        d, t, f, decay, xi0 = _rules(strat, self.ctxs, n, N)
+        self.streams = [DrawStreams(run.delays, s, h, run.faults.loss_probability) for s in seeds]
+        self.same = bool(self.streams[0].same)
+        pmax = max(run.p_bound, int(seconds_to_steps(run.delays.max_seconds, h)) if np.isfinite(run.delays.max_seconds) else 0)
+        self.QB = pmax + 1
+        self.Mpow = self._powers(Mm, self.QB)
+        bo = blackout_arrays(run.faults.blackouts, h, steps)
+        full, self.record = record == "full", record
+        rec_every = 1 if full else (decimate if record == "states" else 0)
+        R = 0 if rec_every == 0 else len(self.recorded_steps(steps, rec_every))
+        S1 = steps + 1 if full else 0
+        E2 = L.E2
+        z = np.zeros
+        self.state = dict(
+            x=np.array(x0s, dtype=float), xprev=z((M, N, n)), ys=np.array(x0s, dtype=float), ysprev=z((M, N, n)),
+            yn=np.ascontiguousarray(np.asarray(x0s, dtype=float)[:, L.snd]), aggprev=z((M, N, n)),
+            last_send=z((M, E2), dtype=np.int64), bk_len=z((M, self.QB), dtype=np.int64),
+            bk_link=z((M, self.QB, E2), dtype=np.int64), bk_send=np.full((M, self.QB, E2), -1, dtype=np.int64),
+            bk_val=z((M, self.QB, E2, n)), inflight=z(M, dtype=np.int64), xi=np.ascontiguousarray(xi0),
+            fire=z((M, N), dtype=np.uint8), mus=z(M, dtype=np.int64), phases=z(M, dtype=np.int64),
+            status=z(M, dtype=np.int64), info=z((M, 4), dtype=np.int64),
+            count=z((M, N), dtype=np.int64), last_ev=z((M, N), dtype=np.int64),
+            min_gap=np.full((M, N), np.iinfo(np.int64).max, dtype=np.int64), n_lost=z(M, dtype=np.int64),
+            n_above=z(M, dtype=np.int64), n_supp=z(M, dtype=np.int64), dfinal=z(M), dmax=z(M), dtail=z(M),
+        )
+        self.rec = dict(
+            X=z((M, R, N, n)), U=z((M, steps if full else 0, N, m)), DEL=z((M, S1, N)), THR=z((M, S1, N)),
+            Z=z((M, S1, N, n)), TRIG=z((M, S1, N), dtype=np.uint8), SUPP=z((M, S1, N), dtype=np.uint8),
+            YS=z((M, S1 if record_models else 0, N, n)), YN=z((M, S1 if record_models else 0, E2, n)),
+        )
+        self.ev = z((M, max(64, 4 * N), 2), dtype=np.int64)
+        self.ev_len = z(M, dtype=np.int64)
+        self.msg = z((M, max(64, 4 * E2) if full else 0, 4), dtype=np.int64)
+        self.msg_len = z(M, dtype=np.int64)
+        self.dbuf = z((M, 0), dtype=np.int64)
+        self.dpos, self.dlen = z(M, dtype=np.int64), z(M, dtype=np.int64)
+        self.lbuf = z((M, 0))
+        self.lpos, self.llen = z(M, dtype=np.int64), z(M, dtype=np.int64)
+        self.loss_q = np.full(M, run.faults.loss_probability)
+        self.consts = (np.ascontiguousarray(G), np.ascontiguousarray(Gam), np.ascontiguousarray(system.c1 * system.F),
+                       np.ascontiguousarray(Mm), bool(not strat.propagate_models))
+        self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd)
+        self.terms = (*d, *t, *f, np.ascontiguousarray(decay))
+        for r, stream in enumerate(self.streams):  # block-drawn streams start with a block in hand
+            if stream.block is not None:
+                self.dbuf, self.dpos, self.dlen = self._append(self.dbuf, self.dpos, self.dlen, r,
+                                                               stream.delays_ahead(BLOCK))
+            if stream.q > 0:
+                self.lbuf, self.lpos, self.llen = self._append(self.lbuf, self.lpos, self.llen, r,
+                                                               stream.losses_ahead(BLOCK))
+        self.rec_every = rec_every
+        self.dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
+        self.tail_start = steps - max(1, (steps + 1) // 10) + 1
+        self.bo = bo
+
+    @staticmethod
+    def recorded_steps(steps: int, every: int) -> np.ndarray:
+        s = np.arange(0, steps + 1, every)
+        return s if s[-1] == steps else np.r_[s, steps]
+
+    @staticmethod
+    def _powers(Mm, count):
+        P = np.empty((count, len(Mm), len(Mm)))
+        P[0] = np.eye(len(Mm))
+        for k in range(1, count):
+            P[k] = P[k - 1] @ Mm
+        return P
+
+    # -- buffers -------------------------------------------------------------------------------
+    def _grow(self, name, length_name, need_rows):
+        buf = getattr(self, name)
+        used = int(getattr(self, length_name).max())
+        new = np.zeros((buf.shape[0], max(2 * buf.shape[1], used + need_rows, 64)) + buf.shape[2:], dtype=buf.dtype)
+        new[:, : buf.shape[1]] = buf
+        setattr(self, name, new)
+
+    def _refill(self, r: int):
+        """Top up run r's delay and loss buffers for the broadcasts pending at its current instant."""
+        s = self.streams[r]
+        mu = int(self.state["mus"][r])
+        fired = np.flatnonzero(self.state["fire"][r])
+        outdeg = np.diff(self.links.out_ptr)[fired]
+        need_d = len(fired) if self.same else int(outdeg.sum())
+        need_l = int(outdeg.sum()) if s.q > 0 else 0
+        if s.block is not None:
+            new_d = s.delays_ahead(max(BLOCK, need_d)) if self.dlen[r] - self.dpos[r] < need_d else None
+        else:
+            faults, run = self.run.faults, self.run
+            parts = [s.delays_for(i, self.links.receivers(i), mu, run.p_bound, faults.allow_delay_above_bound,
+                                  run.delay_bound) for i in fired]
+            new_d = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+            if len(new_d) and new_d.max() >= self.QB:
+                self._rebucket(int(new_d.max()) + 1)
+        if new_d is not None:
+            self.dbuf, self.dpos, self.dlen = self._append(self.dbuf, self.dpos, self.dlen, r, new_d)
+        if need_l and self.llen[r] - self.lpos[r] < need_l:
+            new_l = s.losses_ahead(max(BLOCK, need_l))
+            self.lbuf, self.lpos, self.llen = self._append(self.lbuf, self.lpos, self.llen, r, new_l)
+
+    @staticmethod
+    def _append(buf, pos, length, r, values):
+        """Drop run r's consumed draws and append ``values`` (other runs' buffers are kept)."""
+        keep = buf[r, pos[r]:length[r]]
+        row = np.concatenate([keep, values.astype(buf.dtype)])
+        if len(row) > buf.shape[1]:
+            new = np.zeros((buf.shape[0], max(len(row), 2 * buf.shape[1])), dtype=buf.dtype)
+            new[:, : buf.shape[1]] = buf
+            buf = new
+        buf[r, : len(row)] = row
+        pos[r], length[r] = 0, len(row)
+        return buf, pos, length
+
+    def _rebucket(self, QB: int):
+        """More arrival buckets (a delay model produced a delay longer than any seen)."""
+        st = self.state
+        M, E2, n = self.M, self.links.E2, self.n
+        old_len, old_link, old_send, old_val = st["bk_len"], st["bk_link"], st["bk_send"], st["bk_val"]
+        oldQB = old_len.shape[1]
+        bk_len = np.zeros((M, QB), dtype=np.int64)
+        bk_link = np.zeros((M, QB, E2), dtype=np.int64)
+        bk_send = np.full((M, QB, E2), -1, dtype=np.int64)
+        bk_val = np.zeros((M, QB, E2, n))
+        for r in range(M):
+            mu = int(st["mus"][r])
+            for b in range(oldQB):
+                arr = mu + ((b - mu) % oldQB)  # in phase 1 every queued arrival lies in (μ, μ + QB)
+                nb = arr % QB
+                for l in old_link[r, b, : old_len[r, b]]:
+                    bk_link[r, nb, bk_len[r, nb]] = l
+                    bk_len[r, nb] += 1
+                    bk_send[r, nb, l], bk_val[r, nb, l] = old_send[r, b, l], old_val[r, b, l]
+        st.update(bk_len=bk_len, bk_link=bk_link, bk_send=bk_send, bk_val=bk_val)
+        self.QB = QB
+        self.Mpow = self._powers(self.consts[3], QB)
+
+    # -- the loop --------------------------------------------------------------------------------
+    def _args(self, mu_stop):
+        st, rc = self.state, self.rec
+        return (
+            self.run.steps, mu_stop, *self.consts[:4], self.Mpow, self.consts[4], *self.topo, *self.terms,
+            bool(self.strat.always), bool(self.same), self.loss_q, self.run.p_bound, self.tail_start, self.dis_every,
+            *self.bo, self.dbuf, self.dpos, self.dlen, self.lbuf, self.lpos, self.llen,
+            st["x"], st["xprev"], st["ys"], st["ysprev"], st["yn"], st["aggprev"], st["last_send"], st["bk_len"],
+            st["bk_link"], st["bk_send"], st["bk_val"], st["inflight"], st["xi"], st["fire"], st["mus"],
+            st["phases"], st["status"], st["info"], st["count"], st["last_ev"], st["min_gap"], st["n_lost"],
+            st["n_above"], st["n_supp"], st["dfinal"], st["dmax"], st["dtail"], self.rec_every, rc["X"], rc["U"],
+            rc["DEL"], rc["THR"], rc["Z"], rc["TRIG"], rc["SUPP"], rc["YS"], rc["YN"], self.ev, self.ev_len,
+            self.msg, self.msg_len,
+        )
+
+    def go(self, progress: bool = False):
+        st = self.state
+        steps = self.run.steps
+        todo = np.arange(self.M)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=steps * self.M, desc=f"simulate {self.strat.name}", unit="step", mininterval=0.5)
+        chunk = max(1, steps // 50) if progress else steps + 1
+        mu_stop = min(chunk, steps + 1)
+        while len(todo):
+            before = st["mus"][todo].sum()
+            _k.run(todo, self._args(mu_stop), parallel=len(todo) >= PARALLEL_MIN_RUNS)
+            if bar is not None:
+                bar.update(int(st["mus"][todo].sum() - before))
+            status = st["status"][todo]
+            for r in todo[(status == _k.NONFINITE_STATE) | (status == _k.NONFINITE_TRIGGER)]:
+                raise self._nonfinite(int(r))
+            for r in todo[status == _k.NEED_DRAWS]:
+                self._refill(int(r))
+            if np.any(status == _k.NEED_SPACE):
+                nf, nl = st["info"][todo, 0].max(), st["info"][todo, 1].max()
+                if np.any(self.ev_len + nf > self.ev.shape[1]):
+                    self._grow("ev", "ev_len", int(nf))
+                if self.msg.shape[1] and np.any(self.msg_len + nl > self.msg.shape[1]):
+                    self._grow("msg", "msg_len", int(nl))
+            if np.all(status[status != _k.DONE] == _k.PAUSED) and np.any(status == _k.PAUSED):
+                mu_stop = min(mu_stop + chunk, steps + 1)
+            todo = todo[status != _k.DONE]
+        if bar is not None:
+            bar.close()
+
+    def _nonfinite(self, r: int) -> NonFiniteStateError:
+        st = self.state
+        mu, i = int(st["info"][r, 0]), int(st["info"][r, 1])
+        where = f" in run {r}" if self.M > 1 else ""
+        what = ("the state became non-finite" if st["status"][r] == _k.NONFINITE_STATE
+                else "the trigger quantities (delta_i, threshold) overflowed")
+        hint = _divergence_hint(self.system, self.run.h)
+        return NonFiniteStateError(
+            f"{what} at step {mu} (t = {mu * self.run.h:.6g} s){where} for agent {i + 1} with strategy "
+            f"{self.strat.name!r}; {hint}"
+        )
+
+    # -- results ---------------------------------------------------------------------------------
+    def collect(self, params: dict, wall_s: float) -> EnsembleResult:
+        st, rc, L, M, N = self.state, self.rec, self.links, self.M, self.N
+        steps, h = self.run.steps, self.run.h
+        full = self.record == "full"
+        events = [self.ev[r, : self.ev_len[r]].copy() for r in range(M)]
+        for e in events:
+            e[:, 1] += 1
+        mie = np.where(st["count"] > 1, st["min_gap"] * h, np.inf)
+        t = self.recorded_steps(steps, self.rec_every) * h if self.rec_every else np.zeros(0)
+        X = rc["X"] if self.rec_every else None
+        V = dis = None
+        if X is not None:
+            from .consensus import disagreement
+
+            V = self.system.V(X)
+            dis = disagreement(X)
+        messages = None
+        if full:
+            messages = []
+            order0 = L.out_lnk  # initial exchange: sender by sender, receivers ascending
+            zeros = np.zeros(L.E2, dtype=int)
+            for r in range(M):
+                g = self.msg[r, : self.msg_len[r]]
+                lnk = np.r_[order0, g[:, 1]]
+                messages.append({
+                    "sender": L.snd[lnk] + 1, "receiver": L.rcv[lnk] + 1, "event_step": np.r_[zeros, g[:, 0]],
+                    "delay_steps": np.r_[zeros, g[:, 2]], "arrival_step": np.r_[zeros, g[:, 3]],
+                })
+                messages[-1] = {k: np.asarray(messages[-1][k], dtype=int) for k in MESSAGE_FIELDS}
+        k3 = [c._k3 for c in self.ctxs]
+        models = rc["YS"].shape[1] > 0
+        return EnsembleResult(
+            t=t, x=X, events=events, broadcast_counts=st["count"].astype(int), min_inter_event_time=mie,
+            final_disagreement=st["dfinal"].copy(), max_disagreement=st["dmax"].copy(),
+            tail_disagreement=st["dtail"].copy(), messages_lost=st["n_lost"].astype(int),
+            messages_above_bound=st["n_above"].astype(int), triggers_suppressed=st["n_supp"].astype(int),
+            strategy=self.strat.name, params=params, system=self.system, record=self.record,
+            u=rc["U"] if full else None, delta=rc["DEL"] if full else None, threshold=rc["THR"] if full else None,
+            z=rc["Z"] if full else None, triggered=rc["TRIG"].astype(bool) if full else None,
+            suppressed=rc["SUPP"].astype(bool) if full else None, messages=messages, V=V, disagreement=dis,
+            y_self=rc["YS"] if models else None, y_neighbors=rc["YN"] if models else None,
+            neighbor_links=(L.snd, L.rcv) if models else None, theorem3=k3, wall_s=wall_s,
+        )
+
+
+def _divergence_hint(system, h) -> str:
+    """The likely cause of a divergence, from the sampled-loop analysis when it is available."""
+    try:
+        from .preflight import divergence_hint
+    except ImportError:  # pragma: no cover - the pre-flight module is optional
+        return "the agents diverged (unstable A with too little communication?)"
+    return divergence_hint(system, h)
+
+
+def _per_run(name, value, M, **limits) -> list:
+    """A number, or one number per run, validated (``as_scalar``); returns M floats."""
+    if np.ndim(value) == 0:
+        return [as_scalar(name, value, **limits)] * M
+    vals = list(np.asarray(value, dtype=object).ravel()) if np.ndim(value) == 1 else None
+    if vals is None or len(vals) not in (1, M):
+        raise PetlabValueError(f"{name} must be a number or one value per run ({M}); got shape {np.shape(value)}")
+    vals = [as_scalar(f"{name}[{k}]", v, **limits) for k, v in enumerate(vals)]
+    return vals * M if len(vals) == 1 else vals
+
+
+def _check_system(system):
+    from .consensus import MultiAgentSystem
+
+    if not isinstance(system, MultiAgentSystem):
+        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+
+
+def _preflight(system, run: RunParameters, strat, allow_unstable, memory_limit, runs, record, decimate,
+               record_models):
+    """The pre-flight checks: the sampled loop (eq:newinputs with every agent broadcasting) and memory."""
+    try:
+        from . import preflight
+    except ImportError:  # pragma: no cover
+        return
+    if not strat.continuous:
+        preflight.require_stable_sampled_loop(system, run.h, allow_unstable=allow_unstable)
+    est = recording_bytes(runs=runs, steps=run.steps, N=system.N, n=system.n, m=system.dynamics.m,
+                          links=2 * len(system.graph.edges), record=record, decimate=decimate or 1,
+                          record_models=record_models)
+    preflight.check_memory(est, limit_bytes=memory_limit, what=f"recording {runs} run(s) of {run.steps} steps "
+                           f"with record={record!r}")
+
+
+def simulate_batch(
+    system,
     x0,
     *,
     sampling_period: float,
     horizon: float,
-    strategy: str | Strategy = "theorem3-state",
+    strategy="theorem3-state",
+    eta,
+    sigma=DEFAULT_SIGMA,
+    b=DEFAULT_B,
+    delay_bound: float | None = None,
+    delays=None,
+    seeds=0,
+    faults=None,
+    record: str = "summary",
+    decimate: int | None = None,
+    record_models: bool = False,
+    allow_unstable: bool = True,
+    memory_limit: float | None = None,
+    progress: bool = False,
+) -> EnsembleResult:
+    """Simulate M runs of eq:agents / eq:newinputs / eq:models with events, in one call of the kernel.
+
+    Same parameters and semantics as :func:`simulate` (eq:DecCond, eq:CondDelay, eq:kekz,
+    eq:deltadel, eq:yij_prop, eq:DExiyj), for M runs at once.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+    x0 : (N, n) or (M, N, n) array_like
+        One initial state for every run, or one per run.
+    sampling_period, horizon : float
+        h > 0 and T > 0, shared by the runs.
+    strategy : str or Strategy
+    eta, sigma, b : float or (M,) array_like
+        One value for every run, or one per run.
+    delay_bound, delays, faults
+        As in :func:`simulate`, shared by the runs.
+    seeds : int or sequence of int
+        One seed per run (each run's delay and loss streams come from ``SeedSequence(seed).spawn(2)``,
+        as in :func:`simulate`).  M is the longest of seeds, x0, eta, sigma, b.
+    record : {"summary", "states", "full"}
+        What is kept (:data:`petlab.results.RECORD_MODES`).
+    decimate : int, optional
+        With ``record="states"``, keep every ``decimate``-th instant (and the last); default 1.
+    record_models : bool
+        Also keep ``y_ii`` and ``y_ji`` at every step (``record="full"`` only).
+    allow_unstable : bool
+        Skip the sampled-loop pre-flight check (default True here; :func:`simulate` refuses an unstable
+        sampled loop by default).
+    memory_limit : float, optional
+        Bytes the recorded arrays may take (default: a fraction of the available memory).
+    progress : bool
+        tqdm progress bar.
+
+    Returns
+    -------
+    EnsembleResult
+    """
+    t_start = time.perf_counter()
+    _check_system(system)
+    strat = get_strategy(strategy)
+    if strat.continuous:
+        raise PetlabValueError("simulate_batch runs sampled, event-triggered rules; use simulate() for 'continuous'")
+    N, n = system.N, system.n
+    x0a = np.asarray(x0, dtype=float) if not isinstance(x0, np.ndarray) else x0
+    x0s = as_matrix("x0", x0a, shape=(None, N, n)) if np.ndim(x0a) == 3 else as_matrix("x0", x0a, shape=(N, n))[None]
+    seeds_arr = np.atleast_1d(np.asarray(seeds))
+    if seeds_arr.ndim != 1 or len(seeds_arr) == 0:
+        raise PetlabValueError("seeds must be an int or a non-empty sequence of ints")
+    seeds_list = [as_int(f"seeds[{k}]", s, low=0) for k, s in enumerate(seeds_arr.tolist())]
+    M = max(len(seeds_list), x0s.shape[0], np.size(eta), np.size(sigma), np.size(b))
+    for name, n_given in (("seeds", len(seeds_list)), ("x0", x0s.shape[0])):
+        if n_given not in (1, M):
+            raise PetlabValueError(f"{name} gives {n_given} runs but the batch has {M}; give 1 or {M}")
+    seeds_list = seeds_list * M if len(seeds_list) == 1 else seeds_list
+    x0s = np.repeat(x0s, M, axis=0) if x0s.shape[0] == 1 else x0s
+    etas = _per_run("eta", eta, M, low=0, low_open=True)
+    sigmas = _per_run("sigma", sigma, M, low=0, high=1, low_open=True, high_open=True)
+    bs = _per_run("b", b, M, low=0, low_open=True)
+    record = as_choice("record", record, RECORD_MODES)
+    decimate = 1 if decimate is None else as_int("decimate", decimate, low=1)
+    record_models = as_bool("record_models", record_models)
+    if record_models and record != "full":
+        raise PetlabValueError("record_models=True needs record='full'")
+    run = resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, faults)
+    _preflight(system, run, strat, as_bool("allow_unstable", allow_unstable), memory_limit, M, record, decimate,
+               record_models)
+    params = {
+        "strategy": strat.name, "sampling_period": run.h, "horizon": run.horizon, "steps": run.steps,
+        "eta": etas, "sigma": sigmas, "b": bs, "c": system.c, "c1": system.c1, "delay_bound": run.delay_bound,
+        "delay_bound_steps": run.p_bound, "delays": run.delays.describe(), "seed": seeds_list,
+        "faults": dataclasses.asdict(run.faults), "record": record, "decimate": decimate, "runs": M,
+    }
+    engine = _Run(system, strat, run, x0s, seeds_list, etas, sigmas, bs, record, decimate, record_models)
+    params["disagreement_every"] = engine.dis_every
+    engine.go(progress)
+    return engine.collect(params, time.perf_counter() - t_start)
+
+
+def simulate(
+    system,
+    x0,
+    *,
+    sampling_period: float,
+    horizon: float,
+    strategy="theorem3-state",
     eta: float,
     sigma: float = DEFAULT_SIGMA,
     b: float = DEFAULT_B,
     delay_bound: float | None = None,
     delays=None,
     seed: int = 0,
-    faults: Faults | None = None,
+    faults=None,
+    record: str = "full",
+    decimate: int | None = None,
     record_models: bool = False,
+    allow_unstable: bool = False,
+    memory_limit: float | None = None,
     progress: bool = False,
 ) -> SimulationResult:
     """Simulate agents eq:agents with sampled inputs eq:newinputs, models eq:models, and events.
@@ -332,8 +678,8 @@ def simulate(
     horizon : float
         Final time T > 0; ``steps = ⌈T/h⌉``.
     strategy : str or Strategy
-        See :mod:`petlab.strategies` (``theorem2``, ``theorem3``, ``theorem3-state``,
-        ``periodic``, ``zoh``, ``zoh-theorem2``, ``continuous``).
+        A name of :data:`petlab.strategies.STRATEGY_NAMES` or a :class:`~petlab.strategies.Strategy`
+        (a user's own rule runs in the same kernel).
     eta : float
         η > 0 of eq:DecCond / eq:CondDelay.
     sigma : float
@@ -346,213 +692,93 @@ def simulate(
         See :func:`petlab.delays.make_delay_model`; ``None`` means no delay.
     seed : int
         Seeds the run's ``numpy.random.Generator`` streams (delays, losses).
-    faults : Faults, optional
+    faults : Faults or dict, optional
+    record : {"full", "states", "summary"}
+        What is kept (:data:`petlab.results.RECORD_MODES`); "full" by default.
+    decimate : int, optional
+        With ``record="states"``, keep every ``decimate``-th instant and the last.
     record_models : bool
         Also keep ``y_ii`` and ``y_ji`` at every step.
+    allow_unstable : bool
+        Run even when periodic sampling at this h diverges (:func:`petlab.preflight.sampled_loop`).
+    memory_limit : float, optional
+        Bytes the recorded arrays may take (default: a fraction of the available memory).
     progress : bool
         Show a tqdm progress bar.
 
     Returns
     -------
     SimulationResult
+
+    Examples
+    --------
+    >>> import petlab
+    >>> cfg = petlab.load_paper_example()
+    >>> res = petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=1.0, eta=10.85,
+    ...                       delays=[0.010, 0.012, 0.014], delay_bound=0.014, seed=0)
+    >>> res.broadcast_counts.tolist()
+    [8, 5, 4, 9]
     """
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabValueError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    _check_system(system)
     strat = get_strategy(strategy)
+    if strat.continuous:
+        return _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, delay_bound, delays, seed,
+                           faults, record)
+    seed = as_int("seed", seed, low=0)
+    if np.ndim(eta) or np.ndim(sigma) or np.ndim(b):
+        raise PetlabTypeError("eta, sigma and b of simulate() are numbers (simulate_batch takes one per run)")
+    ens = simulate_batch(system, x0, sampling_period=sampling_period, horizon=horizon, strategy=strat, eta=eta,
+                         sigma=sigma, b=b, delay_bound=delay_bound, delays=delays, seeds=seed, faults=faults,
+                         record=record, decimate=decimate, record_models=record_models,
+                         allow_unstable=allow_unstable, memory_limit=memory_limit, progress=progress)
+    res = ens[0]
+    extra = {} if record == "full" else {"record": ens.record, "decimate": ens.params["decimate"]}
+    res.params = {k: res.params[k] for k in _SINGLE_RUN_KEYS} | extra
+    return res
+
+
+#: The parameters a single run records (``meta.json`` of ``write_run``).
+_SINGLE_RUN_KEYS = ("strategy", "sampling_period", "horizon", "steps", "eta", "sigma", "b", "c", "c1", "delay_bound",
+                    "delay_bound_steps", "delays", "seed", "faults")
+
+
+def _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, delay_bound, delays, seed, faults,
+                record) -> SimulationResult:
+    """Lemma 2's protocol eq:ContInput sampled at the same instants (no events, no thresholds)."""
+    from .consensus import simulate_continuous
+
     N, n = system.N, system.n
     x0 = as_matrix("x0", x0, shape=(N, n))
     seed = as_int("seed", seed, low=0)
-    run = resolve_run_parameters(N, sampling_period, horizon, eta, sigma, b, delays, delay_bound, faults)
-    h, horizon, eta, sigma, b = run.h, run.horizon, run.eta, run.sigma, run.b
-    dmodel, d, faults, p_bound, steps = run.delays, run.delay_bound, run.faults, run.p_bound, run.steps
-    params = {
-        "strategy": strat.name,
-        "sampling_period": h,
-        "horizon": horizon,
-        "steps": steps,
-        "eta": eta,
-        "sigma": sigma,
-        "b": b,
-        "c": system.c,
-        "c1": system.c1,
-        "delay_bound": d,
-        "delay_bound_steps": p_bound,
-        "delays": dmodel.describe(),
-        "seed": seed,
-        "faults": dataclasses.asdict(faults),
-    }
-    if strat.continuous:
-        if faults.loss_probability > 0 or faults.blackouts:
-            raise PetlabValueError(
-                "faults.loss_probability and faults.blackouts need a sampled strategy; the 'continuous' "
-                "baseline (eq:ContInput) sends no messages, so there is nothing to lose or black out"
-            )
-        return _continuous_result(system, x0, h, steps, params)
-
-    G, Gamma = c2d_zoh(system.A, system.B, h)
-    M = G if strat.propagate_models else np.eye(n)  # model propagation matrix
-    k3 = None
-    if strat.needs_theorem3:
-        k3 = theorem3_constants(system, x0, h, d, b, eta, strict=getattr(strat, "include_constants", False))
-    ctx = TriggerContext(
-        PBBP=system.PBBP, c=system.c, c1=system.c1, N=N, N_i=system.graph.neighbor_counts.astype(float),
-        b=b, sigma=sigma, eta=eta, G=G, lambda_bar=lambda_bar(system), theorem3=k3,
-    )
-
-    snd, rcv = system.graph.directed_edges
-    w = system.graph.edge_weights
-    E2 = len(snd)
-    R = sp.csr_array((w, (rcv, np.arange(E2))), shape=(N, E2))  # sums over in-links of each receiver
-    deg = np.asarray(R.sum(axis=1)).ravel()[:, None]
-    out_links = [np.flatnonzero(snd == i) for i in range(N)]
-    Kc1F = system.c1 * system.F  # u_i = c1 F z_i
-
-    ss = np.random.SeedSequence(seed)
-    delay_rng, loss_rng = (np.random.default_rng(s) for s in ss.spawn(2))
-    blackout = np.zeros((steps + 1, N), dtype=bool)
-    for agent, t0, t1 in faults.blackouts:
-        mu0, mu1 = int(np.ceil(t0 / h - 1e-9)), int(np.ceil(t1 / h - 1e-9))
-        blackout[mu0:mu1, agent - 1] = True
-
-    Mpow = {0: np.eye(n)}
-
-    def mpow(p):
-        if p not in Mpow:
-            Mpow[p] = np.linalg.matrix_power(M, p)
-        return Mpow[p]
-
-    # outputs
-    X = np.empty((steps + 1, N, n))
-    U = np.empty((steps, N, system.dynamics.m))
-    DELTA = np.zeros((steps + 1, N))
-    THR = np.empty((steps + 1, N))
-    Z = np.empty((steps + 1, N, n))
-    TRIG = np.zeros((steps + 1, N), dtype=bool)
-    SUPP = np.zeros((steps + 1, N), dtype=bool)
-    YS = np.empty((steps + 1, N, n)) if record_models else None
-    YN = np.empty((steps + 1, E2, n)) if record_models else None
-    log: list[tuple] = []  # per instant: (sender, receiver, event_step, delay_steps, arrival_step), 1-based agents
-    pending: dict[int, list] = {}
-    last_send = np.full(E2, -1)
-
-    x = x0.copy()
-    y_self = x0.copy()  # initial exchange: every model starts at the true state
-    y_nb = x0[snd].copy()
-    x_prev = y_self_prev = y_nb_prev = None
-
-    iterator = range(steps + 1)
-    if progress:
-        from tqdm.auto import tqdm
-
-        iterator = tqdm(iterator, desc=f"simulate {strat.name}", unit="step", mininterval=0.5)
-
-    for mu in iterator:
-        X[mu] = x
-        if mu == 0:
-            TRIG[0] = True
-            last_send[:] = 0
-            order = np.lexsort((rcv, snd))  # sender by sender, receivers ascending
-            zeros = np.zeros(E2, dtype=int)
-            log.append((snd[order] + 1, rcv[order] + 1, zeros, zeros, zeros))
-            z = deg * x - R @ y_nb
-            THR[0] = strat.threshold(ctx, z)
-            Z[0] = z
-        else:
-            # 2. arrivals due now (newest send time wins on each link)
-            for links, send_step, vals in pending.pop(mu, ()):
-                newer = send_step > last_send[links]
-                if np.any(newer):
-                    sel = links[newer]
-                    y_nb[sel] = vals[newer] @ mpow(mu - send_step).T
-                    last_send[sel] = send_step
-            # 3. trigger
-            z = deg * x - R @ y_nb
-            e = y_self - x
-            xc = x_prev - x
-            ync = y_nb_prev - y_nb_prev @ M.T
-            ysc = y_self_prev - y_self_prev @ M.T
-            zc = deg * xc - R @ ync
-            ec = ysc - xc
-            with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
-                thr = strat.threshold(ctx, z)
-                dl = np.zeros(N) if strat.always else strat.delta(ctx, e, zc, ec)
-            if not (np.all(np.isfinite(thr)) and np.all(np.isfinite(dl))):
-                raise NonFiniteStateError(
-                    f"the trigger quantities (delta_i, threshold) overflowed at step {mu} (t = {mu * h:.6g} s) "
-                    f"with strategy {strat.name!r}, largest |x| = {np.max(np.abs(x)):.3g}; the agents diverged "
-                    "(unstable A with too little communication?)"
-                )
-            fire = np.ones(N, dtype=bool) if strat.always else dl > thr
-            SUPP[mu] = fire & blackout[mu]
-            fire &= ~blackout[mu]
-            DELTA[mu], THR[mu], Z[mu] = dl, thr, z
-            TRIG[mu] = fire
-            # 4. broadcasts (delay and loss draws agent by agent, in increasing order: the seeded contract)
-            fired = np.flatnonzero(fire)
-            if fired.size:
-                y_self[fired] = x[fired]
-                parts = []
-                for i in fired:
-                    lk = out_links[i]
-                    p = dmodel.draw_steps(i, rcv[lk], mu, delay_rng, h)
-                    if not faults.allow_delay_above_bound and np.any(p > p_bound):
-                        raise PetlabValueError(
-                            f"the delay model gave {p.max() * h:g} s at step {mu} for agent {i + 1}, above "
-                            f"delay_bound = {d:g} s; set allow_delay_above_bound to test a violated assumption"
-                        )
-                    lost = (loss_rng.random(len(lk)) < faults.loss_probability) if faults.loss_probability > 0 \
-                        else np.zeros(len(lk), dtype=bool)
-                    parts.append((lk, p, lost))
-                links = np.concatenate([q[0] for q in parts])
-                p = np.concatenate([q[1] for q in parts]).astype(int)
-                lost = np.concatenate([q[2] for q in parts])
-                log.append((snd[links] + 1, rcv[links] + 1, np.full(len(links), mu), p, np.where(lost, -1, mu + p)))
-                now = (p == 0) & ~lost
-                if np.any(now):
-                    y_nb[links[now]] = x[snd[links[now]]]
-                    last_send[links[now]] = mu
-                later = (p > 0) & ~lost
-                for pk in np.unique(p[later]):
-                    sel = later & (p == pk)
-                    pending.setdefault(mu + int(pk), []).append((links[sel], mu, x[snd[links[sel]]].copy()))
-        if record_models:
-            YS[mu], YN[mu] = y_self, y_nb
-        if mu == steps:
-            break
-        # 5. inputs with the models after this instant's updates; 6. exact step
-        z_in = deg * x - R @ y_nb
-        u = z_in @ Kc1F.T
-        U[mu] = u
-        x_prev, y_self_prev, y_nb_prev = x, y_self.copy(), y_nb.copy()
-        x = x @ G.T + u @ Gamma.T
-        y_self = y_self @ M.T
-        y_nb = y_nb @ M.T
-        if not np.all(np.isfinite(x)):
-            raise NonFiniteStateError(
-                f"the state became non-finite at step {mu + 1} (t = {(mu + 1) * h:.6g} s) with strategy "
-                f"{strat.name!r}; the agents diverged (unstable A with too little communication?)"
-            )
-
-    names = ("sender", "receiver", "event_step", "delay_steps", "arrival_step")
-    messages = {k: np.concatenate([np.asarray(chunk[c], dtype=int) for chunk in log]) for c, k in enumerate(names)}
-    return SimulationResult(
-        t=np.arange(steps + 1) * h, x=X, u=U, delta=DELTA, threshold=THR, z=Z, triggered=TRIG,
-        messages=messages, V=system.V(X), disagreement=disagreement(X), strategy=strat.name,
-        params=params, system=system, y_self=YS, y_neighbors=YN,
-        neighbor_links=(snd, rcv) if record_models else None, theorem3=k3, suppressed=SUPP,
-    )
-
-
-def _continuous_result(system, x0, h, steps, params) -> SimulationResult:
-    """Lemma 2's protocol sampled at the same instants (no events, no thresholds)."""
+    as_scalar("eta", eta, low=0, low_open=True)
+    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
+    b = as_scalar("b", b, low=0, low_open=True)
+    run = resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, faults)
+    if run.faults.loss_probability > 0 or run.faults.blackouts:
+        raise PetlabValueError(
+            "faults.loss_probability and faults.blackouts need a sampled strategy; the 'continuous' "
+            "baseline (eq:ContInput) sends no messages, so there is nothing to lose or black out"
+        )
+    steps, h = run.steps, run.h
     t = np.arange(steps + 1) * h
     res = simulate_continuous(system, x0, t)
-    N = system.N
     z = np.einsum("ij,tjk->tik", system.graph.laplacian, res.x)
     nan = np.full((steps + 1, N), np.nan)
-    empty = {k: np.zeros(0, dtype=int) for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")}
+    empty = {k: np.zeros(0, dtype=int) for k in MESSAGE_FIELDS}
     u = system.c * z[:-1] @ system.F.T  # eq:ContInput at the samples (the input is continuous in time)
+    dis = res.disagreement
+    tail = dis[-max(1, len(dis) // 10):]
+    params = {
+        "strategy": "continuous", "sampling_period": h, "horizon": run.horizon, "steps": steps, "eta": float(eta),
+        "sigma": sigma, "b": b, "c": system.c, "c1": system.c1, "delay_bound": run.delay_bound,
+        "delay_bound_steps": run.p_bound, "delays": run.delays.describe(), "seed": seed,
+        "faults": dataclasses.asdict(run.faults),
+    }
     return SimulationResult(
-        t=t, x=res.x, u=u, delta=nan, threshold=nan.copy(), z=z, triggered=np.zeros((steps + 1, N), dtype=bool),
-        messages=empty, V=res.V, disagreement=res.disagreement, strategy="continuous", params=params, system=system,
+        t=t, x=res.x, events=np.zeros((0, 2), dtype=int), broadcast_counts=np.zeros(N, dtype=int),
+        min_inter_event_time=np.full(N, np.inf), final_disagreement=float(dis[-1]), max_disagreement=float(dis.max()),
+        tail_disagreement=float(tail.max()), messages_lost=0, messages_above_bound=0, triggers_suppressed=0,
+        strategy="continuous", params=params, system=system, record="full", u=u, delta=nan, threshold=nan.copy(),
+        z=z, triggered=np.zeros((steps + 1, N), dtype=bool), suppressed=np.zeros((steps + 1, N), dtype=bool),
+        messages=empty, V=res.V, disagreement=dis,
     )

@@ -1,42 +1,69 @@
-"""Triggering strategies: when does agent i broadcast? (Theorems 2 and 3, and baselines)
+"""Triggering rules: when does agent i broadcast?  Each rule is declared once, as data.
 
-Every strategy evaluates, at each sampling instant t_μ and for every agent, a local
-quantity ``δ_i`` and triggers when ``δ_i > σ c₁ z_iᵀPBBᵀPz_i + η`` (eq:DecCond,
-eq:CondDelay).  Inputs are arrays of shape (..., N, n), so one call serves every agent
-(and every run of a batch).
+At every sampling instant t_μ (μ ≥ 1) agent i evaluates a local quantity ``δ_i`` and a
+threshold, and broadcasts when ``δ_i > threshold_i``.  The paper's threshold is
+eq:DecCond / eq:CondDelay, ``σ c₁ z_iᵀPBBᵀPz_i + η``; it is written once, in
+:meth:`Strategy.threshold_terms`.
 
-Names (``get_strategy``):
+A rule declares ``δ_i`` (and, if it differs from the paper's, its threshold) as a list of
+:class:`Term` over a fixed set of named local vectors (:data:`VECTORS`):
+
+``quad(v, Q, c)``
+    ``c · vᵀQv`` (``sqnorm(v, M, c)`` is ``c‖Mv‖²``, i.e. ``Q = MᵀM``);
+``norm(v, M, c)``
+    ``c · ‖Mv‖``;
+``const(c)``
+    ``c``;
+``internal(c)``
+    ``c · ξ_i``, where ξ_i is the rule's own per-agent internal variable (threshold only;
+    see :class:`Internal`).
+
+Coefficients are scalars or one value per agent.  The simulation core (:mod:`petlab.kernel`)
+evaluates the declarations; nothing in the core knows a rule by name, so a user's rule is one
+subclass of :class:`Strategy` and runs in the same fast path (and in sweeps) as the built-ins.
+
+Built-in rules (:func:`get_strategy` names):
 
 ``theorem2``
     δ_i of eq:kekz (no delays).
 ``theorem3``
-    δ_i of eq:deltadel with δ_di (eq:deltadd) and δ̆_i (eq:deltacur) exactly as printed,
-    constant terms in z̄_i, Υ, Υ_h, ‖E‖ included.
+    δ_i of eq:deltadel with δ_di (eq:deltadd) and δ̆_i (eq:deltacur) as printed, the terms in
+    z̄_i, Υ, Υ_h and ‖E‖ included.
 ``theorem3-state``
-    The same δ_i keeping only its state-dependent quadratic terms (in z̆_i and e_ii);
-    every term that carries the worst-case bound z̄_i is dropped.  Offered because on the
-    paper's example the printed constant terms alone exceed η = 10.85 (see the report).
+    The same δ_i keeping only its state-dependent quadratic terms (in z̆_i and e_ii); every
+    term that carries the worst-case bound z̄_i is dropped.  Offered because on the paper's
+    example the printed constant terms alone exceed η = 10.85 (see the report).
 ``periodic``
     Every agent broadcasts at every sampling instant (sampled-data baseline).
 ``zoh`` / ``zoh-theorem2``
-    Neighbours' last received values (and the agent's own last broadcast) are held
-    constant instead of propagated by G (the zero-order-hold approach the paper compares
-    with); thresholds are those of ``theorem3-state`` / ``theorem2`` with the model
-    matrix G replaced by I.
+    Neighbours' last received values (and the agent's own last broadcast) are held instead of
+    propagated by G (the zero-order-hold approach the paper compares with).  They are the
+    declarations of ``theorem3-state`` / ``theorem2`` evaluated with the model matrix G
+    replaced by I (:attr:`Strategy.propagate_models` is False), not separate formulas.
 ``continuous``
     Lemma 2's continuous protocol (eq:ContInput): no sampling, no events.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from ._validate import as_choice
+from ._validate import PetlabTypeError, PetlabValueError, as_choice
 
 __all__ = [
     "Strategy",
+    "Term",
+    "Internal",
+    "RuleContext",
+    "VECTORS",
+    "quad",
+    "sqnorm",
+    "norm",
+    "const",
+    "internal",
     "Theorem2",
     "Theorem3",
     "Theorem3State",
@@ -48,109 +75,272 @@ __all__ = [
     "quad_form",
 ]
 
+#: The local vectors a rule may use, in the order the core forms them (index = position).
+VECTORS = {
+    "e": "e_ii(t_μ) = y_ii(t_μ) − x_i(t_μ), the own model's error before any reset at t_μ (eq:eii)",
+    "z": "z_i = Σ_j a_ij (x_i(t_μ) − y_ji(t_μ)) after this instant's arrivals (eq:zi, eq:zidelay)",
+    "z_breve": "z̆_i(t_μ⁻) = Σ_j a_ij (x̆_i(t_μ⁻) − y̆_ji(t_μ⁻)) (eq:zicur, eq:curzidelay, eq:DExiyj)",
+    "e_breve": "ĕ_i(t_μ⁻) = y̆_ii(t_μ⁻) − x̆_i(t_μ⁻) (eq:DiscErrors, eq:DExiyj)",
+    "e_post": "e_ii(t_μ) after this instant's broadcast (0 for an agent that broadcast); internal variables only",
+}
+VECTOR_INDEX = {name: k for k, name in enumerate(VECTORS)}
+#: Term kinds, in the codes the core uses.
+KINDS = ("quad", "norm", "const", "internal")
+
 
 def quad_form(v: np.ndarray, M: np.ndarray) -> np.ndarray:
     """``vᵀMv`` over the last axis of ``v``."""
     return np.einsum("...k,kl,...l->...", v, M, v)
 
 
-def _sqnorm(v):
-    return np.einsum("...k,...k->...", v, v)
+@dataclass(frozen=True)
+class Term:
+    """One additive term of δ_i, of a threshold, or of an internal variable's update.
+
+    Attributes
+    ----------
+    kind : {"quad", "norm", "const", "internal"}
+        ``coefficient·vᵀ matrix v``, ``coefficient·‖matrix v‖``, ``coefficient``, or
+        ``coefficient·ξ_i``.
+    vector : str or None
+        A key of :data:`VECTORS` for ``quad`` and ``norm``.
+    matrix : (n, n) ndarray or None
+        Q of the quadratic form (``quad``) or the map M (``norm``).
+    coefficient : float or (N,) ndarray
+        One value, or one per agent.
+    """
+
+    kind: str
+    vector: str | None = None
+    matrix: Any = None
+    coefficient: Any = 1.0
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise PetlabValueError(f"Term.kind must be one of {', '.join(KINDS)}; got {self.kind!r}")
+        if self.kind in ("quad", "norm"):
+            if self.vector not in VECTORS:
+                raise PetlabValueError(
+                    f"Term.vector must be one of {', '.join(VECTORS)}; got {self.vector!r}"
+                )
+            m = np.asarray(self.matrix, dtype=float)
+            if m.ndim != 2 or m.shape[0] != m.shape[1] or not np.all(np.isfinite(m)):
+                raise PetlabValueError(f"Term.matrix must be a finite square matrix; got shape {m.shape}")
+            object.__setattr__(self, "matrix", m)
+        c = np.asarray(self.coefficient, dtype=float)
+        if c.ndim > 1:
+            raise PetlabValueError(f"Term.coefficient must be a number or one value per agent; got shape {c.shape}")
+        object.__setattr__(self, "coefficient", c)
+
+
+def quad(vector: str, Q, coefficient=1.0) -> Term:
+    """``coefficient · vᵀ Q v``."""
+    return Term("quad", vector, Q, coefficient)
+
+
+def sqnorm(vector: str, M, coefficient=1.0) -> Term:
+    """``coefficient · ‖M v‖²`` (a :func:`quad` term with ``Q = MᵀM``)."""
+    M = np.asarray(M, dtype=float)
+    return Term("quad", vector, M.T @ M, coefficient)
+
+
+def norm(vector: str, M, coefficient=1.0) -> Term:
+    """``coefficient · ‖M v‖``."""
+    return Term("norm", vector, M, coefficient)
+
+
+def const(coefficient) -> Term:
+    """A state-independent term (a number, or one per agent)."""
+    return Term("const", None, None, coefficient)
+
+
+def internal(coefficient=1.0) -> Term:
+    """``coefficient · ξ_i``: the rule's internal variable (thresholds only)."""
+    return Term("internal", None, None, coefficient)
+
+
+@dataclass(frozen=True)
+class Internal:
+    """A per-agent internal variable ξ_i carried by the simulator (dynamic triggering rules).
+
+    ``ξ_i(t_0) = initial`` and, after the broadcasts of every instant t_μ (μ ≥ 0),
+    ``ξ_i(t_{μ+1}) = decay · ξ_i(t_μ) + Σ_k forcing_k``, the forcing terms evaluated at t_μ
+    (``e_post`` is the error after this instant's reset).  A threshold uses ξ_i through an
+    :func:`internal` term.
+    """
+
+    initial: Any
+    decay: float
+    forcing: tuple
 
 
 @dataclass
-class TriggerContext:
-    """What a strategy may know: the design and the run's parameters (all local or global constants)."""
+class RuleContext:
+    """What a rule may use to declare its terms: the design, the run's parameters, the graph.
 
-    PBBP: np.ndarray
-    c: float
-    c1: float
-    N: int
-    N_i: np.ndarray  # (N,) neighbour counts
-    b: float
-    sigma: float
+    ``G`` is the model matrix: ``e^{Ah}`` for model-based rules, ``I`` when
+    :attr:`Strategy.propagate_models` is False (zero-order hold).  ``p`` is the delay bound in
+    sampling periods, ``⌈d/h⌉``.  :meth:`theorem3_constants` evaluates Theorem 3's constants
+    (``Υ``, ``z̄_i``, …) on request.
+    """
+
+    system: Any
+    x0: np.ndarray
+    h: float
     eta: float
+    sigma: float
+    b: float
+    delay_bound: float
+    p: int
     G: np.ndarray
-    lambda_bar: float  # λ_max(𝒜² ⊗ PBBᵀP), Theorem 3
-    theorem3: object = None  # bounds.Theorem3Constants, set for theorem3 rules
+    lambda_bar: float
+    _k3: Any = field(default=None, repr=False)
+    _k3_strict: bool | None = field(default=None, repr=False)
+
+    @property
+    def PBBP(self) -> np.ndarray:
+        return self.system.PBBP
+
+    @property
+    def c(self) -> float:
+        return self.system.c
+
+    @property
+    def c1(self) -> float:
+        return self.system.c1
+
+    @property
+    def N(self) -> int:
+        return self.system.N
+
+    @property
+    def n(self) -> int:
+        return self.system.n
+
+    @property
+    def N_i(self) -> np.ndarray:
+        return self.system.graph.neighbor_counts.astype(float)
+
+    def require_delay_bound(self, rule: str) -> None:
+        """Theorem 3's rules need ``p = ⌈d/h⌉ ≥ 1``."""
+        if self.p < 1:
+            raise PetlabValueError(
+                f"the {rule} rule (Theorem 3) needs delay_bound >= sampling_period (p = d/h >= 1); got "
+                f"d = {self.delay_bound:g}, h = {self.h:g} (use the theorem2 strategy for negligible delays)"
+            )
+
+    def theorem3_constants(self, strict: bool = True):
+        """:func:`petlab.bounds.theorem3_constants` for this run (cached)."""
+        if self._k3 is None or self._k3_strict != strict:
+            from .bounds import theorem3_constants
+
+            self._k3 = theorem3_constants(self.system, self.x0, self.h, self.delay_bound, self.b, self.eta,
+                                          strict=strict)
+            self._k3_strict = strict
+        return self._k3
 
 
 class Strategy:
-    """Base class of a triggering rule.
+    """Base class of a triggering rule.  Subclass it and implement :meth:`delta_terms`.
 
     Attributes
     ----------
     name : str
+        The rule's name (results, files, tables).
     propagate_models : bool
-        True: models follow ``y ← G y`` (eq:models); False: values are held (ZOH).
-    needs_theorem3 : bool
-        True when δ_i uses Theorem 3's constants (then ``delay_bound >= h`` is required).
+        True: models follow ``y ← G y`` (eq:models, eq:yii, eq:yij); False: held values (ZOH).
+    always : bool
+        Broadcast at every sampling instant whatever δ_i (the periodic baseline).
+    continuous : bool
+        Not a sampled rule: Lemma 2's continuous protocol.
+    depends_on_x0 : bool
+        The declared terms depend on the initial state (through ``V(0)``), so runs with
+        different initial states need their own coefficients.
+
+    Examples
+    --------
+    The static relative-threshold rule of periodic event-triggered control
+    (broadcast when ``‖e_ii‖² > σ‖z_i‖²``):
+
+    >>> import numpy as np
+    >>> from petlab.strategies import Strategy, quad
+    >>> class Relative(Strategy):
+    ...     name = "relative"
+    ...     def delta_terms(self, ctx):
+    ...         return [quad("e", np.eye(ctx.n))]
+    ...     def threshold_terms(self, ctx):
+    ...         return [quad("z", np.eye(ctx.n), ctx.sigma)]
     """
 
     name = "base"
     propagate_models = True
-    needs_theorem3 = False
-    always = False  # broadcast at every sample regardless of δ
+    always = False
     continuous = False
+    depends_on_x0 = False
 
-    def delta(self, ctx: TriggerContext, e, zc, ec) -> np.ndarray:
-        """δ_i for every agent.
+    def delta_terms(self, ctx: RuleContext) -> list:
+        """The terms of δ_i."""
+        raise NotImplementedError(f"strategy {self.name!r} declares no delta_terms")
 
-        Parameters
-        ----------
-        e : (..., N, n)  ``e_ii(t_μ) = y_ii(t_μ) − x_i(t_μ)`` before any reset at t_μ
-        zc : (..., N, n)  ``z̆_i(t_μ⁻)``
-        ec : (..., N, n)  ``ĕ_i(t_μ⁻) = y̆_ii(t_μ⁻) − x̆_i(t_μ⁻)``
-        """
-        raise NotImplementedError
-
-    def threshold(self, ctx: TriggerContext, z) -> np.ndarray:
+    def threshold_terms(self, ctx: RuleContext) -> list:
         """``σ c₁ z_iᵀPBBᵀPz_i + η`` (eq:DecCond, eq:CondDelay)."""
-        return ctx.sigma * ctx.c1 * quad_form(z, ctx.PBBP) + ctx.eta
+        return [quad("z", ctx.PBBP, ctx.sigma * ctx.c1), const(ctx.eta)]
+
+    def internal(self, ctx: RuleContext) -> Internal | None:
+        """The rule's internal variable, or None (static rules)."""
+        return None
 
     def describe(self) -> dict:
         return {"name": self.name}
 
+    def __repr__(self) -> str:
+        return f"<strategy {self.name}>"
+
 
 class Theorem2(Strategy):
-    """eq:kekz:
-    ``δ_i = cN_i(b(N−1) + (3N−1)/b) e_iᵀPBBᵀPe_i + c₁(1+2bN_i) z̆_iᵀPBBᵀPz̆_i
-    + cN_i((N+1)/b + 3b(N−1)) ĕ_iᵀPBBᵀPĕ_i``."""
+    """δ_i of eq:kekz (Theorem 2, no delays)::
+
+        δ_i = cN_i(b(N−1) + (3N−1)/b) e_iᵀPBBᵀPe_i + c₁(1+2bN_i) z̆_iᵀPBBᵀPz̆_i
+              + cN_i((N+1)/b + 3b(N−1)) ĕ_iᵀPBBᵀPĕ_i
+    """
 
     name = "theorem2"
 
-    def delta(self, ctx, e, zc, ec):
-        N, Ni, b, c, c1 = ctx.N, ctx.N_i, ctx.b, ctx.c, ctx.c1
-        M = ctx.PBBP
-        return (
-            c * Ni * (b * (N - 1) + (3 * N - 1) / b) * quad_form(e, M)
-            + c1 * (1 + 2 * b * Ni) * quad_form(zc, M)
-            + c * Ni * ((N + 1) / b + 3 * b * (N - 1)) * quad_form(ec, M)
-        )
+    def delta_terms(self, ctx):
+        N, Ni, b, c, c1, M = ctx.N, ctx.N_i, ctx.b, ctx.c, ctx.c1, ctx.PBBP
+        return [
+            quad("e", M, c * Ni * (b * (N - 1) + (3 * N - 1) / b)),
+            quad("z_breve", M, c1 * (1 + 2 * b * Ni)),
+            quad("e_breve", M, c * Ni * ((N + 1) / b + 3 * b * (N - 1))),
+        ]
 
 
 class Theorem3(Strategy):
-    """eq:deltadel ``δ_i = c₁(1+b)² z̆_iᵀPBBᵀPz̆_i + δ_di + δ̆_i`` with δ_di (eq:deltadd)
-    and δ̆_i (eq:deltacur) as printed, constant terms included."""
+    """δ_i of eq:deltadel, ``c₁(1+b)² z̆_iᵀPBBᵀPz̆_i + δ_di + δ̆_i``, as printed::
+
+        δ_di = c₁(1+1/b)λ̄ [‖G^p e_ii‖² + 2‖G^p e_ii‖Υz̄_i + (Υz̄_i)²]                     (eq:deltadd)
+        δ̆_i  = c₁(1+b)(1+1/b)λ̄ [‖(G−I)G^{p−1}e_ii‖² + 2‖(G−I)G^{p−1}e_ii‖Kz̄_i + (Kz̄_i)²]  (eq:deltacur)
+
+    with ``K = ‖G−I‖Υ_h + ‖E‖``; the constant parts are
+    :meth:`petlab.bounds.Theorem3Constants.constant_terms`.
+    """
 
     name = "theorem3"
-    needs_theorem3 = True
     include_constants = True
+    depends_on_x0 = True
 
-    def delta(self, ctx, e, zc, ec):
-        k = ctx.theorem3
-        b, c1, lb = ctx.b, ctx.c1, k.lambda_bar
-        Gpe = e @ k.Gp.T
-        De = e @ k.GmIGp1.T
-        quad_z = c1 * (1 + b) ** 2 * quad_form(zc, ctx.PBBP)
-        d_d = c1 * (1 + 1 / b) * lb * _sqnorm(Gpe)
-        d_c = c1 * (1 + b) * (1 + 1 / b) * lb * _sqnorm(De)
+    def delta_terms(self, ctx):
+        ctx.require_delay_bound(self.name)
+        b, c1, lb, G, p = ctx.b, ctx.c1, ctx.lambda_bar, ctx.G, ctx.p
+        Gp = np.linalg.matrix_power(G, p)
+        GmIGp1 = (G - np.eye(len(G))) @ np.linalg.matrix_power(G, p - 1)
+        kd, kc = c1 * (1 + 1 / b) * lb, c1 * (1 + b) * (1 + 1 / b) * lb
+        terms = [quad("z_breve", ctx.PBBP, c1 * (1 + b) ** 2), sqnorm("e", Gp, kd), sqnorm("e", GmIGp1, kc)]
         if self.include_constants:
-            uz = k.Upsilon.value * k.zbar  # (N,)
-            kz = k.K * k.zbar
-            d_d = d_d + c1 * (1 + 1 / b) * lb * (2 * np.sqrt(_sqnorm(Gpe)) * uz + uz**2)
-            d_c = d_c + c1 * (1 + b) * (1 + 1 / b) * lb * (2 * np.sqrt(_sqnorm(De)) * kz + kz**2)
-        return quad_z + d_d + d_c
+            k = ctx.theorem3_constants(strict=True)
+            terms += [norm("e", Gp, kd * 2 * k.Upsilon.value * k.zbar), norm("e", GmIGp1, kc * 2 * k.K * k.zbar),
+                      const(k.constant_terms(c1))]
+        return terms
 
 
 class Theorem3State(Theorem3):
@@ -158,6 +348,7 @@ class Theorem3State(Theorem3):
 
     name = "theorem3-state"
     include_constants = False
+    depends_on_x0 = False
 
 
 class Periodic(Strategy):
@@ -166,17 +357,17 @@ class Periodic(Strategy):
     name = "periodic"
     always = True
 
-    def delta(self, ctx, e, zc, ec):
-        return np.zeros(e.shape[:-1])
+    def delta_terms(self, ctx):
+        return []
 
 
 class ZOH(Strategy):
-    """Zero-order hold of received values; thresholds of ``base`` with G replaced by I.
+    """Zero-order hold of received values: the ``base`` rule with the model matrix G = I.
 
-    With held values ``y̆ = 0`` and the error propagated by the hold is ``I^p e = e``,
-    so ``theorem3-state`` becomes ``c₁(1+b)² z̆ᵀPBBᵀPz̆ + c₁(1+1/b)λ̄‖e‖²`` (the
-    ``(G−I)`` term vanishes).  For single integrators (A = 0) G = I and this coincides
-    with the model-based rule, as the paper remarks in Section II.
+    With held values ``y̆ = 0`` and ``G^p e = e``, so ``theorem3-state`` becomes
+    ``c₁(1+b)² z̆ᵀPBBᵀPz̆ + c₁(1+1/b)λ̄‖e‖²`` (the ``(G−I)`` term vanishes).  For single
+    integrators (A = 0) G = I and this coincides with the model-based rule, as the paper
+    remarks in Section II.
     """
 
     propagate_models = False
@@ -186,11 +377,8 @@ class ZOH(Strategy):
         self.base = Theorem3State() if base == "theorem3-state" else Theorem2()
         self.name = "zoh" if base == "theorem3-state" else "zoh-theorem2"
 
-    def delta(self, ctx, e, zc, ec):
-        if isinstance(self.base, Theorem3):
-            b, c1 = ctx.b, ctx.c1
-            return c1 * (1 + b) ** 2 * quad_form(zc, ctx.PBBP) + c1 * (1 + 1 / b) * ctx.lambda_bar * _sqnorm(e)
-        return self.base.delta(ctx, e, zc, ec)
+    def delta_terms(self, ctx):
+        return self.base.delta_terms(ctx)  # ctx.G is I: the core builds it from propagate_models
 
     def describe(self):
         return {"name": self.name, "base": self.base.name}
@@ -201,9 +389,6 @@ class Continuous(Strategy):
 
     name = "continuous"
     continuous = True
-
-    def delta(self, ctx, e, zc, ec):  # pragma: no cover - never evaluated
-        raise NotImplementedError
 
 
 _REGISTRY = {
@@ -224,4 +409,10 @@ def get_strategy(strategy) -> Strategy:
     """A :class:`Strategy` from its name (see :data:`STRATEGY_NAMES`) or a Strategy instance."""
     if isinstance(strategy, Strategy):
         return strategy
+    if isinstance(strategy, type) and issubclass(strategy, Strategy):
+        return strategy()
+    if not isinstance(strategy, str):
+        raise PetlabTypeError(
+            f"strategy must be a name ({', '.join(STRATEGY_NAMES)}) or a petlab.Strategy; got {type(strategy).__name__}"
+        )
     return _REGISTRY[as_choice("strategy", strategy, STRATEGY_NAMES)]()
