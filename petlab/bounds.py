@@ -36,6 +36,7 @@ import scipy.linalg as sla
 
 from ._validate import PetlabValueError, as_matrix, as_scalar
 from .consensus import MultiAgentSystem
+from .delays import seconds_to_steps
 from .system import c2d_zoh
 
 __all__ = [
@@ -128,9 +129,19 @@ def lambda_bar(system: MultiAgentSystem) -> float:
 
     Both factors are positive semidefinite, so the Kronecker product's largest eigenvalue
     is the product of the largest ones; ``λ_max(𝒜²)`` is the squared spectral radius of 𝒜.
+    Above 1000 agents the spectral radius comes from ``eigsh`` on the sparse adjacency: by
+    Perron–Frobenius the spectral radius of a non-negative symmetric matrix is its largest
+    eigenvalue, so ``which="LA"`` is exact (also for bipartite graphs, where ±ρ share the
+    largest magnitude).
     """
-    adj = system.graph.adjacency
-    rho = float(np.max(np.abs(np.linalg.eigvalsh(adj))))
+    if system.N <= 1000:
+        rho = float(np.max(np.abs(np.linalg.eigvalsh(system.graph.adjacency))))
+    else:
+        from scipy.sparse.linalg import eigsh
+
+        v0 = np.ones(system.N)  # the Perron vector is positive: a deterministic, good start
+        rho = float(eigsh(system.graph.adjacency_sparse.astype(float), k=1, which="LA", v0=v0,
+                          return_eigenvectors=False)[0])
     return rho**2 * float(np.linalg.eigvalsh(system.PBBP)[-1])
 
 
@@ -219,7 +230,7 @@ def theorem3_constants(
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
     eta = as_scalar("eta", eta, low=0, low_open=True)
-    p = int(np.ceil(d / h - 1e-9))
+    p = int(seconds_to_steps(d, h))
     if p < 1:
         raise PetlabValueError(
             f"Theorem 3 needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g} "
@@ -314,7 +325,7 @@ def upsilon_condition(system: MultiAgentSystem, h: float, d: float, b: float) ->
     """Check ``Υ = ∫_0^d ‖e^{A(d−s)}cBF‖ds < 1/b_e`` (Theorem 3), d quantised to ``⌈d/h⌉h``."""
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
-    p = int(np.ceil(d / h - 1e-9))
+    p = int(seconds_to_steps(d, h))
     be = b_e(system.graph.neighbor_counts, system.N, b)
     return UpsilonCondition(upsilon(system, p * h), 1.0 / be)
 
@@ -462,7 +473,7 @@ def eta_condition_theorem3(
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
-    p = int(np.ceil(d / h - 1e-9))
+    p = int(seconds_to_steps(d, h))
     if p < 1:
         raise PetlabValueError(
             f"eq:etadel needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g}"

@@ -6,6 +6,11 @@ an augmented ``scipy.linalg.expm``, every model is a separate vector in a dict k
 (owner, subject), every quantity of eq:kekz / eq:deltadel is written out term by term.
 Only the delay model objects, Theorem 3's constants (tested on their own) and the
 design (P, F, c) are taken from petlab.
+
+Rules: the built-in names are written out here term by term, from the paper; any other
+:class:`petlab.Strategy` instance is evaluated through its declared terms by a generic path of
+this file's own (quadratic forms, norms, constants, and an internal variable per agent); a name
+this file does not know raises.
 """
 
 from __future__ import annotations
@@ -14,8 +19,10 @@ import numpy as np
 import scipy.linalg as sla
 
 from petlab.bounds import lambda_bar, theorem3_constants
-from petlab.delays import make_delay_model, seconds_to_steps
-from petlab.strategies import get_strategy
+from petlab.delays import make_delay_model
+from petlab.strategies import RuleContext, Strategy
+
+BUILT_IN = ("theorem2", "theorem3", "theorem3-state", "periodic", "zoh", "zoh-theorem2")
 
 
 def _expm_pair(A, B, h):
@@ -30,7 +37,16 @@ def _expm_pair(A, B, h):
 def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, sigma=0.5, b=1.0,
                        delay_bound=None, delays=None, seed=0, loss_probability=0.0, blackouts=()):
     """Return dict with x (steps+1, N, n), triggered (steps+1, N), delta, threshold, messages list."""
-    strat = get_strategy(strategy)
+    if isinstance(strategy, Strategy) and strategy.name in BUILT_IN and type(strategy).__module__ == "petlab.strategies":
+        strategy = strategy.name
+    if isinstance(strategy, str):
+        if strategy not in BUILT_IN:
+            raise ValueError(f"the reference simulator does not know the strategy {strategy!r}")
+        name, user = strategy, None
+    elif isinstance(strategy, Strategy):
+        name, user = None, strategy
+    else:
+        raise TypeError(f"strategy must be a name or a Strategy; got {type(strategy).__name__}")
     h = float(sampling_period)
     steps = int(np.ceil(horizon / h - 1e-9))
     dmodel = make_delay_model(delays)
@@ -41,13 +57,23 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     PBBP = P @ B @ B.T @ P
     N, n = system.N, system.n
     G, Gam = _expm_pair(A, B, h)
-    Mm = G if strat.propagate_models else np.eye(n)
+    held = name in ("zoh", "zoh-theorem2") or (user is not None and not user.propagate_models)
+    Mm = np.eye(n) if held else G
     nbrs = {i: [j - 1 for j in system.graph.neighbors(i + 1)] for i in range(N)}
     Ni = {i: len(nbrs[i]) for i in range(N)}
     lb = lambda_bar(system)
+    p_bound = int(np.ceil(delay_bound / h - 1e-9))
     k3 = None
-    if strat.needs_theorem3:
-        k3 = theorem3_constants(system, x0, h, delay_bound, b, eta, strict=strat.include_constants)
+    if name in ("theorem3", "theorem3-state"):
+        k3 = theorem3_constants(system, x0, h, delay_bound, b, eta, strict=name == "theorem3")
+    if name == "zoh" and p_bound < 1:
+        raise ValueError("zoh needs delay_bound >= sampling_period")
+    rule = None
+    if user is not None:
+        ctx = RuleContext(system=system, x0=np.asarray(x0, dtype=float), h=h, eta=eta, sigma=sigma, b=b,
+                          delay_bound=delay_bound, p=p_bound, G=Mm, lambda_bar=lb)
+        rule = _DeclaredRule(user, ctx, N)
+    always = name == "periodic" or (user is not None and user.always)
     ss = np.random.SeedSequence(seed)
     delay_rng, loss_rng = (np.random.default_rng(s) for s in ss.spawn(2))
 
@@ -69,6 +95,7 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     THR = np.zeros((steps + 1, N))
     msgs = []
     xprev = yprev = None
+    z_trig = {}
     for mu in range(steps + 1):
         for i in range(N):
             X[mu, i] = x[i]
@@ -79,7 +106,12 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                     msgs.append((i + 1, j + 1, 0, 0, 0))
             for i in range(N):
                 z = sum(x[i] - y[(i, j)] for j in nbrs[i])
-                THR[0, i] = sigma * c1 * q(z) + eta
+                if rule is None:
+                    THR[0, i] = sigma * c1 * q(z) + eta
+                else:
+                    zero = np.zeros(n)
+                    THR[0, i] = rule.threshold(i, {"e": zero, "z": z, "z_breve": zero, "e_breve": zero})
+                z_trig[i] = z
         else:
             # arrivals
             keep = []
@@ -103,8 +135,12 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                 e = y[(i, i)] - x[i]
                 ec = (yprev[(i, i)] - Mm @ yprev[(i, i)]) - xc
                 thr = sigma * c1 * q(z) + eta
-                name = strat.name
-                if name == "periodic":
+                z_trig[i] = z
+                if rule is not None:
+                    vec = {"e": e, "z": z, "z_breve": zc, "e_breve": ec}
+                    thr = rule.threshold(i, vec)
+                    dl = 0.0 if always else rule.delta(i, vec)
+                elif name == "periodic":
                     dl = 0.0
                 elif name == "theorem2" or name == "zoh-theorem2":
                     dl = (c * Ni[i] * (b * (N - 1) + (3 * N - 1) / b) * q(e)
@@ -126,7 +162,7 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                     dl += c1 * (1 + 1 / b) * lb * dd + c1 * (1 + b) * (1 + 1 / b) * lb * dc
                 DEL[mu, i], THR[mu, i] = dl, thr
                 blocked = any(a - 1 == i and t0 <= mu * h + 1e-12 and mu * h < t1 - 1e-12 for a, t0, t1 in blackouts)
-                if (name == "periodic" or dl > thr) and not blocked:
+                if (always or dl > thr) and not blocked:
                     fire.append(i)
             for i in fire:
                 TRIG[mu, i] = True
@@ -145,6 +181,9 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                         inbox.append((mu + int(pj), int(j), i, mu, x[i].copy()))
         if mu == steps:
             break
+        if rule is not None and rule.internal is not None:
+            for i in range(N):  # z_i as the trigger used it (before this instant's broadcasts)
+                rule.advance(i, {"z": z_trig[i], "e_post": y[(i, i)] - x[i]})
         xprev = {i: x[i].copy() for i in range(N)}
         yprev = {k: v.copy() for k, v in y.items()}
         newx = {}
@@ -155,3 +194,46 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
         x = newx
         y = {k: Mm @ v for k, v in y.items()}
     return {"x": X, "triggered": TRIG, "delta": DEL, "threshold": THR, "messages": msgs}
+
+
+class _DeclaredRule:
+    """A user's rule evaluated from its declared terms, with this file's own arithmetic."""
+
+    def __init__(self, strategy, ctx, N):
+        self.delta_terms = [] if strategy.always else list(strategy.delta_terms(ctx))
+        self.threshold_terms = list(strategy.threshold_terms(ctx))
+        self.internal = strategy.internal(ctx)
+        self.xi = None
+        if self.internal is not None:
+            self.xi = [float(v) for v in np.broadcast_to(np.asarray(self.internal.initial, dtype=float), (N,))]
+
+    @staticmethod
+    def _coef(term, i):
+        c = np.asarray(term.coefficient, dtype=float)
+        return float(c) if c.ndim == 0 else float(c[i])
+
+    def _sum(self, terms, i, vec):
+        total = 0.0
+        for t in terms:
+            c = self._coef(t, i)
+            if t.kind == "const":
+                total += c
+            elif t.kind == "internal":
+                total += c * self.xi[i]
+            elif t.kind == "quad":
+                v = vec[t.vector]
+                total += c * float(v @ t.matrix @ v)
+            elif t.kind == "norm":
+                total += c * float(np.linalg.norm(t.matrix @ vec[t.vector]))
+            else:
+                raise ValueError(f"unknown term kind {t.kind!r}")
+        return total
+
+    def delta(self, i, vec):
+        return self._sum(self.delta_terms, i, vec)
+
+    def threshold(self, i, vec):
+        return self._sum(self.threshold_terms, i, vec)
+
+    def advance(self, i, vec):
+        self.xi[i] = self.internal.decay * self.xi[i] + self._sum(self.internal.forcing, i, vec)
