@@ -72,6 +72,7 @@ __all__ = [
     "Continuous",
     "STRATEGY_NAMES",
     "get_strategy",
+    "register_strategy",
     "quad_form",
 ]
 
@@ -405,8 +406,36 @@ _REGISTRY = {
 STRATEGY_NAMES = tuple(_REGISTRY)
 
 
+def register_strategy(name: str, factory) -> None:
+    """Make ``factory(**options)`` available as ``name`` to :func:`get_strategy` (and so to TOML files,
+    sweeps and the CLI).  Names with options are written ``"name:key=value,key=value"``."""
+    global STRATEGY_NAMES
+    if not isinstance(name, str) or not name or ":" in name or "," in name:
+        raise PetlabValueError(f"a strategy name must be a non-empty string without ':' or ','; got {name!r}")
+    _REGISTRY[name] = factory
+    STRATEGY_NAMES = tuple(_REGISTRY)
+
+
+def _parse_spec(spec: str) -> tuple[str, dict]:
+    """``"name:key=value,…"`` → (name, {key: float(value)})."""
+    name, _, rest = spec.partition(":")
+    options = {}
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        key, eq, value = item.partition("=")
+        try:
+            if not eq:
+                raise ValueError
+            options[key.strip()] = float(value)
+        except ValueError:
+            raise PetlabValueError(
+                f"strategy options must be written key=number, as in 'name:theta=2,lam=0.5'; got {item!r} in {spec!r}"
+            ) from None
+    return name.strip(), options
+
+
 def get_strategy(strategy) -> Strategy:
-    """A :class:`Strategy` from its name (see :data:`STRATEGY_NAMES`) or a Strategy instance."""
+    """A :class:`Strategy` from its name (see :data:`STRATEGY_NAMES`, optionally with options,
+    ``"name:key=value,…"``), a Strategy subclass, or a Strategy instance."""
     if isinstance(strategy, Strategy):
         return strategy
     if isinstance(strategy, type) and issubclass(strategy, Strategy):
@@ -415,4 +444,9 @@ def get_strategy(strategy) -> Strategy:
         raise PetlabTypeError(
             f"strategy must be a name ({', '.join(STRATEGY_NAMES)}) or a petlab.Strategy; got {type(strategy).__name__}"
         )
-    return _REGISTRY[as_choice("strategy", strategy, STRATEGY_NAMES)]()
+    name, options = _parse_spec(strategy)
+    factory = _REGISTRY[as_choice("strategy", name, tuple(_REGISTRY))]
+    try:
+        return factory(**options)
+    except TypeError as exc:
+        raise PetlabValueError(f"strategy {name!r} does not take the options {sorted(options)}: {exc}") from None
