@@ -15,7 +15,6 @@ A grid file is TOML with three tables::
     [sweep]           # options (all optional)
     delays = "scale"  # "scale": the base delay set times delay_bound / base delay_bound; "keep": unchanged
     graph_seed = 0    # seed of the random chords of graph = "ring_with_chords"
-    engine = "simulate"  # "simulate": petlab.simulate (exact, the oracle's twin); "batch": petlab.engine
 
 Grid keys (:data:`GRID_KEYS`): ``strategy``, ``graph`` (``"base"``, ``"path"``, ``"ring"``,
 ``"ring_with_chords"``), ``agents`` (N), ``sampling_period`` (h), ``delay_bound`` (d),
@@ -36,15 +35,23 @@ Decisions (also written in the report):
   the ``x0`` column says ``"base"`` or ``"drawn"``.  With the base N the base x0 is used.
 * ``c`` is the base config's (default ``1/λ2`` of each run's own graph); ``P`` and ``alpha`` are
   the base config's (P solves eq:LMI, which does not depend on the graph).
-* A run that raises a :class:`~petlab._validate.PetlabError` while simulating (e.g. a diverging
-  state) becomes a row with ``status`` = the message and NaN metrics; any other exception stops
-  the sweep (a bug, not a result).  Every configuration is validated before any run starts.
+* A point whose configuration is refused (e.g. ``c < 1/λ₂`` on its graph) and a run that raises
+  a :class:`~petlab._validate.PetlabError` while simulating (e.g. a diverging state) become rows
+  with ``status`` = the message and NaN metrics, and the sweep goes on; any other exception stops
+  the sweep (a bug, not a result).  The grid file itself (tables, keys, axis values) is validated
+  before any run starts.
 
-Each run's row is written atomically to ``DIR/runs/<key>.json`` as soon as it completes, where
-``key`` is a SHA-256 of the run's fully resolved configuration; a sweep started again skips
-every run that already has its file (resume).  At the end ``DIR/sweep.csv`` (the tidy table)
-and ``DIR/meta.json`` (grid, base config, seeds, provenance) are written, atomically.
-The wall-time column ``wall_s`` is the only one that differs between two executions.
+Runs that share a system (A, B, graph, P, c, h, d, delays, faults, horizon, strategy) form a
+*batch*: one call of :func:`petlab.simulate_batch` with per-run η, σ, b, seeds and initial states.
+Workers (local processes or dask) get batches, split so that every worker has work.
+
+Each run's row is written atomically to ``DIR/runs/<key>.json`` as soon as its batch completes,
+where ``key`` is a SHA-256 of the run's fully resolved configuration; a sweep started again skips
+every run that already has its file (resume, also after a worker or the whole sweep was killed).
+At the end ``DIR/sweep.csv`` (the tidy table) and ``DIR/meta.json`` (grid, base config, seeds,
+provenance) are written, atomically.  While a sweep runs, ``DIR/sweep.lock`` is held (``flock``):
+a second sweep on the same folder refuses to start.  The wall-time column ``wall_s`` (the batch's
+wall time divided among its runs) is the only one that differs between two executions.
 """
 
 from __future__ import annotations
@@ -74,7 +81,7 @@ from ._validate import (
 from .config import SCHEMA, Config, config_from_dict, load_config, run_config
 from .delays import seconds_to_steps
 from .io import _json_default
-from .strategies import STRATEGY_NAMES, get_strategy
+from .strategies import Theorem3, get_strategy
 
 __all__ = [
     "GRID_KEYS",
@@ -98,8 +105,7 @@ GRID_KEYS = (
     "eta", "sigma", "b", "horizon", "seed",
 )
 GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")
-_SWEEP_OPTIONS = ("delays", "graph_seed", "engine")
-ENGINES = ("simulate", "batch")
+_SWEEP_OPTIONS = ("delays", "graph_seed")
 _TOP_TABLES = ("base", "grid", "sweep")
 #: Version of the per-run file format (part of every run key: a new format redoes the runs).
 SWEEP_FORMAT = 2
@@ -108,7 +114,7 @@ SWEEP_FORMAT = 2
 TABLE_COLUMNS = (
     # parameters
     "run", "key", "strategy", "graph", "agents", "edges", "sampling_period", "delay_bound", "delay_steps",
-    "delay_set", "eta", "sigma", "b", "c", "horizon", "seed", "x0", "engine",
+    "delay_set", "eta", "sigma", "b", "c", "horizon", "seed", "x0",
     # outcome
     "status", "broadcasts_mean", "broadcasts_max", "broadcasts_total", "min_inter_event_time",
     "min_inter_event_above_d", "final_disagreement", "max_disagreement",
@@ -135,7 +141,6 @@ class SweepGrid:
     axes: dict
     delays: str = "scale"
     graph_seed: int = 0
-    engine: str = "simulate"
     source: str | None = None
     raw: dict = field(default_factory=dict, repr=False)
 
@@ -151,10 +156,16 @@ class SweepGrid:
         """Every run as a spec ``{"run", "key", "labels", "config"}`` (plain, picklable)."""
         specs = []
         for k, point in enumerate(self.points()):
-            cfg, labels = self._resolve(point, k)
+            try:
+                cfg, labels = self._resolve(point, k)
+            except PetlabError as exc:  # a refused point is a failed row, not the end of the sweep
+                what = {"format": SWEEP_FORMAT, "point": point, "base": self.base.to_dict()}
+                key = hashlib.sha256(json.dumps(what, sort_keys=True, default=_json_default).encode()).hexdigest()[:16]
+                specs.append({"run": k, "key": key, "labels": {"graph": point.get("graph", "base"), "x0": ""},
+                              "config": None, "point": point, "error": str(exc).replace("\n", " ")})
+                continue
             cdict = cfg.to_dict()
-            specs.append({"run": k, "key": run_key(cdict, self.engine), "labels": labels, "config": cdict,
-                          "engine": self.engine})
+            specs.append({"run": k, "key": run_key(cdict), "labels": labels, "config": cdict})
         return specs
 
     # -- one grid point -> one Config ------------------------------------------------------------
@@ -207,7 +218,7 @@ class SweepGrid:
         except PetlabError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         strat = get_strategy(cfg.strategy)
-        if strat.needs_theorem3 and int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period)) < 1:
+        if isinstance(strat, Theorem3) and int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period)) < 1:
             raise PetlabValueError(
                 f"{where}: strategy {cfg.strategy!r} needs delay_bound > 0 (Theorem 3's p = ceil(d/h) >= 1); "
                 f"got delay_bound = {cfg.delay_bound:g}, sampling_period = {cfg.sampling_period:g}"
@@ -240,7 +251,10 @@ def _axis(name: str, values, where: str) -> list:
     for j, v in enumerate(values):
         label = f"grid.{name}[{j}]"
         if name == "strategy":
-            out.append(as_choice(label, v, STRATEGY_NAMES))
+            if not isinstance(v, str):
+                raise PetlabTypeError(f"{label} must be a strategy name; got {v!r}")
+            get_strategy(v)  # a known name (and options)
+            out.append(v)
         elif name == "graph":
             out.append(as_choice(label, v, GRAPH_FAMILIES))
         elif name == "agents":
@@ -314,8 +328,7 @@ def grid_from_dict(raw: dict, *, base_dir: str | Path | None = None, source: str
         raise PetlabValueError(f"{where}: unknown key(s) {bad} in [sweep]; allowed keys: {', '.join(_SWEEP_OPTIONS)}")
     delays = as_choice("sweep.delays", opts.get("delays", "scale"), ("scale", "keep"))
     graph_seed = as_int("sweep.graph_seed", opts.get("graph_seed", 0), low=0)
-    engine = as_choice("sweep.engine", opts.get("engine", "simulate"), ENGINES)
-    grid = SweepGrid(base=base, axes=axes, delays=delays, graph_seed=graph_seed, engine=engine, source=source,
+    grid = SweepGrid(base=base, axes=axes, delays=delays, graph_seed=graph_seed, source=source,
                      raw=json.loads(json.dumps(raw, default=str)))
     grid.runs()  # resolve and validate every run before any work is done
     return grid
@@ -333,11 +346,9 @@ def load_grid(path) -> SweepGrid:
     return grid_from_dict(raw, base_dir=p.parent, source=str(p))
 
 
-def run_key(config_dict: dict, engine: str = "simulate") -> str:
-    """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration (and engine) as sorted JSON."""
+def run_key(config_dict: dict) -> str:
+    """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration as sorted JSON."""
     what = {"format": SWEEP_FORMAT, "config": config_dict}
-    if engine != "simulate":  # the default engine leaves the keys of existing sweeps unchanged
-        what["engine"] = engine
     text = json.dumps(what, sort_keys=True, default=_json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -378,33 +389,30 @@ def _bounds_row(system, cfg: Config) -> dict:
 
 
 # ------------------------------------------------------------------------------------------------
-# one run (executed in a worker)
+# batches of runs (executed in a worker)
 # ------------------------------------------------------------------------------------------------
-def _simulate_run(cfg: Config, system, engine: str):
-    """(broadcasts per agent, min inter-event time per agent, final and max disagreement) of one run."""
-    if engine == "batch":
-        from .engine import simulate_batch
-
-        er = simulate_batch(
-            system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
-            eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
-            seeds=[cfg.seed], faults=cfg.faults,
-        )
-        return er.broadcasts[0], er.min_inter_event_time[0], er.final_disagreement[0], er.max_disagreement[0]
-    res = run_config(cfg)
-    return res.broadcast_counts, res.min_inter_event_time, res.disagreement[-1], np.max(res.disagreement)
+#: Per-run values inside a batch; everything else of a run's configuration is shared by its batch.
+_PER_RUN_KEYS = (("trigger", "eta"), ("trigger", "sigma"), ("trigger", "b"), ("run", "seed"), ("initial", "x0"))
 
 
-def run_one(spec: dict) -> dict:
-    """Simulate one run spec (from :meth:`SweepGrid.runs`) and return its table row.
+def batch_key(spec: dict) -> str:
+    """What the runs of one batch share: the configuration without η, σ, b, the seed and x0."""
+    if spec.get("config") is None:
+        return f"failed-{spec['key']}"
+    shared = json.loads(json.dumps(spec["config"], default=_json_default))
+    for table, key in _PER_RUN_KEYS:
+        shared.get(table, {}).pop(key, None)
+    return hashlib.sha256(json.dumps(shared, sort_keys=True).encode()).hexdigest()[:16]
 
-    Pure function of ``spec`` except for ``wall_s`` (the run's wall time, including its bounds).
-    """
-    t0 = time.perf_counter()
-    cfg = config_from_dict(spec["config"], source=f"sweep run {spec['run']}")
-    system = cfg.system()
+
+def _params_row(spec: dict, cfg: Config | None, system) -> dict:
+    if cfg is None:
+        p = spec["point"]
+        row = {k: p.get(k, math.nan) for k in TABLE_COLUMNS}
+        row.update(run=spec["run"], key=spec["key"], graph=spec["labels"]["graph"], x0="")
+        return row
     h = cfg.sampling_period
-    row: dict[str, Any] = {
+    return {
         "run": spec["run"], "key": spec["key"], "strategy": cfg.strategy, "graph": spec["labels"]["graph"],
         "agents": cfg.agents, "edges": len(cfg.edges), "sampling_period": h, "delay_bound": cfg.delay_bound,
         "delay_steps": int(seconds_to_steps(cfg.delay_bound, h)),
@@ -413,31 +421,91 @@ def run_one(spec: dict) -> dict:
         "eta": cfg.eta, "sigma": cfg.sigma, "b": cfg.b, "c": float(system.c), "horizon": cfg.horizon,
         "seed": cfg.seed, "x0": spec["labels"]["x0"],
     }
-    # the batched engine does not run the continuous protocol (no events): simulate does
-    engine = "batch" if spec.get("engine") == "batch" and not get_strategy(cfg.strategy).continuous else "simulate"
-    row["engine"] = engine
-    try:
-        res = _simulate_run(cfg, system, engine)
-    except PetlabError as exc:
-        res = None
-        row["status"] = str(exc).replace("\n", " ")
-    if res is not None:
-        counts, miet_agents, final_dis, max_dis = res
-        miet = float(np.min(miet_agents))
-        row.update(
-            status="ok", broadcasts_mean=float(np.mean(counts)), broadcasts_max=int(np.max(counts)),
-            broadcasts_total=int(np.sum(counts)), min_inter_event_time=miet,
-            min_inter_event_above_d=bool(miet > cfg.delay_bound),
-            final_disagreement=float(final_dis), max_disagreement=float(max_dis),
-        )
+
+
+_NAN_OUTCOME = dict(broadcasts_mean=math.nan, broadcasts_max=math.nan, broadcasts_total=math.nan,
+                    min_inter_event_time=math.nan, min_inter_event_above_d=False,
+                    final_disagreement=math.nan, max_disagreement=math.nan)
+
+
+def _finish_row(row: dict, cfg: Config | None, system, outcome: dict | None, status: str, wall_s: float) -> dict:
+    row["status"] = status
+    row.update(outcome if outcome is not None else _NAN_OUTCOME)
+    if cfg is not None:
+        row.update(_bounds_row(system, cfg))
+        row["final_within_bound"] = bool(row["final_disagreement"] <= row["disagreement_bound"])
     else:
-        row.update(broadcasts_mean=math.nan, broadcasts_max=math.nan, broadcasts_total=math.nan,
-                   min_inter_event_time=math.nan, min_inter_event_above_d=False,
-                   final_disagreement=math.nan, max_disagreement=math.nan)
-    row.update(_bounds_row(system, cfg))
-    row["final_within_bound"] = bool(row["final_disagreement"] <= row["disagreement_bound"])
-    row["wall_s"] = time.perf_counter() - t0
-    return {k: row[k] for k in TABLE_COLUMNS}
+        row["final_within_bound"] = False
+    row["wall_s"] = wall_s
+    return {k: row.get(k, math.nan) for k in TABLE_COLUMNS}
+
+
+def _outcome(counts, miet_agents, final_dis, max_dis, d) -> dict:
+    miet = float(np.min(miet_agents))
+    return dict(broadcasts_mean=float(np.mean(counts)), broadcasts_max=int(np.max(counts)),
+                broadcasts_total=int(np.sum(counts)), min_inter_event_time=miet, min_inter_event_above_d=bool(miet > d),
+                final_disagreement=float(final_dis), max_disagreement=float(max_dis))
+
+
+def run_batch(specs: list[dict]) -> list[tuple[dict, dict]]:
+    """Simulate runs that share a system (one :func:`batch_key`) in one kernel call; ``(spec, row)`` pairs.
+
+    A batch whose call raises a :class:`PetlabError` (one run diverged, say) is run again run by run,
+    so that only the failing runs get a failed row.
+    """
+    from .simulate import simulate_batch
+
+    t0 = time.perf_counter()
+    if specs[0].get("config") is None:
+        return [(s, _finish_row(_params_row(s, None, None), None, None, None, s["error"], 0.0)) for s in specs]
+    cfgs = [config_from_dict(s["config"], source=f"sweep run {s['run']}") for s in specs]
+    c0 = cfgs[0]
+    system = c0.system()
+    strat = get_strategy(c0.strategy)
+    outcomes: list = []
+    if strat.continuous:
+        for cfg in cfgs:
+            try:
+                res = run_config(cfg)
+                outcomes.append((_outcome(res.broadcast_counts, res.min_inter_event_time, res.final_disagreement,
+                                          res.max_disagreement, cfg.delay_bound), "ok"))
+            except PetlabError as exc:
+                outcomes.append((None, str(exc).replace("\n", " ")))
+    else:
+        try:
+            ens = simulate_batch(
+                system, np.stack([c.x0 for c in cfgs]), sampling_period=c0.sampling_period, horizon=c0.horizon,
+                strategy=strat, eta=[c.eta for c in cfgs], sigma=[c.sigma for c in cfgs], b=[c.b for c in cfgs],
+                delay_bound=c0.delay_bound, delays=c0.delay_model(), seeds=[c.seed for c in cfgs], faults=c0.faults,
+                allow_unstable=True,
+            )
+        except PetlabError as exc:
+            if len(specs) > 1:
+                return [pair for s in specs for pair in run_batch([s])]
+            ens, outcomes = None, [(None, str(exc).replace("\n", " "))]
+        for r, cfg in enumerate(cfgs if ens is not None else ()):
+            outcomes.append((_outcome(ens.broadcast_counts[r], ens.min_inter_event_time[r], ens.final_disagreement[r],
+                                      ens.max_disagreement[r], cfg.delay_bound), "ok"))
+    wall = (time.perf_counter() - t0) / len(specs)
+    return [(s, _finish_row(_params_row(s, cfg, system), cfg, system, out, status, wall))
+            for s, cfg, (out, status) in zip(specs, cfgs, outcomes)]
+
+
+def run_one(spec: dict) -> dict:
+    """The table row of one run spec (from :meth:`SweepGrid.runs`)."""
+    return run_batch([spec])[0][1]
+
+
+def make_batches(todo: list[dict], workers: int) -> list[list[dict]]:
+    """Group run specs by :func:`batch_key`, then split the groups so every worker gets work."""
+    groups: dict[str, list] = {}
+    for spec in todo:
+        groups.setdefault(batch_key(spec), []).append(spec)
+    batches = list(groups.values())
+    if workers > 1 and len(batches) < 2 * workers:
+        target = max(1, math.ceil(len(todo) / (2 * workers)))
+        batches = [b[i:i + target] for b in batches for i in range(0, len(b), target)]
+    return batches
 
 
 # ------------------------------------------------------------------------------------------------
@@ -466,6 +534,8 @@ def _run_file(out: Path, key: str) -> Path:
 
 def _read_run(path: Path, spec: dict) -> dict | None:
     """A finished run's row, or None when missing or not this spec's (then it is run again)."""
+    if spec.get("config") is None:
+        return None  # a refused point is cheap: its row is made again
     try:
         data = json.loads(path.read_text())
     except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
@@ -498,32 +568,69 @@ def _local_executor(workers: int):
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
 
 
-def _iter_local(todo: list[dict], workers: int):
+def _iter_local(batches: list[list[dict]], workers: int):
     if workers == 1:
-        for spec in todo:
-            yield spec, run_one(spec)
+        for batch in batches:
+            yield from run_batch(batch)
         return
     from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     ex = _local_executor(workers)
     try:
-        futs = {ex.submit(run_one, spec): spec for spec in todo}
+        futs = [ex.submit(run_batch, batch) for batch in batches]
         for fut in as_completed(futs):
-            yield futs[fut], fut.result()
+            try:
+                pairs = fut.result()
+            except BrokenProcessPool:
+                raise PetlabValueError(
+                    "a sweep worker process died (killed, or out of memory); the finished runs are saved: "
+                    "run the same sweep again to resume"
+                ) from None
+            yield from pairs
     finally:
         ex.shutdown(wait=True, cancel_futures=True)
 
 
-def _iter_dask(todo: list[dict], client):
+def _iter_dask(batches: list[list[dict]], client):
     from distributed import as_completed
 
-    futs = [client.submit(run_one, spec, key=f"petlab-sweep-{spec['key']}", pure=False) for spec in todo]
-    by_key = {f.key: spec for f, spec in zip(futs, todo)}
+    futs = [client.submit(run_batch, batch, key=f"petlab-sweep-{batch[0]['key']}-{len(batch)}", pure=False)
+            for batch in batches]
     try:
         for fut in as_completed(futs, loop=client.loop):  # this client's loop: it need not be the default one
-            yield by_key[fut.key], fut.result()
+            yield from fut.result()
     finally:
         client.cancel([f for f in futs if not f.done()])
+
+
+class _FolderLock:
+    """An exclusive ``flock`` on ``DIR/sweep.lock`` for the duration of a sweep (released if the process dies)."""
+
+    def __init__(self, out: Path):
+        self.path = out / "sweep.lock"
+        self.fh = None
+
+    def __enter__(self):
+        import fcntl
+
+        self.fh = open(self.path, "a+")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            raise PetlabValueError(
+                f"another sweep is running in {str(self.path.parent)!r} (it holds {self.path.name}); wait for it to "
+                "finish or use another --out folder"
+            ) from None
+        return self
+
+    def __exit__(self, *exc):
+        import fcntl
+
+        fcntl.flock(self.fh, fcntl.LOCK_UN)
+        self.fh.close()
+        return False
 
 
 def run_sweep(
@@ -576,6 +683,15 @@ def run_sweep(
     specs = grid.runs()
     t_start = time.perf_counter()
 
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    with _FolderLock(out):
+        return _run_sweep_locked(grid, out, specs, scheduler, workers, resume, progress, on_result, wall_times,
+                                 t_start)
+
+
+def _run_sweep_locked(grid, out, specs, scheduler, workers, resume, progress, on_result, wall_times, t_start):
+    import pandas as pd
+
     rows: dict[int, dict] = {}
     todo = []
     for spec in specs:
@@ -585,7 +701,6 @@ def run_sweep(
         else:
             rows[spec["run"]] = row
     n_reused = len(rows)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
 
     client, own_client = None, False
     if scheduler is not None:
@@ -602,7 +717,7 @@ def run_sweep(
             )
         executor = f"dask {getattr(client.scheduler, 'address', 'cluster')}"
     else:
-        executor = "in-process" if workers == 1 or len(todo) <= 1 else f"local processes ({workers})"
+        executor = "in-process" if workers == 1 or len(make_batches(todo, workers)) <= 1 else f"local processes ({workers})"
 
     bar = None
     if progress and todo:
@@ -614,11 +729,13 @@ def run_sweep(
         if not todo:
             pass
         elif client is not None:
-            it = _iter_dask(todo, client)
+            it = _iter_dask(make_batches(todo, 2), client)
         else:
-            it = _iter_local(todo, 1 if len(todo) <= 1 else workers)
+            batches = make_batches(todo, workers)
+            it = _iter_local(batches, 1 if len(batches) <= 1 else workers)
         for spec, row in it:
-            _write_run(out, spec, row)
+            if spec.get("config") is not None:
+                _write_run(out, spec, row)
             rows[spec["run"]] = json.loads(json.dumps(dict(row, run=spec["run"]), default=_json_default))
             if bar is not None:
                 bar.update(1)
@@ -644,13 +761,13 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
     from .io import provenance, write_bytes_atomic
 
     write_bytes_atomic(out / "sweep.csv", table.to_csv(index=False, lineterminator="\n").encode())
-    seeds = sorted({int(s["config"]["run"]["seed"]) for s in specs})
+    seeds = sorted({int(s["config"]["run"]["seed"]) for s in specs if s.get("config") is not None})
     meta = {
         "what": "petlab parameter sweep: one row per run in sweep.csv, per-run results in runs/<key>.json",
         "grid_file": grid.source,
         "grid": grid.raw,
         "axes": grid.axes,
-        "options": {"delays": grid.delays, "graph_seed": grid.graph_seed, "engine": grid.engine},
+        "options": {"delays": grid.delays, "graph_seed": grid.graph_seed},
         "base": grid.base.to_dict(),
         "runs": len(specs),
         "seeds": seeds,

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import control
+from functools import lru_cache
+
 import numpy as np
 import scipy.linalg as sla
 
@@ -85,8 +87,17 @@ def c2d_zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     Gamma : (n, m) ndarray
     """
     h = as_scalar("h", h, low=0, low_open=True)
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
+    A = np.ascontiguousarray(A, dtype=float)
+    B = np.ascontiguousarray(B, dtype=float)
+    G, Gamma = _c2d_cached(A.tobytes(), A.shape, B.tobytes(), B.shape, h)
+    return G.copy(), Gamma.copy()
+
+
+@lru_cache(maxsize=256)
+def _c2d_cached(A_bytes, A_shape, B_bytes, B_shape, h):
+    """``control.c2d`` once per (A, B, h): bounds, simulations and sweeps ask for the same pair often."""
+    A = np.frombuffer(A_bytes).reshape(A_shape)
+    B = np.frombuffer(B_bytes).reshape(B_shape)
     n, m = B.shape
     sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
     return np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
