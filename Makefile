@@ -44,8 +44,8 @@ endif
 lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel
 	$(BIN)/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
-bench: $(STAMP) ## benchmark the engines; writes data/bench/bench.json
-	$(PY) -m petlab.bench
+bench: $(STAMP) ## benchmark the simulation core; writes data/bench/bench.json
+	$(PY) benchmarks/bench.py
 
 lock: ## re-compile environment.lock from pyproject.toml (needs the package registry)
 	$(PYTHON) -m venv $(TOOLS)

@@ -115,7 +115,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             x, xprev, ys, ysprev, yn, aggprev, last_send, bk_len, bk_link, bk_send, bk_val, inflight, xi,
             fire, mus, phases, status, info,
             count, last_ev, min_gap, n_lost, n_above, n_supp, dfinal, dmax, dtail,
-            rec_every, X, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len):
+            rec_every, X, VV, DIS, Pq, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len):
     N, n = x.shape[1], x.shape[2]
     m = Gam.shape[1]
     E2 = yn.shape[1]
@@ -139,13 +139,29 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                 status[r] = PAUSED
                 return
             # -- record the sampled state ---------------------------------------------
-            if rec_every > 0 and (mu % rec_every == 0 or mu == steps):
+            recorded = rec_every > 0 and (mu % rec_every == 0 or mu == steps)
+            idx = 0
+            if recorded:
                 idx = X.shape[1] - 1 if mu == steps else mu // rec_every
                 for i in range(N):
                     for a in range(n):
                         X[r, idx, i, a] = x[r, i, a]
-            if mu == steps or (dis_every > 0 and mu % dis_every == 0):
+                vsum = 0.0  # eq:LyapV with Q = P: Σ over undirected edges a_ij (x_i − x_j)ᵀP(x_i − x_j)
+                for i in range(N):
+                    for k in range(in_ptr[i], in_ptr[i + 1]):
+                        l = in_lnk[k]
+                        j = snd[l]
+                        if j < i:
+                            for a in range(n):
+                                acc = 0.0
+                                for c in range(n):
+                                    acc += Pq[a, c] * (x[r, i, c] - x[r, j, c])
+                                vsum += w[l] * (x[r, i, a] - x[r, j, a]) * acc
+                VV[r, idx] = vsum
+            if recorded or mu == steps or (dis_every > 0 and mu % dis_every == 0):
                 dnow = diameter(x[r])
+                if recorded:
+                    DIS[r, idx] = dnow
                 if dnow > dmax[r]:
                     dmax[r] = dnow
                 if mu >= tail_start and dnow > dtail[r]:

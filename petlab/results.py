@@ -250,7 +250,7 @@ class SimulationResult:
             return None
         from .bounds import disagreement_bound
 
-        return disagreement_bound(s, self.params["eta"])
+        return float(np.sqrt(disagreement_bound(s, self.params["eta"])))
 
     def summary(self) -> dict:
         """Counts, minimum inter-event times, disagreement and a consensus verdict, as plain numbers.

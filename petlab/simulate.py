@@ -286,8 +286,9 @@ class _Run:
             min_gap=np.full((M, N), np.iinfo(np.int64).max, dtype=np.int64), n_lost=z(M, dtype=np.int64),
             n_above=z(M, dtype=np.int64), n_supp=z(M, dtype=np.int64), dfinal=z(M), dmax=z(M), dtail=z(M),
         )
+        self.P = np.ascontiguousarray(system.P, dtype=float)
         self.rec = dict(
-            X=z((M, R, N, n)), U=z((M, steps if full else 0, N, m)), DEL=z((M, S1, N)), THR=z((M, S1, N)),
+            X=z((M, R, N, n)), VV=z((M, R)), DIS=z((M, R)), U=z((M, steps if full else 0, N, m)), DEL=z((M, S1, N)), THR=z((M, S1, N)),
             Z=z((M, S1, N, n)), TRIG=z((M, S1, N), dtype=np.uint8), SUPP=z((M, S1, N), dtype=np.uint8),
             YS=z((M, S1 if record_models else 0, N, n)), YN=z((M, S1 if record_models else 0, E2, n)),
         )
@@ -406,7 +407,8 @@ class _Run:
             st["x"], st["xprev"], st["ys"], st["ysprev"], st["yn"], st["aggprev"], st["last_send"], st["bk_len"],
             st["bk_link"], st["bk_send"], st["bk_val"], st["inflight"], st["xi"], st["fire"], st["mus"],
             st["phases"], st["status"], st["info"], st["count"], st["last_ev"], st["min_gap"], st["n_lost"],
-            st["n_above"], st["n_supp"], st["dfinal"], st["dmax"], st["dtail"], self.rec_every, rc["X"], rc["U"],
+            st["n_above"], st["n_supp"], st["dfinal"], st["dmax"], st["dtail"], self.rec_every, rc["X"], rc["VV"],
+            rc["DIS"], self.P, rc["U"],
             rc["DEL"], rc["THR"], rc["Z"], rc["TRIG"], rc["SUPP"], rc["YS"], rc["YN"], self.ev, self.ev_len,
             self.msg, self.msg_len,
         )
@@ -467,12 +469,8 @@ class _Run:
         mie = np.where(st["count"] > 1, st["min_gap"] * h, np.inf)
         t = self.recorded_steps(steps, self.rec_every) * h if self.rec_every else np.zeros(0)
         X = rc["X"] if self.rec_every else None
-        V = dis = None
-        if X is not None:
-            from .consensus import disagreement
-
-            V = self.system.V(X)
-            dis = disagreement(X)
+        V = rc["VV"] if X is not None else None
+        dis = rc["DIS"] if X is not None else None
         messages = None
         if full:
             messages = []

@@ -433,7 +433,7 @@ def _parse_spec(spec: str) -> tuple[str, dict]:
     return name.strip(), options
 
 
-def get_strategy(strategy) -> Strategy:
+def get_strategy(strategy, label: str = "strategy") -> Strategy:
     """A :class:`Strategy` from its name (see :data:`STRATEGY_NAMES`, optionally with options,
     ``"name:key=value,…"``), a Strategy subclass, or a Strategy instance."""
     if isinstance(strategy, Strategy):
@@ -445,7 +445,7 @@ def get_strategy(strategy) -> Strategy:
             f"strategy must be a name ({', '.join(STRATEGY_NAMES)}) or a petlab.Strategy; got {type(strategy).__name__}"
         )
     name, options = _parse_spec(strategy)
-    factory = _REGISTRY[as_choice("strategy", name, tuple(_REGISTRY))]
+    factory = _REGISTRY[as_choice(label, name, tuple(_REGISTRY))]
     try:
         return factory(**options)
     except TypeError as exc:

@@ -81,6 +81,7 @@ from ._validate import (
 from .config import SCHEMA, Config, config_from_dict, load_config, run_config
 from .delays import seconds_to_steps
 from .io import _json_default
+from .simulate import simulate_batch
 from .strategies import Theorem3, get_strategy
 
 __all__ = [
@@ -253,7 +254,7 @@ def _axis(name: str, values, where: str) -> list:
         if name == "strategy":
             if not isinstance(v, str):
                 raise PetlabTypeError(f"{label} must be a strategy name; got {v!r}")
-            get_strategy(v)  # a known name (and options)
+            get_strategy(v, label=label)  # a known name (and options)
             out.append(v)
         elif name == "graph":
             out.append(as_choice(label, v, GRAPH_FAMILIES))
@@ -453,8 +454,6 @@ def run_batch(specs: list[dict]) -> list[tuple[dict, dict]]:
     A batch whose call raises a :class:`PetlabError` (one run diverged, say) is run again run by run,
     so that only the failing runs get a failed row.
     """
-    from .simulate import simulate_batch
-
     t0 = time.perf_counter()
     if specs[0].get("config") is None:
         return [(s, _finish_row(_params_row(s, None, None), None, None, None, s["error"], 0.0)) for s in specs]

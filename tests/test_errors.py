@@ -115,7 +115,7 @@ API_CASES = [
     ("edges-duplicate", lambda: petlab.Graph.from_edges([[1, 2], [2, 1]]), VE, r"the same undirected edge twice"),
     # -- simulate ------------------------------------------------------------------------------
     ("system-not-a-MultiAgentSystem", lambda: petlab.simulate("sys", PAPER_X0, sampling_period=0.002, horizon=1, eta=1),
-     VE, r"system must be a petlab.MultiAgentSystem; got str"),
+     TE, r"system must be a petlab.MultiAgentSystem; got str"),
     ("x0-wrong-rows", lambda: _sim(x0=PAPER_X0[:3]), VE, r"x0 has the wrong number of rows; expected 4 instead of 3"),
     ("x0-wrong-columns", lambda: _sim(x0=PAPER_X0[:, :1]), VE,
      r"x0 has the wrong number of columns; expected 2 instead of 1"),

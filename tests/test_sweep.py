@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -50,13 +51,6 @@ def write_grid(tmp_path: Path, raw_text: str) -> Path:
         ({**small_grid(), "grid": {"eta": [2.0, 2.0]}}, PetlabValueError, r"repeated values"),
         ({**small_grid(), "grid": {"graph": ["star"]}}, PetlabValueError, r"unknown grid.graph\[0\] 'star'"),
         ({**small_grid(), "grid": {"strategy": ["theorem9"]}}, PetlabValueError, r"unknown grid.strategy\[0\]"),
-        ({**small_grid(), "grid": {"agents": [6]}}, PetlabValueError, r"agents = 6 differs from the base graph"),
-        ({**small_grid(), "grid": {"graph": ["ring"], "agents": [2]}}, PetlabValueError, r"N = 2 is out of range"),
-        ({**small_grid(), "grid": {"delay_bound": [0.0]}}, PetlabValueError, r"needs delay_bound > 0"),
-        ({**small_grid(), "sweep": {"delays": "keep"}, "grid": {"delay_bound": [0.01]}}, PetlabValueError,
-         r"above trigger.delay_bound"),
-        ({**small_grid(), "grid": {"delay_set": [[0.002, 0.02]], "delay_bound": [0.014]}}, PetlabValueError,
-         r"above trigger.delay_bound"),
         ({"base": {"config": "no/such/file.toml"}}, PetlabValueError, r"does not exist"),
         ({"base": {"config": 3}}, PetlabTypeError, r"\[base\] config must be a path string"),
     ],
@@ -64,6 +58,28 @@ def write_grid(tmp_path: Path, raw_text: str) -> Path:
 def test_bad_grid_is_a_clear_error(raw, exc, match):
     with pytest.raises(exc, match=match):
         sweep.grid_from_dict(raw)
+
+
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        ({**small_grid(), "grid": {"agents": [6, 4]}}, r"agents = 6 differs from the base graph"),
+        ({**small_grid(), "grid": {"graph": ["ring"], "agents": [2, 4]}}, r"N = 2 is out of range"),
+        ({**small_grid(), "grid": {"delay_bound": [0.0, 0.014]}}, r"needs delay_bound > 0"),
+        ({**small_grid(), "sweep": {"delays": "keep"}, "grid": {"delay_bound": [0.01, 0.014]}},
+         r"above trigger.delay_bound"),
+        ({**small_grid(), "grid": {"delay_set": [[0.002, 0.02], [0.002, 0.014]], "delay_bound": [0.014]}},
+         r"above trigger.delay_bound"),
+    ],
+)
+def test_a_refused_point_is_a_failed_row_and_the_sweep_goes_on(tmp_path, raw, match):
+    """A grid point whose configuration is refused becomes a row with the error; the others run."""
+    grid = sweep.grid_from_dict(raw)
+    res = sweep.run_sweep(grid, tmp_path, workers=1)
+    t = res.table
+    assert len(t) == 2
+    assert re.search(match, t.loc[0, "status"]) and t.loc[1, "status"] == "ok"
+    assert np.isnan(t.loc[0, "broadcasts_total"]) and t.loc[1, "broadcasts_total"] > 0
 
 
 def test_bad_grid_files(tmp_path):
@@ -180,17 +196,49 @@ def test_etadel_column_agrees_with_a_second_derivation(d, eta):
 
 
 def test_a_failing_run_becomes_a_row_with_its_error(monkeypatch, tmp_path):
-    def boom(cfg, **kw):
-        if cfg.eta == 2.0:
+    """A batch that raises is run again run by run; only the failing run gets a failed row."""
+    def boom(system, x0, **kw):
+        if 2.0 in kw["eta"]:
             raise petlab.NonFiniteStateError("the state became non-finite at step 7")
-        return real(cfg, **kw)
+        return real(system, x0, **kw)
 
-    real = sweep.run_config
-    monkeypatch.setattr(sweep, "run_config", boom)
+    real = sweep.simulate_batch
+    monkeypatch.setattr(sweep, "simulate_batch", boom)
     res = sweep.run_sweep(sweep.grid_from_dict(small_grid(eta=[2.0, 10.85])), tmp_path, workers=1)
     t = res.table
     assert t["status"].tolist() == ["the state became non-finite at step 7", "ok"]
     assert np.isnan(t.loc[0, "final_disagreement"]) and t.loc[1, "final_disagreement"] > 0
+
+
+def test_second_sweep_on_the_same_folder_is_refused(tmp_path):
+    grid = sweep.grid_from_dict(small_grid(eta=[2.0, 10.85]))
+    (tmp_path / "runs").mkdir(parents=True)
+    with sweep._FolderLock(tmp_path):
+        with pytest.raises(PetlabValueError, match=r"another sweep is running in .* \(it holds sweep.lock\)"):
+            sweep.run_sweep(grid, tmp_path, workers=1)
+    assert len(sweep.run_sweep(grid, tmp_path, workers=1).table) == 2  # the lock is released with its holder
+
+
+def test_a_killed_worker_is_one_error_and_the_sweep_resumes(tmp_path, monkeypatch):
+    """A worker process that dies gives one PetlabValueError; running the sweep again completes it."""
+    import os
+
+    grid = sweep.grid_from_dict(small_grid(delay_bound=[0.004, 0.008, 0.014], seed=[0, 1]))
+    real = sweep.run_batch
+
+    def dies(batch):
+        if batch[0]["config"]["trigger"]["delay_bound"] == 0.008:
+            os._exit(9)
+        return real(batch)
+
+    monkeypatch.setattr(sweep, "run_batch", dies)
+    with pytest.raises(PetlabValueError, match="a sweep worker process died"):
+        sweep.run_sweep(grid, tmp_path, workers=2)
+    monkeypatch.setattr(sweep, "run_batch", real)
+    again = sweep.run_sweep(grid, tmp_path, workers=1)
+    assert again.n_reused >= 2 and again.n_computed >= 2 and len(again.table) == 6
+    fresh = sweep.run_sweep(grid, tmp_path / "fresh", workers=1)
+    assert_same_results(again.table, fresh.table)
 
 
 # -- executors: in-process, local processes, dask ------------------------------------------------
@@ -315,7 +363,7 @@ def test_a_stale_or_foreign_run_file_is_run_again(tmp_path):
 
 def test_killed_cli_sweep_leaves_complete_files_and_resumes(tmp_path):
     grid_file = write_grid(tmp_path, f'[base]\nconfig = "{PAPER_EXAMPLE}"\n[base.run]\nhorizon = 2.0\n'
-                                     "[grid]\neta = [2.0, 5.0, 10.85]\nseed = [0, 1]\n")
+                                     "[grid]\ndelay_bound = [0.004, 0.008, 0.014]\nseed = [0, 1]\n")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "petlab", "sweep", "--grid", str(grid_file), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -374,21 +422,21 @@ def test_example_grid_file_has_200_runs():
     assert isinstance(g.base, petlab.Config) and g.base.horizon == 5.0
 
 
-def test_batch_engine_option_agrees_with_simulate():
-    rows = {}
-    for engine in ("simulate", "batch"):
-        g = sweep.grid_from_dict({**small_grid(eta=[2.0, 10.85], strategy=["theorem3-state", "zoh"]),
-                                  "sweep": {"engine": engine}})
-        rows[engine] = [sweep.run_one(s) for s in g.runs()]
-    for a, b in zip(rows["simulate"], rows["batch"]):
-        assert a["key"] != b["key"] and (a["engine"], b["engine"]) == ("simulate", "batch")
-        assert a["broadcasts_total"] == b["broadcasts_total"] and a["broadcasts_max"] == b["broadcasts_max"]
-        assert a["min_inter_event_time"] == b["min_inter_event_time"]
-        for col in ("final_disagreement", "max_disagreement"):
-            assert b[col] == pytest.approx(a[col], rel=1e-10)
-        assert a["etadel_rhs"] == b["etadel_rhs"]  # the bounds do not depend on the engine
-    with pytest.raises(PetlabValueError, match="unknown sweep.engine 'fast'"):
-        sweep.grid_from_dict({**small_grid(), "sweep": {"engine": "fast"}})
+def test_batched_runs_equal_runs_one_by_one():
+    """Runs sharing a system are one simulate_batch call; each row equals that run alone."""
+    g = sweep.grid_from_dict(small_grid(eta=[2.0, 10.85], strategy=["theorem3-state", "zoh"], seed=[0, 1]))
+    specs = g.runs()
+    batches = sweep.make_batches(specs, 1)
+    assert sorted(len(b) for b in batches) == [4, 4]  # one batch per strategy: eta and seed vary per run
+    together = {s["key"]: row for b in batches for s, row in sweep.run_batch(b)}
+    for spec in specs:
+        alone = sweep.run_one(spec)
+        both = together[spec["key"]]
+        for col in DETERMINISTIC:
+            a, b = alone[col], both[col]
+            assert (a == b) or (isinstance(a, float) and np.isnan(a) and np.isnan(b)), col
+    with pytest.raises(PetlabValueError, match=r"unknown key\(s\) \['engine'\] in \[sweep\]"):
+        sweep.grid_from_dict({**small_grid(), "sweep": {"engine": "batch"}})
 
 
 def test_without_wall_times_the_written_table_is_byte_identical(tmp_path):

@@ -1,36 +1,48 @@
-"""Benchmark of the simulators: ``make bench`` → ``python -m petlab.bench``.
+"""Benchmark of the simulation core: ``make bench`` → ``python benchmarks/bench.py``.
 
-Cases (issue 6), measured in one run on this machine, medians of ``--repeats`` runs:
+Measured in one process on this machine (ratios are taken within the run), medians of
+``--repeats`` runs:
 
-1. the paper's example, 20 s (10 000 steps): the per-agent reference loop
-   (``tests/reference.py``), the fast engine (:func:`petlab.engine.simulate_batch`) and
-   :func:`solve_ivp_simulate`, the approach most users would write (``scipy.integrate.solve_ivp``
-   over every sampling interval, the event logic in Python between calls);
-2. a Monte Carlo ensemble: M = 1000 delay realisations of the paper's example in one call;
-3. scaling on ``ring_with_chords(N, 4)``, n = 2, 5000 steps, N = 10 … 10 000: wall time, time
-   per step per directed edge, peak traced memory (``tracemalloc``, a separate run);
-4. an arithmetic lower bound per step of case 3 (flops and bytes a step must touch) against this
-   machine's measured GEMM rate and copy bandwidth, and the fraction of it achieved.
+1. the paper's example, 20 s (10 000 steps): :func:`petlab.simulate` with full recording (the user
+   path), against two baselines that live here, outside the library: the per-agent oracle
+   ``tests/reference.py`` and :func:`solve_ivp_simulate` (``scipy.integrate.solve_ivp`` over every
+   sampling interval, the event logic in Python between calls, the approach most users would write);
+2. a Monte Carlo ensemble: M = 1000 delay realisations of the paper's example in one
+   :func:`petlab.simulate_batch` call;
+3. ``python -m petlab sweep --grid data/sweep_example.toml`` (200 runs of 5 s) from a cold start
+   with local workers, its table written;
+4. scaling on ``ring_with_chords(N, 4)``, n = 2, 5000 steps, N = 10 … 100 000: wall time, time per
+   step per directed edge, peak traced memory (``tracemalloc``, a separate run), against an
+   arithmetic lower bound per step (flops and bytes a step must touch) at this machine's measured
+   GEMM rate and copy bandwidth;
+5. start-up: a fresh ``python -c "import petlab"``, ``python -m petlab --help``, and the kernel's
+   compile time in a fresh process with an empty numba cache and with the cache filled.
 
-Writes ``data/bench/bench.json`` (atomically) and prints a table.  ``--quick`` runs tiny
-sizes (a smoke test; it writes to ``--out`` and never to data/ unless asked).
+Writes ``data/bench/bench.json`` (atomically) and prints a table.  ``--quick`` runs tiny sizes
+(a smoke test; it writes to ``--out`` and never to data/ unless asked).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
-from .paths import DATA, ROOT
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "data"
+sys.path.insert(0, str(ROOT / "tests"))  # the oracle, tests/reference.py
+
+import petlab  # noqa: E402
 
 __all__ = ["solve_ivp_simulate", "run_bench", "main"]
 
@@ -40,21 +52,12 @@ PAPER_B = np.array([[0.7], [-1.1]])
 
 def _paper():
     """The paper's example (data/paper_example.toml) as (system, x0, keyword arguments)."""
-    from .config import load_paper_example
-
-    cfg = load_paper_example()
+    cfg = petlab.load_paper_example()
     kw = dict(
         sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy, eta=cfg.eta,
         sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
     )
     return cfg.system(), np.asarray(cfg.x0, dtype=float), kw, int(cfg.seed)
-
-
-def _reference_module():
-    spec = importlib.util.spec_from_file_location("petlab_reference_oracle", ROOT / "tests" / "reference.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def solve_ivp_simulate(system, x0, *, sampling_period, horizon, strategy, eta, sigma=0.5, b=1.0,
@@ -69,14 +72,13 @@ def solve_ivp_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     """
     from scipy.integrate import solve_ivp
 
-    from .bounds import lambda_bar, theorem3_constants
-    from .delays import make_delay_model, seconds_to_steps
-    from .strategies import TriggerContext, get_strategy
-    from .system import c2d_zoh
+    from petlab.bounds import lambda_bar
+    from petlab.delays import make_delay_model, seconds_to_steps
+    from petlab.strategies import RuleContext, get_strategy
 
     strat = get_strategy(strategy)
     h = float(sampling_period)
-    steps = int(np.ceil(horizon / h - 1e-9))
+    steps = int(seconds_to_steps(horizon, h))
     dmodel = make_delay_model(delays)
     d = (dmodel.max_seconds if np.isfinite(dmodel.max_seconds) else 0.0) if delay_bound is None else delay_bound
     N, n = system.N, system.n
@@ -84,10 +86,27 @@ def solve_ivp_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     Am = A if strat.propagate_models else np.zeros_like(A)
     K = system.c1 * system.F
     nbrs = [np.array([j - 1 for j in system.graph.neighbors(i + 1)]) for i in range(N)]
-    k3 = theorem3_constants(system, x0, h, d, b, eta, strict=strat.include_constants) if strat.needs_theorem3 else None
-    G, _ = c2d_zoh(A, B, h)  # only carried in the context (no rule reads it)
-    ctx = TriggerContext(PBBP=system.PBBP, c=system.c, c1=system.c1, N=N, N_i=system.graph.neighbor_counts.astype(float),
-                         b=b, sigma=sigma, eta=eta, G=G, lambda_bar=lambda_bar(system), theorem3=k3)
+    import scipy.linalg as sla
+
+    Gm = sla.expm(Am * h)
+    ctx = RuleContext(system=system, x0=np.asarray(x0, dtype=float), h=h, eta=eta, sigma=sigma, b=b, delay_bound=d,
+                      p=int(seconds_to_steps(d, h)), G=Gm, lambda_bar=lambda_bar(system))
+    dterms = [] if strat.always else strat.delta_terms(ctx)
+    tterms = strat.threshold_terms(ctx)
+
+    def evaluate(terms, vec):  # the rule's declared terms, evaluated with numpy for every agent
+        out = np.zeros(N)
+        for t in terms:
+            if t.kind == "const":
+                out += t.coefficient
+            elif t.kind == "quad":
+                v = vec[t.vector]
+                out += t.coefficient * np.einsum("ik,kl,il->i", v, t.matrix, v)
+            elif t.kind == "norm":
+                out += t.coefficient * np.linalg.norm(vec[t.vector] @ t.matrix.T, axis=1)
+            else:
+                raise ValueError(f"the solve_ivp baseline has no internal variables ({strat.name})")
+        return out
     delay_rng, _ = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
     x = np.array(x0, dtype=float)
     ys = x.copy()
@@ -125,8 +144,9 @@ def solve_ivp_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
             # eq:DExiyj: y̆ = y(t_{μ−1}) − y(t_μ⁻), y(t_μ⁻) the model integrated without its jump
             zc = np.array([sum(xc[i] - (ynp[(i, j)] - ynp_prop[(i, j)]) for j in nbrs[i]) for i in range(N)])
             ec = (ysp - ysp_prop) - xc
-            thr = strat.threshold(ctx, z)
-            fire = np.ones(N, bool) if strat.always else strat.delta(ctx, e, zc, ec) > thr
+            vec = {"e": e, "z": z, "z_breve": zc, "e_breve": ec}
+            thr = evaluate(tterms, vec)
+            fire = np.ones(N, bool) if strat.always else evaluate(dterms, vec) > thr
             TRIG[mu] = fire
             for i in np.flatnonzero(fire):
                 ys[i] = x[i]
@@ -209,62 +229,96 @@ def _lower_bound(N, E2, n, m):
     return flops, bytes_
 
 
+def _whole_process(cmd, repeats, env=None):
+    """Median wall time of a fresh process running ``cmd`` (and every run's time)."""
+    def once():
+        subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=ROOT)
+    return _median_time(once, repeats)[:2]
+
+
+def _compile_times(repeats):
+    """The kernel's first-call cost in a fresh process: with an empty numba cache, then with it filled."""
+    code = ("import time, petlab; cfg = petlab.load_paper_example(); s = cfg.system(); t = time.perf_counter(); "
+            "petlab.simulate(s, cfg.x0, sampling_period=0.002, horizon=0.01, eta=1.0, strategy='theorem2'); "
+            "print(time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        first = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                                     env=env, cwd=ROOT).stdout)
+        cached = [float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                                       env=env, cwd=ROOT).stdout) for _ in range(repeats)]
+    return first, statistics.median(cached)
+
+
 def run_bench(*, quick=False, repeats=3, out=None, log=print) -> dict:
-    """Run the four cases; return the dict written to ``bench.json``."""
-    from .engine import simulate_batch
-    from .consensus import MultiAgentSystem
-    from .graph import ring_with_chords
+    """Run the cases; return the dict written to ``bench.json``."""
+    from reference import reference_simulate
+
+    from petlab.graph import ring_with_chords
 
     system, x0, kw, seed = _paper()
     horizon = 0.2 if quick else kw["horizon"]
     kw1 = dict(kw, horizon=horizon)
     res: dict = {"machine": _machine(), "repeats": repeats, "quick": bool(quick)}
+    petlab.simulate(system, x0, seed=seed, **dict(kw1, horizon=0.01))  # load the compiled kernel
 
     # -- case 1 ---------------------------------------------------------------------------------
-    ref = _reference_module()
-    t_ref, ts_ref, r = _median_time(lambda: ref.reference_simulate(system, x0, seed=seed, **kw1), repeats)
-    t_fast, ts_fast, e = _median_time(lambda: simulate_batch(system, x0, seeds=seed, decimate=1, **kw1), max(repeats, 5))
+    t_ref, ts_ref, r = _median_time(lambda: reference_simulate(system, x0, seed=seed, **kw1), repeats)
+    t_sim, ts_sim, s1 = _median_time(lambda: petlab.simulate(system, x0, seed=seed, **kw1), max(repeats, 7))
     t_ivp, ts_ivp, (xi, ti) = _median_time(lambda: solve_ivp_simulate(system, x0, seed=seed, **kw1), repeats)
     scale = np.abs(r["x"]).max()
     res["paper_example"] = {
-        "steps": int(e.steps), "strategy": kw["strategy"], "method": e.method,
-        "reference_s": t_ref, "fast_s": t_fast, "solve_ivp_s": t_ivp,
-        "reference_runs_s": ts_ref, "fast_runs_s": ts_fast, "solve_ivp_runs_s": ts_ivp,
-        "speedup_vs_reference": t_ref / t_fast, "speedup_vs_solve_ivp": t_ivp / t_fast,
-        "fast_max_rel_err_vs_reference": float(np.abs(e.x[0] - r["x"]).max() / scale),
-        "fast_same_events_as_reference": bool(np.array_equal(r["triggered"].sum(0), e.broadcasts[0])),
+        "steps": int(s1.steps), "strategy": kw["strategy"], "record": "full",
+        "reference_s": t_ref, "simulate_s": t_sim, "solve_ivp_s": t_ivp,
+        "reference_runs_s": ts_ref, "simulate_runs_s": ts_sim, "solve_ivp_runs_s": ts_ivp,
+        "speedup_vs_reference": t_ref / t_sim, "speedup_vs_solve_ivp": t_ivp / t_sim,
+        "simulate_max_rel_err_vs_reference": float(np.abs(s1.x - r["x"]).max() / scale),
+        "simulate_same_events_as_reference": bool(np.array_equal(r["triggered"], s1.triggered)),
         "solve_ivp_max_rel_err_vs_reference": float(np.abs(xi - r["x"]).max() / scale),
         "solve_ivp_same_events_as_reference": bool(np.array_equal(ti, r["triggered"])),
-        "broadcasts": e.broadcasts[0].tolist(),
+        "broadcasts": s1.broadcast_counts.tolist(),
     }
-    log(f"case 1 paper example ({e.steps} steps, {kw['strategy']}): reference {t_ref:.3f} s, fast {t_fast:.4f} s "
-        f"({t_ref / t_fast:.0f}x), solve_ivp {t_ivp:.2f} s ({t_ivp / t_fast:.0f}x)")
+    log(f"case 1 paper example ({s1.steps} steps, {kw['strategy']}): reference {t_ref:.3f} s, simulate {t_sim:.4f} s "
+        f"({t_ref / t_sim:.0f}x), solve_ivp {t_ivp:.2f} s ({t_ivp / t_sim:.0f}x)")
 
     # -- case 2 ---------------------------------------------------------------------------------
     M = 20 if quick else 1000
     seeds = np.arange(M)
-    t_ens, ts_ens, en = _median_time(lambda: simulate_batch(system, x0, seeds=seeds, **kw1), repeats)
+    t_ens, ts_ens, en = _median_time(lambda: petlab.simulate_batch(system, x0, seeds=seeds, **kw1), repeats)
     res["ensemble"] = {
         "runs": M, "steps": int(en.steps), "wall_s": t_ens, "wall_runs_s": ts_ens, "runs_per_s": M / t_ens,
-        "method": en.method, "broadcasts_mean": en.broadcasts.mean(axis=0).tolist(),
+        "record": en.record, "broadcasts_mean": en.broadcast_counts.mean(axis=0).tolist(),
         "final_disagreement_mean": float(en.final_disagreement.mean()),
     }
-    log(f"case 2 ensemble: {M} runs in {t_ens:.2f} s ({M / t_ens:.0f} runs/s, {en.method} path)")
+    log(f"case 2 ensemble: {M} runs in {t_ens:.2f} s ({M / t_ens:.0f} runs/s)")
 
-    # -- case 3 and 4 ---------------------------------------------------------------------------
+    # -- case 3 ---------------------------------------------------------------------------------
+    if not quick:
+        def sweep_once():
+            with tempfile.TemporaryDirectory() as d:
+                subprocess.run([sys.executable, "-m", "petlab", "sweep", "--grid", "data/sweep_example.toml",
+                                "--out", d], check=True, capture_output=True, cwd=ROOT)
+                return sum(1 for _ in open(Path(d) / "sweep.csv")) - 1
+        t_sw, ts_sw, n_sw = _median_time(sweep_once, repeats)
+        res["sweep"] = {"runs": n_sw, "wall_s": t_sw, "wall_runs_s": ts_sw,
+                        "what": "python -m petlab sweep --grid data/sweep_example.toml, whole process, local workers"}
+        log(f"case 3 sweep: {n_sw} runs in {t_sw:.2f} s (whole process)")
+
+    # -- case 4 ---------------------------------------------------------------------------------
     flops_rate, bandwidth = _machine_rates()
-    sizes = (10, 100) if quick else (10, 100, 1000, 10000)
+    sizes = (10, 100) if quick else (10, 100, 1000, 10000, 100000)
     steps3 = 50 if quick else 5000
     h = kw["sampling_period"]
     rows = []
     for N in sizes:
         t0 = time.perf_counter()
         g = ring_with_chords(N, 4.0)
-        sysN = MultiAgentSystem((PAPER_A, PAPER_B), g, P=system.P, alpha=system.alpha)
+        sysN = petlab.MultiAgentSystem((PAPER_A, PAPER_B), g, P=system.P, alpha=system.alpha)
         setup = time.perf_counter() - t0
         xN = np.random.default_rng(N).uniform(-10, 10, size=(N, 2))
         kw3 = dict(kw, horizon=steps3 * h, strategy="theorem3-state")
-        run = lambda: simulate_batch(sysN, xN, seeds=0, method="step", **kw3)  # noqa: E731
+        run = lambda: petlab.simulate_batch(sysN, xN, seeds=0, record="summary", **kw3)  # noqa: E731
+        run()  # set-up caches (c2d, λ̄) outside the timing
         t3, ts3, e3 = _median_time(run, repeats)
         tracemalloc.start()
         run()
@@ -277,18 +331,25 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print) -> dict:
         row = {
             "N": N, "edges": int(len(g.edges)), "directed_edges": E2, "steps": int(e3.steps), "wall_s": t3,
             "wall_runs_s": ts3, "setup_s": setup, "s_per_step_per_edge": per_step / E2, "peak_mib": peak / 2**20,
-            "broadcasts_total": int(e3.broadcasts.sum()), "final_disagreement": float(e3.final_disagreement[0]),
+            "broadcasts_total": int(e3.broadcast_counts.sum()), "final_disagreement": float(e3.final_disagreement[0]),
             "lower_bound_flops_per_step": fl, "lower_bound_bytes_per_step": by, "lower_bound_s_per_step": t_lb,
             "fraction_of_lower_bound": t_lb / per_step,
         }
         rows.append(row)
-        log(f"case 3 N={N:6d} |E|={row['edges']:6d}: {t3:7.2f} s, {row['s_per_step_per_edge'] * 1e9:8.1f} ns/step/edge, "
+        log(f"case 4 N={N:6d} |E|={row['edges']:6d}: {t3:7.2f} s, {row['s_per_step_per_edge'] * 1e9:8.1f} ns/step/edge, "
             f"peak {row['peak_mib']:8.1f} MiB, lower bound {t_lb * 1e6:8.2f} us/step = {100 * t_lb / per_step:.2f}% "
             f"(setup {setup:.1f} s)")
     res["scaling"] = rows
     res["lower_bound_machine"] = {"gemm_flop_per_s": flops_rate, "copy_bytes_per_s": bandwidth}
+
+    # -- case 5 ---------------------------------------------------------------------------------
+    res["import_s"], res["import_runs_s"] = _whole_process([sys.executable, "-c", "import petlab"], repeats)
+    res["cli_help_s"], res["cli_help_runs_s"] = _whole_process([sys.executable, "-m", "petlab", "--help"], repeats)
+    res["compile_s"], res["compile_cached_s"] = _compile_times(1 if quick else repeats)
+    log(f"case 5 start-up: import {res['import_s']:.2f} s, --help {res['cli_help_s']:.2f} s, kernel compile "
+        f"{res['compile_s']:.1f} s (empty cache) / {res['compile_cached_s']:.2f} s (cached)")
     if out is not None:
-        from .io import write_bytes_atomic
+        from petlab.io import write_bytes_atomic
 
         out = os.fspath(out)
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
@@ -300,26 +361,30 @@ def format_table(res: dict) -> str:
     """The bench table as text."""
     p, en = res["paper_example"], res["ensemble"]
     lines = [
-        f"medians of {res['repeats']} runs (fast engine: {len(p['fast_runs_s'])} runs)",
-        "case 1: paper example, %d steps (%s)" % (p["steps"], p["strategy"]),
-        f"  reference loop   {p['reference_s']:10.4f} s   {p['speedup_vs_reference']:8.1f}x slower than fast",
-        f"  solve_ivp        {p['solve_ivp_s']:10.4f} s   {p['speedup_vs_solve_ivp']:8.1f}x slower than fast",
-        f"  fast engine      {p['fast_s']:10.4f} s   ({p['method']} path; max rel err vs reference "
-        f"{p['fast_max_rel_err_vs_reference']:.1e})",
+        f"medians of {res['repeats']} runs (simulate: {len(p['simulate_runs_s'])} runs)",
+        "case 1: paper example, %d steps (%s), petlab.simulate with full recording" % (p["steps"], p["strategy"]),
+        f"  reference loop   {p['reference_s']:10.4f} s   {p['speedup_vs_reference']:8.1f}x the time of simulate",
+        f"  solve_ivp        {p['solve_ivp_s']:10.4f} s   {p['speedup_vs_solve_ivp']:8.1f}x the time of simulate",
+        f"  petlab.simulate  {p['simulate_s']:10.4f} s   (max rel err vs reference "
+        f"{p['simulate_max_rel_err_vs_reference']:.1e}, same events: {p['simulate_same_events_as_reference']})",
         f"case 2: {en['runs']} runs in one call: {en['wall_s']:.2f} s, {en['runs_per_s']:.0f} runs/s",
-        "case 3/4: ring_with_chords(N, 4), n = 2",
-        "       N   edges  steps     wall_s  ns/step/edge  peak_MiB  lower_bound_us/step  fraction",
     ]
+    if "sweep" in res:
+        lines.append(f"case 3: sweep of {res['sweep']['runs']} runs, whole process: {res['sweep']['wall_s']:.2f} s")
+    lines += ["case 4: ring_with_chords(N, 4), n = 2",
+              "       N   edges  steps     wall_s  ns/step/edge  peak_MiB  lower_bound_us/step  fraction"]
     for r in res["scaling"]:
         lines.append(
             f"  {r['N']:6d} {r['edges']:7d} {r['steps']:6d} {r['wall_s']:10.3f} {r['s_per_step_per_edge'] * 1e9:13.1f} "
             f"{r['peak_mib']:9.1f} {r['lower_bound_s_per_step'] * 1e6:20.3f} {r['fraction_of_lower_bound']:9.4f}"
         )
+    lines.append(f"case 5: import {res['import_s']:.3f} s, --help {res['cli_help_s']:.3f} s, compile "
+                 f"{res['compile_s']:.2f} s (empty cache) / {res['compile_cached_s']:.3f} s (cached)")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m petlab.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench.py", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test of the bench code")
     ap.add_argument("--repeats", type=int, default=3, help="runs per measurement (median reported)")
     ap.add_argument("--out", default=None, help="JSON path (default data/bench/bench.json; --quick: none)")
