@@ -59,3 +59,14 @@ clean: ## remove caches and executed scratch output (never source data)
 
 distclean: clean ## also remove the virtual environments
 	rm -rf $(VENV) $(TOOLS)
+
+# -- the certificate atlas (issue 15): where eq:eta / eq:etadel admit a finite η --------------------
+# A file rule: `make figures` redraws notebook 12 from the committed table; the table is recomputed
+# only when the code it comes from changes (the environment is an order-only prerequisite).
+ATLAS_CSV    := data/atlas/atlas.csv
+ATLAS_INPUTS := petlab/atlas.py petlab/bounds.py petlab/design.py petlab/graph.py petlab/parallel.py
+.PHONY: atlas
+atlas: $(ATLAS_CSV) ## the certificate atlas of eq:eta / eq:etadel over systems and graphs (issue 15)
+
+$(ATLAS_CSV): $(ATLAS_INPUTS) | $(STAMP)
+	$(PY) -m petlab.atlas

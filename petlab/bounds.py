@@ -64,6 +64,12 @@ __all__ = [
     "ConsensusCheck",
     "consensus_check",
     "consensus_check_result",
+    "beta_from_blocks",
+    "slope_graph_factor",
+    "slope_design_factor",
+    "SlopeNorms",
+    "slope_norms",
+    "eta_slopes",
 ]
 
 #: Relative tolerance requested from ``scipy.integrate.quad`` for the norm integrals Υ, Υ_h.
@@ -612,3 +618,173 @@ def consensus_check_result(result, substeps: int = 10) -> ConsensusCheck:
     intersample states per sampling period (``result.dense``)."""
     t, x = result.dense(substeps)
     return consensus_check(result.system, t, x, result.params["eta"])
+
+
+# -- the slope of eq:eta / eq:etadel from n x n quantities (the certificate atlas, petlab.atlas) ---------
+# These evaluate the same right-hand sides as eta_condition_theorem2/3 (tests/test_atlas.py checks the
+# agreement on the paper's example) but from a handful of norms, vectorised over grids of h, p and b,
+# and without forming any nN x nN matrix: the atlas evaluates them for thousands of (system, graph) pairs.
+def beta_from_blocks(A, B, P, c: float, lambda2: float, lambda_max: float) -> float:
+    """``β = λ_min≠0(−L̄)/λ_max(L̂)`` (Theorem 2) from one ``n × n`` eigenvalue problem.
+
+    With ``F = −BᵀP`` (eq:F), ``L̄ = ℒ ⊗ (PA + AᵀP) − 2cℒ² ⊗ PBBᵀP`` (eq:Lbar), so in the
+    eigenbasis of ℒ, ``−L̄`` is block diagonal with blocks ``λ_k(−(PA + AᵀP) + 2cλ_k PBBᵀP)``.
+    The block for ``λ₁ = 0`` vanishes; the others increase with ``λ_k`` (``PBBᵀP ⪰ 0``) and are
+    positive definite when ``cλ₂ ≥ 1`` and P satisfies eq:LMI, so
+    ``λ_min≠0(−L̄) = λ₂ λ_min(−(PA + AᵀP) + 2cλ₂ PBBᵀP)``; ``λ_max(L̂) = λ_max(ℒ)λ_max(P)``.
+    Returns NaN when that block is not positive definite (P fails eq:LMI or cλ₂ < 1).
+    """
+    A, B, P = (np.asarray(M, dtype=float) for M in (A, B, P))
+    S = P @ A + A.T @ P
+    Q = P @ B @ B.T @ P
+    block = -(S + S.T) / 2 + 2 * c * lambda2 * (Q + Q.T) / 2
+    m = float(np.linalg.eigvalsh(block)[0])
+    if m <= 0:
+        return float("nan")
+    return lambda2 * m / (lambda_max * float(np.linalg.eigvalsh(P)[-1]))
+
+
+def slope_graph_factor(N, lambda2, lambda_max):
+    """``4N(λ_max(ℒ)/λ₂(ℒ))³``: the graph's share of :func:`eta_slope_floor` (eq:eta, eq:etadel).
+
+    ``eta_slope_floor = slope_graph_factor · slope_design_factor(P, cλ₂)``; vectorised.
+    """
+    return 4 * np.asarray(N, dtype=float) * (np.asarray(lambda_max, dtype=float) / np.asarray(lambda2, dtype=float)) ** 3
+
+
+def slope_design_factor(A, B, P, gamma: float) -> float:
+    """``Φ(P, γ) = 2γ‖PBBᵀP‖κ(P)/λ_min(−(PA + AᵀP) + 2γPBBᵀP)``, ``γ = cλ₂ ≥ 1``: the design's share
+    of :func:`eta_slope_floor` (eq:eta, eq:etadel, with β from :func:`beta_from_blocks`).
+
+    Substituting ``c₁ = 2c``, ``λ_min(L̂) = λ₂λ_min(P)`` and β into
+    ``4c₁‖PBBᵀP‖λ_max(ℒ)²N/(λ_min(L̂)β)`` separates it into ``4N(λ_max/λ₂)³ · Φ(P, cλ₂)``.
+    When A has an eigenvalue λ with ``Re λ ≥ 0`` and eigenvector x, the Rayleigh quotient at x
+    gives ``λ_min(−(PA + AᵀP) + 2γPBBᵀP) ≤ −2Re λ x*Px/‖x‖² + 2γ‖PBBᵀP‖ ≤ 2γ‖PBBᵀP‖``,
+    so ``Φ ≥ κ(P) ≥ 1``.  NaN when the block is not positive definite.
+    """
+    A, B, P = (np.asarray(M, dtype=float) for M in (A, B, P))
+    S = P @ A + A.T @ P
+    Q = P @ B @ B.T @ P
+    Q = (Q + Q.T) / 2
+    m = float(np.linalg.eigvalsh(-(S + S.T) / 2 + 2 * gamma * Q)[0])
+    if m <= 0:
+        return float("nan")
+    wP = np.linalg.eigvalsh(P)
+    return 2 * gamma * float(np.linalg.eigvalsh(Q)[-1]) * float(wP[-1] / wP[0]) / m
+
+
+@dataclass(frozen=True)
+class SlopeNorms:
+    """The norms eq:eta and eq:etadel need, for one P, on a grid of sampling periods h and ``p = d/h``.
+
+    ``E = cΓ(h)F`` with ``F = −BᵀP`` has ``‖E‖ = c·gamma_BP``; ``Υ(τ) = c·I(τ)`` with
+    ``I(τ) = ∫_0^τ ‖e^{As}BBᵀP‖ds`` (``ups = I(ph)``, ``ups_h = I((p−1)h)``).  Every entry scales
+    linearly with P except ``q = ‖PBBᵀP‖`` (quadratically) and the G terms (not at all):
+    :meth:`scaled` gives the norms of ``κP`` without recomputation.
+    """
+
+    h: np.ndarray  # (H,)
+    p: np.ndarray  # (Pp,) integers >= 1
+    gamma_BP: np.ndarray  # (H,)  ‖Γ(h)BᵀP‖
+    norm_Gp: np.ndarray  # (H, Pp)  ‖G^p‖
+    norm_GmI: np.ndarray  # (H,)  ‖G − I‖
+    norm_GmIGp1: np.ndarray  # (H, Pp)  ‖(G − I)G^{p−1}‖
+    ups: np.ndarray  # (H, Pp)  I(ph)
+    ups_h: np.ndarray  # (H, Pp)  I((p−1)h)
+    q: float  # ‖PBBᵀP‖
+    lmin_P: float
+    lmax_P: float
+
+    def scaled(self, k: float) -> "SlopeNorms":
+        """The norms of ``kP`` (``k > 0``)."""
+        return SlopeNorms(self.h, self.p, k * self.gamma_BP, self.norm_Gp, self.norm_GmI, self.norm_GmIGp1,
+                          k * self.ups, k * self.ups_h, k * k * self.q, k * self.lmin_P, k * self.lmax_P)
+
+
+def slope_norms(A, B, P, h, p, *, panels: int = 4, order: int = 12) -> SlopeNorms:
+    """Evaluate :class:`SlopeNorms` for ``P`` on sampling periods ``h`` and delay multiples ``p`` (Theorems 2-3).
+
+    ``G = e^{Ah}`` and ``Γ(h) = ∫_0^h e^{As}ds B`` from one batched exponential of the
+    augmented matrix ``[[A, B], [0, 0]]h``; the norm integrals ``I(τ)`` by composite
+    Gauss-Legendre quadrature (``panels`` × ``order`` nodes per τ, as in
+    :func:`upsilon_gauss_legendre`), with all exponentials in one batched ``expm``.
+    """
+    A, B, P = (np.asarray(M, dtype=float) for M in (A, B, P))
+    h = np.atleast_1d(np.asarray(h, dtype=float))
+    p = np.atleast_1d(np.asarray(p, dtype=int))
+    if np.any(h <= 0) or np.any(p < 1):
+        raise PetlabValueError("slope_norms needs sampling periods h > 0 and delay multiples p >= 1")
+    n, m = B.shape
+    aug = np.zeros((len(h), n + m, n + m))
+    aug[:, :n, :n] = A
+    aug[:, :n, n:] = B
+    Phi = sla.expm(aug * h[:, None, None])
+    G, Gam = Phi[:, :n, :n], Phi[:, :n, n:]
+    BtP = B.T @ P
+    gamma_BP = np.linalg.norm(Gam @ BtP, 2, axis=(-2, -1))
+    I_n = np.eye(n)
+    pmax = int(p.max())
+    Gpow = np.empty((len(h), pmax + 1, n, n))
+    Gpow[:, 0] = I_n
+    for k in range(1, pmax + 1):
+        Gpow[:, k] = Gpow[:, k - 1] @ G
+    norm_Gp = np.linalg.norm(Gpow[:, p], 2, axis=(-2, -1))
+    GmI = G - I_n
+    norm_GmI = np.linalg.norm(GmI, 2, axis=(-2, -1))
+    norm_GmIGp1 = np.linalg.norm(GmI[:, None] @ Gpow[:, p - 1], 2, axis=(-2, -1))
+    # I(k h) for k = 0..pmax, each on its own Gauss-Legendre rule over [0, k h]
+    u, w = np.polynomial.legendre.leggauss(order)
+    taus = h[:, None] * np.arange(pmax + 1)[None, :]  # (H, pmax+1)
+    edges = np.linspace(0.0, 1.0, panels + 1)
+    half = (edges[1:] - edges[:-1]) / 2
+    mid = (edges[1:] + edges[:-1]) / 2
+    frac = (mid[:, None] + half[:, None] * u[None, :]).ravel()  # nodes as fractions of τ
+    wfrac = (half[:, None] * w[None, :]).ravel()
+    s = taus[..., None] * frac  # (H, pmax+1, K)
+    BBtP = B @ BtP
+    vals = np.linalg.norm(sla.expm(A * s[..., None, None]) @ BBtP, 2, axis=(-2, -1))
+    I_tau = taus * np.sum(vals * wfrac, axis=-1)
+    Q = BtP.T @ BtP
+    wP = np.linalg.eigvalsh(P)
+    return SlopeNorms(h=h, p=p, gamma_BP=gamma_BP, norm_Gp=norm_Gp, norm_GmI=norm_GmI, norm_GmIGp1=norm_GmIGp1,
+                      ups=I_tau[:, p], ups_h=I_tau[:, p - 1], q=float(np.linalg.eigvalsh((Q + Q.T) / 2)[-1]),
+                      lmin_P=float(wP[0]), lmax_P=float(wP[-1]))
+
+
+def eta_slopes(norms: SlopeNorms, b, *, c: float, beta: float, N: int, lambda2: float, lambda_max: float,
+               max_degree: float, rho_adjacency: float, corrected: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes ``s = max_i K_i N/β`` of eq:eta and eq:etadel on the grid (h, p, b), as printed or corrected.
+
+    The same right-hand sides as :func:`eta_condition_theorem2` and :func:`eta_condition_theorem3`,
+    from :class:`SlopeNorms`.  Both K_i increase with N_i, so the maximum over agents is at the
+    largest degree ``max_degree``.  ``corrected=True`` reads the two inconsistencies of the
+    report the other way: the one-step error carries ``c₁ = 2c`` (E, and Υ, Υ_h, the integrals
+    of the same input in eq:errtkpd, use c₁), and the 2nd and 3rd terms of eq:etadel carry
+    ``λ̄ = ρ(𝒜)²‖PBBᵀP‖`` as the terms of eq:deltadd / eq:deltacur they bound do.
+
+    Returns
+    -------
+    s_eta : (H, B) ndarray
+        eq:eta (Theorem 2).
+    s_etadel : (H, Pp, B) ndarray
+        eq:etadel (Theorem 3); ``inf`` where ``Υ ≥ 1/b_e``.
+    """
+    b = np.atleast_1d(np.asarray(b, dtype=float))
+    k = 2.0 if corrected else 1.0  # the coupling in E and Υ: c (printed) or c₁ = 2c
+    c1, Ni = 2 * c, float(max_degree)
+    q, L2 = norms.q, lambda_max**2 / (lambda2 * norms.lmin_P)
+    be = np.sqrt(Ni * N * (N - 1) * (b / 2 + 1 / (2 * b)))  # (B,)
+    nE = (k * c * norms.gamma_BP)[:, None]  # (H, 1)
+    K2 = (2 * c1 * Ni * (b * (N - 1) + N / b) * nE**2 + c1 * (1 + 2 * b * Ni) * (2 + be * nE) ** 2) * q * L2
+    U = (k * c * norms.ups)[..., None]  # (H, Pp, 1)
+    Uh = (k * c * norms.ups_h)[..., None]
+    ok = be * U < 1
+    lb = rho_adjacency**2 * q if corrected else 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zbar2 = L2 / (1 - be * U) ** 2  # z̄_i²/V_M of Theorem 3
+        first = c1 * (1 + b) ** 2 * q * L2 * (1 / (1 - be * U) + 1 / (1 - be * Uh)) ** 2
+        second = lb * c1 * (1 + 1 / b) * (norms.norm_Gp[..., None] + 1) ** 2 * U**2 * zbar2
+        third = lb * c1 * (1 + b) * (1 + 1 / b) * (norms.norm_GmIGp1[..., None] * U + norms.norm_GmI[:, None, None]
+                                                   * Uh + nE[:, None]) ** 2 * zbar2
+        K3 = np.where(ok, first + second + third, np.inf)
+    return K2 * N / beta, K3 * N / beta

@@ -276,6 +276,7 @@ def build_report(
     printed_rule: bool = True,
     eta_grid_h=ETA_GRID_H,
     eta_grid_b=ETA_GRID_B,
+    atlas_rows: bool = True,
 ) -> Report:
     """Compute every row of the reproduction report.
 
@@ -294,6 +295,9 @@ def build_report(
         the constants alone.
     eta_grid_h, eta_grid_b : sequences
         The grid of the η table.
+    atlas_rows : bool
+        Add the rows of the certificate atlas (issue 15, :func:`petlab.atlas.atlas_claims`, read from
+        ``data/atlas/atlas.csv``) and of its certified run (simulated over ``cfg.horizon``).
     """
     cfg = cfg or load_paper_example()
     s = cfg.system()
@@ -488,6 +492,13 @@ def build_report(
         "denser in the first 3 s", f"broadcasts/s in (0, 3] s {_gl(early, 3)} vs (3, {_g(cfg.horizon)}] s "
         f"{_gl(late, 3)}", "match" if np.all(early > late) else "differs",
         "theorem3-state on the example, seed 0; the initial exchange at t = 0 is not counted")
+
+    if atlas_rows:  # issue 15: where the theorems certify a finite η (petlab.atlas, data/atlas/atlas.csv)
+        from . import atlas
+
+        if atlas.ATLAS_CSV.exists():
+            for row in atlas.atlas_claims(certified=atlas.certified_run(horizon=cfg.horizon)):
+                add(*row)
 
     # ---- tables -----------------------------------------------------------------------------------
     g = s.graph
