@@ -408,7 +408,8 @@ def _hurwitz_witness(d: SystemDesign, g: GraphCase, c: float) -> float:
 
 
 def _fmt_matrix(P) -> str:
-    return json.dumps(np.round(np.asarray(P, float), 10).tolist())
+    """P as a JSON list of rows, 6 significant digits (as the other columns)."""
+    return json.dumps([[float(f"{v:.6g}") for v in row] for row in np.asarray(P, float)])
 
 
 def atlas_rows(design: SystemDesign, graphs: list[GraphCase]) -> list[dict]:
@@ -469,10 +470,9 @@ def atlas_rows(design: SystemDesign, graphs: list[GraphCase]) -> list[dict]:
 
 def _system_task(args) -> tuple[list[dict], float]:
     case, graphs = args
-    d = design_system(case)
-    t0 = time.perf_counter()
-    rows = atlas_rows(d, graphs)
-    return rows, d.seconds + time.perf_counter() - t0
+    t0 = time.process_time()
+    rows = atlas_rows(design_system(case), graphs)
+    return rows, time.process_time() - t0  # CPU seconds of this worker
 
 
 def build_atlas(seed: int = ATLAS_SEED, *, workers: int | None = None, scheduler=None, systems=None, graphs=None):
@@ -688,7 +688,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m petlab.atlas", description="Write data/atlas/atlas.csv (issue 15).")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
     ap.add_argument("--scheduler", default=None, help="dask scheduler address tcp://host:port")
-    ap.add_argument("--out", default=str(ATLAS_CSV))
+    ap.add_argument("--out", default="data/atlas/atlas.csv", help="relative to the repository root")
     args = ap.parse_args(argv)
     try:
         t0 = time.perf_counter()
@@ -696,14 +696,16 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t0
         from pathlib import Path
 
-        out = Path(args.out)
+        from .paths import ROOT
+
+        out = Path(args.out) if Path(args.out).is_absolute() else ROOT / args.out
         write_atlas(df, out, out.with_name("meta.json"))
     except PetlabValueError as exc:
         print(f"petlab.atlas: {exc}", file=sys.stderr)
         return 2
     print(f"{len(df)} rows ({df.system.nunique()} systems x {df.graph.nunique()} graphs) in {wall:.1f} s wall; "
-          f"per system {min(secs):.2f}-{max(secs):.2f} s, per case {sum(secs) / len(df) * 1e3:.1f} ms (CPU time "
-          f"in the workers); written to {args.out}")
+          f"CPU per system {min(secs):.2f}-{max(secs):.2f} s, per case {sum(secs) / len(df) * 1e3:.1f} ms; "
+          f"written to {args.out}")
     return 0
 
 
