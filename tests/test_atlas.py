@@ -147,3 +147,14 @@ def test_the_committed_atlas():
     assert s["bound_violations"] == 0
     assert s["non_hurwitz_feasible"] == 0 and s["non_hurwitz_min_slope"] >= 8
     assert s["hurwitz_finite_feasible"] == s["hurwitz_rows"] > 0
+
+
+def test_the_atlas_is_deterministic_whoever_runs_it(tmp_path):
+    systems = [c for c in atlas.system_cases() if c.name in ("single-integrator", "paper-shift-margin1")]
+    graphs = atlas.graph_cases()[:3]
+    out = []
+    for k, workers in enumerate((1, 2)):
+        df, _ = atlas.build_atlas(systems=systems, graphs=graphs, workers=workers)
+        atlas.write_atlas(df, tmp_path / f"a{k}.csv", tmp_path / f"m{k}.json")
+        out.append((tmp_path / f"a{k}.csv").read_bytes())
+    assert out[0] == out[1] and out[0].count(b"\n") == 1 + len(systems) * len(graphs)
