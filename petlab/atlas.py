@@ -546,14 +546,16 @@ def atlas_claims(df=None, certified: "CertifiedRun | None" = None) -> list[tuple
     s = atlas_summary(df)
     rows = [
         ("atlas_non_hurwitz", "some η satisfies eq:eta / eq:etadel for A not Hurwitz (any graph, any free choice)",
-         "eq:eta, eq:etadel (atlas, data/atlas/atlas.csv)", "η computed for the paper's unstable A",
+         "eq:eta, eq:etadel (atlas, data/atlas/atlas.csv)",
+         "general linear dynamics, single and double integrators included (Remark after th:Decent); η = 10.85 "
+         "computed for the unstable example",
          f"{s['non_hurwitz_feasible']} of {s['non_hurwitz_rows']} (system, graph) cases; smallest minimised slope "
          f"{_g(s['non_hurwitz_min_slope'])}; on the paper's A and graph {_g(s['paper_slope_min'])}",
          "differs",
          "proved: if A has an eigenvalue with Re λ ≥ 0, the slope exceeds 4N(λ_max/λ₂)³κ(P) ≥ 8 for every P "
          "satisfying eq:LMI, c, α, h, d, b (notebook 12); the atlas minimises the rest"),
         ("atlas_hurwitz", "some η satisfies eq:eta / eq:etadel for Hurwitz A", "eq:eta, eq:etadel (atlas)",
-         "not discussed", f"{s['hurwitz_finite_feasible']} of {s['hurwitz_rows']} cases at finite h, d, b "
+         "general linear dynamics (Remark after th:Decent)", f"{s['hurwitz_finite_feasible']} of {s['hurwitz_rows']} cases at finite h, d, b "
          f"(the slope is O(ε) for P = εP₀)", "match" if s["hurwitz_finite_feasible"] == s["hurwitz_rows"] else "differs",
          f"only by shrinking P (and the gain F = −BᵀP); at every witness the certified decay rate β of V is at most "
          f"{_g(s['hurwitz_max_beta_ratio'], 3)} × the rate 2|max Re λ(A)| at which V decays with no communication"),
@@ -596,7 +598,9 @@ class CertifiedRun:
             label = "eq:tkdelay" if strat == "theorem3" else "eq:tk"
             out.append((f"cert_tk_{strat}", f"certified run ({self.name}, {strat}): inter-event times > "
                         + ("d" if strat == "theorem3" else "h"), label, f"> {_g(bound)} s",
-                        f"min {_gl(mie, 3)} s; broadcasts {res.broadcast_counts.tolist()}",
+                        (f"min {_gl(mie, 3)} s" if np.any(np.isfinite(mie)) else
+                         "no broadcast after the initial exchange at t = 0 (no interval to measure)")
+                        + f"; broadcasts {res.broadcast_counts.tolist()}",
                         "match" if np.all(mie > bound) else "differs",
                         f"η = {_g(self.eta)} satisfies eq:eta and eq:etadel in both readings (slopes "
                         f"{', '.join(_g(v, 3) for v in self.slopes.values())})"))
