@@ -158,3 +158,11 @@ def test_the_atlas_is_deterministic_whoever_runs_it(tmp_path):
         atlas.write_atlas(df, tmp_path / f"a{k}.csv", tmp_path / f"m{k}.json")
         out.append((tmp_path / f"a{k}.csv").read_bytes())
     assert out[0] == out[1] and out[0].count(b"\n") == 1 + len(systems) * len(graphs)
+
+
+def test_map_cases_on_a_dask_client():
+    distributed = pytest.importorskip("distributed")
+    with distributed.Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as client:
+        assert map_cases(_square, range(5), scheduler=client) == [0, 1, 4, 9, 16]
+    with pytest.raises(Exception, match="scheduler must be"):
+        map_cases(_square, range(2), scheduler=3)
