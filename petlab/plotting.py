@@ -110,12 +110,20 @@ def save_figure(fig, name: str, folder: Path | str = FIGURES, formats=FIGURE_FOR
     return out
 
 
-def _subplots(*args, **kwargs):
-    import matplotlib.pyplot as plt
+def _subplots(*args, fig=None, **kwargs):
+    """``plt.subplots`` in the house style; with ``fig`` (a Figure pyplot does not manage), the same axes on it.
 
+    A given ``fig`` is cleared and resized, so a widget can redraw the same Figure: pyplot never
+    sees it, so the inline backend cannot publish it on its own (into the wrong output area).
+    """
     with matplotlib.rc_context(_STYLE):
-        fig, ax = plt.subplots(*args, **kwargs)
-    return fig, ax
+        if fig is None:
+            import matplotlib.pyplot as plt
+
+            return plt.subplots(*args, **kwargs)
+        fig.clear()
+        fig.set_size_inches(kwargs.pop("figsize", matplotlib.rcParams["figure.figsize"]))
+        return fig, fig.subplots(*args, **kwargs)
 
 
 def _stride(n: int, target: int = 2500) -> int:
@@ -124,13 +132,14 @@ def _stride(n: int, target: int = 2500) -> int:
 
 
 # -- Figures 5-7 and the notebooks' plots ----------------------------------------------------------
-def plot_states(result, title: str | None = None):
+def plot_states(result, title: str | None = None, *, fig=None):
     """States of every agent, one panel per state dimension (Fig. 5, fig:states).
 
-    The samples ``x_i(t_μ)`` are drawn (every k-th, at most ~2500 points per line).
+    The samples ``x_i(t_μ)`` are drawn (every k-th, at most ~2500 points per line).  With ``fig``
+    (a ``matplotlib.figure.Figure``) the plot is drawn onto it instead of a new pyplot figure.
     """
     N, n = result.x.shape[1:]
-    fig, axes = _subplots(n, 1, sharex=True, squeeze=False, figsize=(6.4, 1.9 * n + 0.6))
+    fig, axes = _subplots(n, 1, sharex=True, squeeze=False, figsize=(6.4, 1.9 * n + 0.6), fig=fig)
     k = _stride(len(result.t))
     for d in range(n):
         ax = axes[d, 0]
@@ -144,15 +153,15 @@ def plot_states(result, title: str | None = None):
     return fig
 
 
-def plot_broadcasts(result, t_max: float | None = None, title: str | None = None):
+def plot_broadcasts(result, t_max: float | None = None, title: str | None = None, *, fig=None):
     """Broadcast instants ``t_{k_i}`` of each agent (Fig. 6, fig:comm; Fig. 7 with ``t_max = 3``).
 
     The initial exchange at t = 0 is included (the simulator records it as every agent's
-    first event).  With ``t_max`` only ``t ≤ t_max`` is shown.
+    first event).  With ``t_max`` only ``t ≤ t_max`` is shown.  ``fig``: as in :func:`plot_states`.
     """
     N = result.x.shape[1]
     t_end = float(result.t[-1]) if t_max is None else as_scalar("t_max", t_max, low=0, low_open=True)
-    fig, ax = _subplots(figsize=(6.4, 0.55 * N + 1.3))
+    fig, ax = _subplots(figsize=(6.4, 0.55 * N + 1.3), fig=fig)
     for i in range(N):
         ev = result.event_times(i + 1)
         ev = ev[ev <= t_end + 1e-12]
@@ -196,7 +205,7 @@ def plot_lyapunov(result, eta: float | None = None, title: str | None = None):
     return fig
 
 
-def plot_tradeoff(results, title: str | None = None):
+def plot_tradeoff(results, title: str | None = None, *, fig=None):
     """Total broadcasts against final disagreement ``max_ij ‖x_i − x_j‖`` at the horizon, one point per run.
 
     Parameters
@@ -204,9 +213,12 @@ def plot_tradeoff(results, title: str | None = None):
     results : dict name -> SimulationResult, or sequence of SimulationResult
         A ``continuous`` run (no broadcasts: ideal continuous communication) is drawn
         as a horizontal line at its disagreement.
+    fig : matplotlib.figure.Figure, optional
+        Draw onto this figure (cleared) instead of a new pyplot figure.
     """
-    items = results.items() if isinstance(results, dict) else [(r.strategy, r) for r in results]
-    fig, ax = _subplots(figsize=(6.4, 3.6))
+    items = list(results.items() if isinstance(results, dict) else [(r.strategy, r) for r in results])
+    fig, ax = _subplots(figsize=(6.4, 3.6), fig=fig)
+    totals = [int(r.broadcast_counts.sum()) for _, r in items if r.strategy != "continuous"]
     for k, (name, r) in enumerate(items):
         dis = float(r.disagreement[-1])
         if r.strategy == "continuous":
@@ -215,7 +227,13 @@ def plot_tradeoff(results, title: str | None = None):
             continue
         total = int(r.broadcast_counts.sum())
         ax.loglog([total], [dis], "o", color=f"C{k % 6}")
-        ax.annotate(name, (total, dis), textcoords="offset points", xytext=(5, 4))
+        # the rightmost point is labelled on its left, so the label stays inside the axes
+        right = total == max(totals) and total > min(totals)
+        ax.annotate(name, (total, dis), textcoords="offset points", xytext=(-5 if right else 5, 4),
+                    ha="right" if right else "left")
+    if totals:  # a margin of a factor 2 in log scale around the points keeps labels off the frame
+        ax.set_xlim(min(totals) / 2, max(totals) * 2)
+    ax.margins(y=0.12)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("broadcasts, all agents (initial exchange included)")
