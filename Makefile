@@ -24,11 +24,12 @@ help: ## list the targets
 
 env: $(STAMP) ## build .venv from environment.lock (skipped while the venv is newer than the lock)
 
-$(STAMP): environment.lock pyproject.toml
+$(STAMP): environment.lock pyproject.toml jupyter/overrides.json
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (petlab)"
+	install -D -m 644 jupyter/overrides.json $(VENV)/share/jupyter/lab/settings/overrides.json  # JupyterLab: no news pop-up
 	touch $(STAMP)
 
 figures: $(STAMP) ## run every notebook headless with papermill; writes figures/ and data/reproduction/
@@ -41,8 +42,8 @@ ifneq ($(NOTEBOOKS),)
 	    --nbval-kernel-name $(KERNEL) $(NOTEBOOKS)
 endif
 
-lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel
-	$(BIN)/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
+lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel (settings: jupyter/overrides.json)
+	$(BIN)/jupyter lab --ServerApp.root_dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
 bench: $(STAMP) ## benchmark the engines; writes data/bench/bench.json
 	$(PY) -m petlab.bench
