@@ -47,7 +47,7 @@ LAB_OVERRIDES = ROOT / "jupyter" / "overrides.json"
 VENV_LAB_OVERRIDES = Path(sys.prefix) / "share" / "jupyter" / "lab" / "settings" / "overrides.json"
 
 __all__ = ["CHROMIUM", "SCREENSHOTS", "require_chromium", "launch_browser", "new_page", "free_port",
-           "jupyterlab_server"]
+           "jupyterlab_server", "jupyter_api"]
 
 
 def require_chromium() -> None:
@@ -127,7 +127,8 @@ def _stop(pids: list[int], grace: float = 10.0) -> None:
             time.sleep(0.1)
 
 
-def _request(url: str, token: str, method: str = "GET", timeout: float = 5.0):
+def jupyter_api(url: str, token: str, method: str = "GET", timeout: float = 5.0):
+    """The JSON answer of a Jupyter server's REST ``url`` (e.g. ``url + "api/kernels"``), authenticated by ``token``."""
     req = urllib.request.Request(url, method=method, headers={"Authorization": f"token {token}"})
     with urllib.request.urlopen(req, timeout=timeout) as resp:
         return json.loads(resp.read() or b"null")
@@ -166,7 +167,7 @@ def jupyterlab_server(root_dir, timeout: float = 60.0):
                 if server.poll() is not None:
                     raise RuntimeError(f"JupyterLab exited with {server.returncode}:\n{log_path.read_text()[-3000:]}")
                 with contextlib.suppress(OSError):
-                    _request(url + "api/status", token, timeout=2)
+                    jupyter_api(url + "api/status", token, timeout=2)
                     break
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"JupyterLab did not answer in {timeout:g} s:\n{log_path.read_text()[-3000:]}")
@@ -175,7 +176,7 @@ def jupyterlab_server(root_dir, timeout: float = 60.0):
         finally:
             started = _descendants(server.pid)  # the kernels (and anything they started)
             with contextlib.suppress(OSError, urllib.error.URLError):
-                _request(url + "api/shutdown", token, method="POST", timeout=10)
+                jupyter_api(url + "api/shutdown", token, method="POST", timeout=10)
             try:
                 server.wait(timeout=15)
             except subprocess.TimeoutExpired:

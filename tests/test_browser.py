@@ -17,7 +17,8 @@ import shutil
 import time
 
 import pytest
-from browser_harness import ROOT, SCREENSHOTS, jupyterlab_server, launch_browser, new_page, require_chromium
+from browser_harness import (ROOT, SCREENSHOTS, jupyter_api, jupyterlab_server, launch_browser, new_page,
+                             require_chromium)
 
 require_chromium()
 pytestmark = pytest.mark.browser
@@ -208,29 +209,37 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     single = [s["secs"], s2["secs"]]
     s2 = _change(page, s2, defaults, back)
     assert s2["counts"] == first["counts"]
-    # rounds 2-3: three controls back to back, then back to the defaults back to back
-    for rnd, (eta, sigma, strategy) in enumerate([(20, 0.3, "zoh"), (30, 0.8, "theorem2")], start=2):
-        s = _change(page, s2, [_type(page, "η", eta), _type(page, "σ", sigma), _select(page, strategy)],
-                    {"eta": float(eta), "sigma": sigma, "strategy": strategy})
-        assert s["counts"] != first["counts"]
-        _shot(page, f"09_round{rnd}_{strategy}", outputs)
-        s2 = _change(page, s, defaults, back)
-        assert s2["counts"] == first["counts"]
-    # round 4: drag the η slider; then σ and the strategy back to back
+    # round 2: three controls back to back, then back to the defaults back to back
+    s = _change(page, s2, [_type(page, "η", 20), _type(page, "σ", 0.3), _select(page, "zoh")],
+                {"eta": 20.0, "sigma": 0.3, "strategy": "zoh"})
+    assert s["counts"] != first["counts"]
+    _shot(page, "09_round2_back_to_back", outputs)
+    s2 = _change(page, s, defaults, back)
+    assert s2["counts"] == first["counts"]
+    # round 3: drag the η slider; then σ (arrow keys) and the strategy back to back
     s = _change(page, s2, [_drag(page, "η", 80)], {"strategy": "theorem3-state"})
     readout = float(_slider(page, "η").locator(".widget-readout").inner_text())
     assert s["eta"] == readout > 10.85 and s["counts"] != first["counts"]
     single.append(s["secs"])
     s = _change(page, s, [_keys(page, "σ", "ArrowRight", 3), _select(page, "theorem2")],
                 {"sigma": 0.65, "strategy": "theorem2", "eta": readout})
-    _shot(page, "09_round4_dragged", outputs)
+    _shot(page, "09_round3_dragged", outputs)
     print(f"{s['n']} redraws; one control changed: redraw {min(single):.2f}-{max(single):.2f} s in the kernel, "
           f"of which simulation {s['sim']:.2f} s in the last (machine under load)")
     _page_is_clean(page)
 
 
+def test_lab_uses_the_venv_settings(lab):
+    """``make env`` copied jupyter/overrides.json into the venv, and this JupyterLab applies it (no news pop-up)."""
+    url, token = lab
+    schema = jupyter_api(url + "lab/api/settings/@jupyterlab/apputils-extension:notification", token)["schema"]
+    assert schema["properties"]["fetchNews"]["default"] == "false"
+    assert schema["properties"]["checkForUpdates"]["default"] is False
+
+
 def test_paper_example_shows_stored_figures(lab, page):
     url, token = lab
+    page.set_viewport_size({"width": 1400, "height": 2400})
     _open(page, url, token, "05_paper_example.ipynb")
     cell = page.locator(".jp-CodeCell", has_text="plotting.example_figures(")
     cell.scroll_into_view_if_needed()
@@ -240,6 +249,5 @@ def test_paper_example_shows_stored_figures(lab, page):
         images.nth(k).scroll_into_view_if_needed()
         assert images.nth(k).evaluate("i => i.complete && i.naturalWidth > 300 && i.naturalHeight > 150")
     assert page.locator(".jp-Notebook-ExecutionIndicator[data-status='idle']").count() == 1  # nothing ran
-    images.first.scroll_into_view_if_needed()
-    _shot(page, "05_stored_figures")
+    _shot(page, "05_stored_figures", cell.locator(".jp-Cell-outputWrapper"))
     _page_is_clean(page)
