@@ -56,6 +56,12 @@ def lab(tmp_path_factory):
         yield url, token
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _fresh_screenshots():
+    for old in SCREENSHOTS.glob("0[59]_*.png"):  # this module's, from an earlier run
+        old.unlink()
+
+
 @pytest.fixture(scope="module")
 def browser():
     with launch_browser() as b:
@@ -178,6 +184,10 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     _open(page, url, token, "09_interactive.ipynb")
     widget_cell = page.locator(".jp-CodeCell").last
     assert "appear when the notebook is run" in widget_cell.locator(".jp-OutputArea").text_content()
+    page.get_by_role("menuitem", name="View", exact=True).click()
+    page.get_by_role("menuitem", name="Collapse All Code", exact=True).click()  # screenshots: outputs
+    outputs = widget_cell.locator(".jp-Cell-outputWrapper")
+    outputs.scroll_into_view_if_needed()
     _shot(page, "09_opened")
 
     t0 = time.perf_counter()
@@ -186,14 +196,13 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     first = _wait(page, lambda s: len(s["images"]) == 3, "the first plots")
     page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=TIMEOUT * 1000)
     print(f"Run All: {time.perf_counter() - t0:.1f} s; first redraw {first['secs']:.2f} s (machine under load)")
-    static = page.locator(".jp-CodeCell", has_text="print(summary(strategy, r))").locator("pre").first.text_content()
+    static = page.locator(".jp-OutputArea-output pre", has_text="broadcasts [").first  # the static cell's print
+    assert static.locator("xpath=ancestor::*[contains(@class, 'petlab-explore-output')]").count() == 0
+    static = static.text_content()
     assert first["text"].startswith(static.strip()), "the first redraw must reproduce the static cell"
     assert first["n"] == 1 and first["eta"] == 10.85 and first["sigma"] == 0.5  # no redraw from rendering
     assert _slider(page, "η").locator(".widget-readout").inner_text() == "10.85"
     _page_is_clean(page)
-    page.get_by_role("menuitem", name="View", exact=True).click()
-    page.get_by_role("menuitem", name="Collapse All Code", exact=True).click()  # screenshots: controls and plots
-    outputs = widget_cell.locator(".jp-Cell-outputWrapper")
     _shot(page, "09_run_all", outputs)
 
     back = {"strategy": "theorem3-state", "sigma": 0.5, "eta": 10.85}
