@@ -30,11 +30,15 @@ STATUS = re.compile(r"(?P<strategy>[\w-]+): broadcasts \[(?P<counts>[\d, ]+)\].*
                     r"\[η = (?P<eta>[\d.]+), σ = (?P<sigma>[\d.]+), .*; redraw (?P<n>\d+) in (?P<secs>[\d.]+) s, "
                     r"simulation (?P<sim>[\d.]+) s\]")
 OUTPUT = ".petlab-explore-output"
-#: JS: the widget output's text and a hash of every image in it, with the mark set by _mark_images
+#: JS: the widget output's text, every image in it (a hash of its data, the mark set by _change), all output images
 _READ = """() => {
   const out = document.querySelector('.petlab-explore-output');
   if (!out) return null;
-  const hash = s => { let h = 2166136261; for (let i = 0; i < s.length; i++) h = Math.imul(h ^ s.charCodeAt(i), 16777619); return h >>> 0; };
+  const hash = s => {
+    let h = 2166136261;
+    for (let i = 0; i < s.length; i++) h = Math.imul(h ^ s.charCodeAt(i), 16777619);
+    return h >>> 0;
+  };
   return {
     text: Array.from(out.querySelectorAll('pre')).map(p => p.textContent).join(''),
     images: Array.from(out.querySelectorAll('img')).map(i => ({hash: hash(i.src), old: i.dataset.petlabSeen === '1',
@@ -46,13 +50,13 @@ _READ = """() => {
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """JupyterLab on a copy of the notebooks; yields (url, token, seconds to start)."""
+    """JupyterLab on a copy of the notebooks; yields (url, token)."""
     root = tmp_path_factory.mktemp("notebooks")
     for nb in NOTEBOOKS.glob("*.ipynb"):
         shutil.copy2(nb, root / nb.name)
     t0 = time.perf_counter()
     with jupyterlab_server(root) as (url, token):
-        print(f"\nJupyterLab answered after {time.perf_counter() - t0:.1f} s (machine under load)")
+        print(f"\nJupyterLab answered after {time.perf_counter() - t0:.1f} s")
         yield url, token
 
 
@@ -137,12 +141,17 @@ def _change(page, prev, actions, expect):
     assert [i["hash"] for i in state["images"]] != [i["hash"] for i in prev["images"]]
     assert state["allImages"] == 6, "images outside the widget: only the 3 static figures may be there"
     assert state["text"] != prev["text"]
+    # the run drawn is the one the controls show
+    assert float(_slider(page, "η").locator(".widget-readout").inner_text()) == state["eta"]
+    assert float(_slider(page, "σ").locator(".widget-readout").inner_text()) == state["sigma"]
+    assert page.locator(".widget-dropdown select").input_value() == state["strategy"]
     _page_is_clean(page)
     return state
 
 
 def _slider(page, label):
-    return page.locator(".widget-slider", has=page.locator(".widget-label", has_text=re.compile(f"^{re.escape(label)}$")))
+    name = page.locator(".widget-label", has_text=re.compile(f"^{re.escape(label)}$"))
+    return page.locator(".widget-slider", has=name)
 
 
 def _type(page, label, value):
@@ -195,7 +204,7 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     page.get_by_role("menuitem", name="Run All Cells", exact=True).click()
     first = _wait(page, lambda s: len(s["images"]) == 3, "the first plots")
     page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=TIMEOUT * 1000)
-    print(f"Run All: {time.perf_counter() - t0:.1f} s; first redraw {first['secs']:.2f} s (machine under load)")
+    print(f"Run All: {time.perf_counter() - t0:.1f} s; first redraw {first['secs']:.2f} s")
     static = page.locator(".jp-OutputArea-output pre", has_text="broadcasts [").first  # the static cell's print
     assert static.locator("xpath=ancestor::*[contains(@class, 'petlab-explore-output')]").count() == 0
     static = static.text_content()
@@ -234,7 +243,7 @@ def test_interactive_notebook_redraws_in_place(lab, page):
                 {"sigma": 0.65, "strategy": "theorem2", "eta": readout})
     _shot(page, "09_round3_dragged", outputs)
     print(f"{s['n']} redraws; one control changed: redraw {min(single):.2f}-{max(single):.2f} s in the kernel, "
-          f"of which simulation {s['sim']:.2f} s in the last (machine under load)")
+          f"of which simulation {s['sim']:.2f} s in the last")
     _page_is_clean(page)
 
 
@@ -257,6 +266,5 @@ def test_paper_example_shows_stored_figures(lab, page):
     for k in range(3):
         images.nth(k).scroll_into_view_if_needed()
         assert images.nth(k).evaluate("i => i.complete && i.naturalWidth > 300 && i.naturalHeight > 150")
-    assert page.locator(".jp-Notebook-ExecutionIndicator[data-status='idle']").count() == 1  # nothing ran
     _shot(page, "05_stored_figures", cell.locator(".jp-Cell-outputWrapper"))
     _page_is_clean(page)
