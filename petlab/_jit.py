@@ -107,12 +107,12 @@ def diameter(x):
 
 @njit
 def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
-            in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd,
+            in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv,
             d_kind, d_vec, d_mat, d_coef, t_kind, t_vec, t_mat, t_coef, f_kind, f_vec, f_mat, f_coef,
             xi_decay, always, same_delay, loss_q, p_bound, tail_start, dis_every,
             bo_agent, bo_mu0, bo_mu1,
             dbuf, dpos, dlen, lbuf, lpos, llen,
-            x, xprev, ys, ysprev, yn, aggprev, last_send, bk_len, bk_link, bk_send, bk_val, inflight, xi,
+            x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_send, bk_val, inflight, xi,
             fire, mus, phases, status, info,
             count, last_ev, min_gap, n_lost, n_above, n_supp, dfinal, dmax, dtail,
             rec_every, X, VV, DIS, Pq, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len):
@@ -124,8 +124,17 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
     models = YS.shape[1] > 0
     log_msgs = msg.shape[1] > 0
     has_internal = f_kind.shape[0] > 0
+    need_zc = False  # skip the discretisation errors a rule does not use
+    need_ec = False
+    for t in range(d_kind.shape[0]):
+        if d_kind[t] < 2:
+            need_zc = need_zc or d_vec[t] == 2
+            need_ec = need_ec or d_vec[t] == 3
+    for t in range(t_kind.shape[0]):
+        if t_kind[t] < 2:
+            need_zc = need_zc or t_vec[t] == 2
+            need_ec = need_ec or t_vec[t] == 3
     V = np.zeros((5, n))  # e, z, z_breve, e_breve, e_post
-    zbuf = np.empty((N, n))
     agg = np.empty(n)
     tmp = np.empty(n)
     ubuf = np.empty(m)
@@ -194,8 +203,9 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     for a in range(n):
                         agg[a] += w[l] * yn[r, l, a]
                 for a in range(n):
+                    aggbuf[r, i, a] = agg[a]
                     V[1, a] = deg[i] * x[r, i, a] - agg[a]  # z_i
-                    zbuf[i, a] = V[1, a]
+                    zbuf[r, i, a] = V[1, a]
                 if mu == 0:
                     for a in range(n):
                         V[0, a] = 0.0
@@ -205,15 +215,17 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     for a in range(n):
                         V[0, a] = ys[r, i, a] - x[r, i, a]  # e_ii before reset
                         xc = xprev[r, i, a] - x[r, i, a]  # x̆_i(t_μ⁻)
-                        yc = aggprev[r, i, a]
-                        ysc = ysprev[r, i, a]
+                        yc = 0.0
+                        ysc = 0.0
                         if not model_identity:
-                            for c in range(n):
-                                yc -= Mm[a, c] * aggprev[r, i, c]
-                                ysc -= Mm[a, c] * ysprev[r, i, c]
-                        else:
-                            yc = 0.0
-                            ysc = 0.0
+                            if need_zc:
+                                yc = aggprev[r, i, a]
+                                for c in range(n):
+                                    yc -= Mm[a, c] * aggprev[r, i, c]
+                            if need_ec:
+                                ysc = ysprev[r, i, a]
+                                for c in range(n):
+                                    ysc -= Mm[a, c] * ysprev[r, i, c]
                         V[2, a] = deg[i] * xc - yc  # z̆_i(t_μ⁻)
                         V[3, a] = ysc - xc  # ĕ_i(t_μ⁻)
                 thr = eval_terms(t_kind, t_vec, t_mat, t_coef, r, i, V, xi[r, i])
@@ -313,7 +325,9 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     n_lost[r] += 1
                     continue
                 if p == 0:
+                    rc = rcv[l]
                     for a in range(n):
+                        aggbuf[r, rc, a] += w[l] * (x[r, i, a] - yn[r, l, a])
                         yn[r, l, a] = x[r, i, a]
                     last_send[r, l] = mu
                 else:
@@ -343,17 +357,11 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
         bad = -1
         for i in range(N):
             for a in range(n):
-                agg[a] = 0.0
-            for k in range(in_ptr[i], in_ptr[i + 1]):
-                l = in_lnk[k]
-                for a in range(n):
-                    agg[a] += w[l] * yn[r, l, a]
-            for a in range(n):
-                aggprev[r, i, a] = agg[a]
-                tmp[a] = deg[i] * x[r, i, a] - agg[a]  # z_i with the models after step 3
+                aggprev[r, i, a] = aggbuf[r, i, a]
+                tmp[a] = deg[i] * x[r, i, a] - aggbuf[r, i, a]  # z_i with the models after step 3
             if has_internal:
                 for a in range(n):
-                    V[1, a] = zbuf[i, a]
+                    V[1, a] = zbuf[r, i, a]
                     V[4, a] = ys[r, i, a] - x[r, i, a]
                 xi[r, i] = xi_decay[r] * xi[r, i] + eval_terms(f_kind, f_vec, f_mat, f_coef, r, i, V, xi[r, i])
             for b in range(m):

@@ -277,6 +277,7 @@ class _Run:
         self.state = dict(
             x=np.array(x0s, dtype=float), xprev=z((M, N, n)), ys=np.array(x0s, dtype=float), ysprev=z((M, N, n)),
             yn=np.ascontiguousarray(np.asarray(x0s, dtype=float)[:, L.snd]), aggprev=z((M, N, n)),
+            aggbuf=z((M, N, n)), zbuf=z((M, N, n)),
             last_send=z((M, E2), dtype=np.int64), bk_len=z((M, self.QB), dtype=np.int64),
             bk_link=z((M, self.QB, E2), dtype=np.int64), bk_send=np.full((M, self.QB, E2), -1, dtype=np.int64),
             bk_val=z((M, self.QB, E2, n)), inflight=z(M, dtype=np.int64), xi=np.ascontiguousarray(xi0),
@@ -303,7 +304,7 @@ class _Run:
         self.loss_q = np.full(M, run.faults.loss_probability)
         self.consts = (np.ascontiguousarray(G), np.ascontiguousarray(Gam), np.ascontiguousarray(system.c1 * system.F),
                        np.ascontiguousarray(Mm), bool(not strat.propagate_models))
-        self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd)
+        self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
         self.terms = (*d, *t, *f, np.ascontiguousarray(decay))
         for r, stream in enumerate(self.streams):  # block-drawn streams start with a block in hand
             if stream.block is not None:
@@ -404,7 +405,7 @@ class _Run:
             self.run.steps, mu_stop, *self.consts[:4], self.Mpow, self.consts[4], *self.topo, *self.terms,
             bool(self.strat.always), bool(self.same), self.loss_q, self.run.p_bound, self.tail_start, self.dis_every,
             *self.bo, self.dbuf, self.dpos, self.dlen, self.lbuf, self.lpos, self.llen,
-            st["x"], st["xprev"], st["ys"], st["ysprev"], st["yn"], st["aggprev"], st["last_send"], st["bk_len"],
+            st["x"], st["xprev"], st["ys"], st["ysprev"], st["yn"], st["aggprev"], st["aggbuf"], st["zbuf"], st["last_send"], st["bk_len"],
             st["bk_link"], st["bk_send"], st["bk_val"], st["inflight"], st["xi"], st["fire"], st["mus"],
             st["phases"], st["status"], st["info"], st["count"], st["last_ev"], st["min_gap"], st["n_lost"],
             st["n_above"], st["n_supp"], st["dfinal"], st["dmax"], st["dtail"], self.rec_every, rc["X"], rc["VV"],

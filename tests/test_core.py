@@ -286,3 +286,20 @@ def test_frames(paper_config):
                                 eta=10.85, seeds=[0, 1], delays=[0.010, 0.012, 0.014], delay_bound=0.014)
     f = ens.summary_frame()
     assert len(f) == 8 and f.groupby("run")["broadcasts"].sum().tolist() == ens.broadcast_counts.sum(1).tolist()
+
+
+@pytest.mark.parametrize("rule", ["theorem2", "periodic", "dynamic"])
+def test_resuming_after_every_draw_changes_nothing(paper_system, monkeypatch, rule):
+    """With one draw per refill the kernel stops and resumes at (almost) every broadcast; the run
+    must still equal the oracle (every quantity carried across a resume lives in the run's state)."""
+    import sys
+
+    from conftest import PAPER_X0
+
+    monkeypatch.setattr(sys.modules["petlab.simulate"], "BLOCK", 1)
+    kw = dict(sampling_period=0.002, horizon=0.3, strategy=_rule(rule), eta=10.85, sigma=0.05 if rule == "dynamic" else 0.5,
+              delay_bound=0.014, delays=petlab.RandomDelay([0.0, 0.010, 0.014], mode="per-neighbour"))
+    faults = {"loss_probability": 0.2}
+    res = petlab.simulate(paper_system, PAPER_X0, seed=2, faults=faults, **kw)
+    ref = reference_simulate(paper_system, PAPER_X0, seed=2, loss_probability=0.2, **kw)
+    _assert_matches(res, ref)
