@@ -55,7 +55,7 @@ from ._validate import (
 from .delays import DelayModel, make_delay_model, seconds_to_steps
 from .links import BLOCK, DrawStreams, Links, blackout_arrays
 from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, SimulationResult, recording_bytes
-from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, get_strategy
+from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, get_strategy
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
 
@@ -227,7 +227,9 @@ def _rules(strat: Strategy, ctxs: list, n: int, N: int):
         decay = np.zeros(len(ctxs))
         xi0 = np.zeros((len(ctxs), N))
     else:
-        f = _terms_arrays([list(i.forcing) for i in internals], n, N, "internal forcing", _INTERNAL_VECTORS)
+        # an internal variable without forcing still decays: a zero term makes the core carry it
+        f = _terms_arrays([list(i.forcing) or [const(0.0)] for i in internals], n, N, "internal forcing",
+                          _INTERNAL_VECTORS)
         decay = np.array([as_scalar("internal decay", i.decay) for i in internals])
         xi0 = np.array([np.broadcast_to(np.asarray(i.initial, dtype=float), (N,)) for i in internals])
     if np.any(d[0] == KINDS.index("internal")):

@@ -303,3 +303,21 @@ def test_resuming_after_every_draw_changes_nothing(paper_system, monkeypatch, ru
     res = petlab.simulate(paper_system, PAPER_X0, seed=2, faults=faults, **kw)
     ref = reference_simulate(paper_system, PAPER_X0, seed=2, loss_probability=0.2, **kw)
     _assert_matches(res, ref)
+
+
+class DecayOnly(DynamicThreshold):
+    """An internal variable with no forcing terms: ξ only decays, ξ(t_μ) = e^{-λhμ}."""
+
+    name = "decay-only"
+
+    def internal(self, ctx):
+        return Internal(initial=50.0, decay=np.exp(-self.lam * ctx.h), forcing=())
+
+
+def test_an_internal_variable_without_forcing_still_decays(paper_system):
+    from conftest import PAPER_X0
+
+    kw = dict(sampling_period=0.002, horizon=0.4, strategy=DecayOnly(), eta=1.0, sigma=0.05, delay_bound=0.014,
+              delays=[0.010, 0.012, 0.014])
+    res = petlab.simulate(paper_system, PAPER_X0, seed=1, **kw)
+    _assert_matches(res, reference_simulate(paper_system, PAPER_X0, seed=1, **kw))
