@@ -450,3 +450,5 @@ def get_strategy(strategy) -> Strategy:
         return factory(**options)
     except TypeError as exc:
         raise PetlabValueError(f"strategy {name!r} does not take the options {sorted(options)}: {exc}") from None
+
+from . import literature as _literature  # noqa: E402,F401  (registers the rules of the literature)
