@@ -59,3 +59,12 @@ clean: ## remove caches and executed scratch output (never source data)
 
 distclean: clean ## also remove the virtual environments
 	rm -rf $(VENV) $(TOOLS)
+
+# -- rule comparison (issue 16): every rule's Pareto front, data/comparison/ (a few minutes; resumable) --------------
+COMPARE_INPUTS := petlab/compare.py petlab/literature.py petlab/strategies.py petlab/simulate.py petlab/kernel.py \
+                  petlab/links.py petlab/delays.py petlab/results.py petlab/consensus.py data/paper_example.toml
+.PHONY: compare
+compare: data/comparison/levels.csv ## sweep every triggering rule's knobs on four systems; writes data/comparison/
+
+data/comparison/levels.csv: $(COMPARE_INPUTS) | $(STAMP)
+	$(PY) -m petlab.compare --workers 1

@@ -152,3 +152,25 @@ def test_refusals(paper_system, single_integrators):
         get_strategy("relative:models=2")
     with pytest.raises(petlab.PetlabValueError, match="does not take the options"):
         get_strategy("relative:theta=2")
+
+
+def test_cli_refuses_dfj_on_a_general_linear_system_with_a_message(tmp_path, capsys):
+    """The paper's example is not a single integrator: the CLI says so, exit code 2, no traceback."""
+    from petlab.cli import main
+    from petlab.paths import PAPER_EXAMPLE
+
+    rc = main(["simulate", "--config", str(PAPER_EXAMPLE), "--strategy", "dfj", "--horizon", "0.1",
+               "--out", str(tmp_path / "dfj")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "dfj rule" in err and "single integrators" in err and "Traceback" not in err
+    assert not (tmp_path / "dfj").exists()
+
+
+@pytest.mark.parametrize("spec", ["relative", "zoh-exp", "dynamic"])  # the CLI takes names, not options
+def test_cli_runs_the_literature_rules(tmp_path, spec, capsys):
+    from petlab.cli import main
+    from petlab.paths import PAPER_EXAMPLE
+
+    rc = main(["simulate", "--config", str(PAPER_EXAMPLE), "--strategy", spec, "--horizon", "0.2",
+               "--out", str(tmp_path / "run")])
+    assert rc == 0 and (tmp_path / "run" / "events.csv").exists()
