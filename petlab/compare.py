@@ -98,7 +98,21 @@ class Setup:
 
 
 def random_connected_graph(N: int, p: float, seed: int):
-    """An Erdős–Rényi graph G(N, p), redrawn (same generator) until it is connected."""
+    """An Erdős–Rényi graph G(N, p), redrawn (same generator) until it is connected.
+
+    Parameters
+    ----------
+    N : int
+        Agents.
+    p : float
+        Probability of each edge.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    Graph
+    """
     from .graph import Graph
 
     rng = np.random.default_rng(seed)
@@ -170,7 +184,17 @@ _setups: dict = {}
 
 
 def get_setup(name: str) -> Setup:
-    """The :class:`Setup` of a system of :data:`SYSTEMS` (built once per process: the LMI design costs)."""
+    """The :class:`Setup` of a system of :data:`SYSTEMS` (built once per process: the LMI design costs).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SYSTEMS`.
+
+    Returns
+    -------
+    Setup
+    """
     if name not in SYSTEMS:
         raise PetlabValueError(f"unknown comparison system {name!r}; known: {', '.join(SYSTEMS)}")
     if name not in _setups:
@@ -254,7 +278,20 @@ def _setup_fingerprint(name: str) -> str:
 
 
 def comparison_batches(systems=None, rules=None, seeds=SEEDS) -> list[Batch]:
-    """Every batch of the comparison (optionally only some systems / rules)."""
+    """Every batch of the comparison (optionally only some systems / rules).
+
+    Parameters
+    ----------
+    systems, rules : list of str, optional
+        Subsets of :data:`SYSTEMS` / :data:`RULES` (default: all).
+    seeds : sequence of int
+        The delay seeds of every batch.
+
+    Returns
+    -------
+    list of Batch
+        One per (system, rule, knob point); ``dfj`` only on single integrators.
+    """
     systems = list(SYSTEMS) if systems is None else list(systems)
     rules = list(RULES) if rules is None else list(rules)
     out = []
@@ -281,6 +318,15 @@ def run_batch(batch: Batch) -> list[dict]:
 
     A batch whose state overflows (a rule that lets an unstable system diverge) gives rows with
     ``diverged = True`` and infinite disagreement, so that it is never on a front.
+
+    Parameters
+    ----------
+    batch : Batch
+
+    Returns
+    -------
+    list of dict
+        One row per seed with the keys of :data:`RUN_COLUMNS`.
     """
     from .simulate import simulate_batch
 
@@ -391,6 +437,16 @@ def pareto_front(cost, quality) -> np.ndarray:
 
     A point is dominated when another has no more broadcasts and no more disagreement, and is
     better in one of them; non-finite points are never on the front.
+
+    Parameters
+    ----------
+    cost, quality : (K,) array_like
+        Broadcasts and disagreement of K points.
+
+    Returns
+    -------
+    (F,) ndarray of int
+        Indices of the front, by increasing cost (and so decreasing quality value).
     """
     cost, quality = np.asarray(cost, dtype=float), np.asarray(quality, dtype=float)
     ok = np.flatnonzero(np.isfinite(cost) & np.isfinite(quality))
@@ -426,6 +482,22 @@ def broadcasts_at_level(runs, measure: str, level: float, confidence: float = 0.
     broadcasts at the level are interpolated on it, linearly in log-log between the two front
     points around the level.  Returns the mean over the seeds that reach the level and its
     Student-t confidence interval, with how many seeds reached it.
+
+    Parameters
+    ----------
+    runs : DataFrame
+        The rows of one rule on one system (``seed``, ``broadcasts`` and ``measure`` columns).
+    measure : str
+        ``"mean_disagreement"`` or ``"final_disagreement"``.
+    level : float
+        The disagreement to reach.
+    confidence : float
+        Of the interval.
+
+    Returns
+    -------
+    dict
+        measure, level, seeds, reached, at_grid_edge, broadcasts_mean, ci_low, ci_high.
     """
     from scipy import stats
 
@@ -499,7 +571,18 @@ def _fronts(points):
 
 
 def reduce_runs(runs) -> dict:
-    """``runs`` (one row per run) → {"runs", "points", "fronts", "levels"} tables."""
+    """Reduce the runs to the comparison's tables.
+
+    Parameters
+    ----------
+    runs : DataFrame
+        One row per run (:data:`RUN_COLUMNS`).
+
+    Returns
+    -------
+    dict of DataFrame
+        ``runs`` (sorted), ``points``, ``fronts`` and ``levels`` (see the module docstring).
+    """
     runs = runs.sort_values(["system", "rule", "point", "seed"], ignore_index=True)
     points = _points(runs)
     return {"runs": runs, "points": points, "fronts": _fronts(points), "levels": _levels(runs, points)}
@@ -533,7 +616,18 @@ def write_tables(out_dir, tables: dict, batches, seeds) -> None:
 
 
 def read_comparison(folder=OUT_DIR) -> dict:
-    """The committed tables of ``data/comparison/`` as DataFrames (runs, points, fronts, levels) and meta."""
+    """The tables of a comparison folder.
+
+    Parameters
+    ----------
+    folder : path
+        Default ``data/comparison/`` (the committed tables).
+
+    Returns
+    -------
+    dict
+        ``runs``, ``points``, ``fronts``, ``levels`` (DataFrames) and ``meta`` (dict).
+    """
     import pandas as pd
 
     folder = Path(folder)
@@ -552,7 +646,18 @@ def least_communication(levels, measure: str = "mean_disagreement"):
     """Per system, the rules ranked by the broadcasts they need to reach the level (mean over seeds).
 
     Only rules whose every seed reaches the level are ranked; periodic sampling is kept as the
-    reference.  Columns: system, rank, rule, broadcasts_mean, ci_low, ci_high, level.
+    reference.
+
+    Parameters
+    ----------
+    levels : DataFrame
+        ``levels.csv``.
+    measure : str
+
+    Returns
+    -------
+    DataFrame
+        system, rank, rule, broadcasts_mean, ci_low, ci_high, level, at_grid_edge.
     """
     t = levels[(levels["measure"] == measure) & (levels["reached"] == levels["seeds"])].copy()
     t = t.sort_values(["system", "broadcasts_mean"], ignore_index=True)
@@ -653,7 +758,22 @@ RULE_STYLE = {
 
 def plot_fronts(fronts, system: str, measure: str = "mean_disagreement", ax=None, level: float | None = None):
     """Each rule's Pareto front on one system: median broadcasts against median disagreement, with
-    the 10-90 % spread over seeds as error bars on both axes (log-log).  Returns the Figure."""
+    the 10-90 % spread over seeds as error bars on both axes (log-log).
+
+    Parameters
+    ----------
+    fronts : DataFrame
+        ``fronts.csv``.
+    system : str
+    measure : str
+    ax : matplotlib Axes, optional
+    level : float, optional
+        Drawn as a horizontal line.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from .plotting import _subplots
 
     if ax is None:

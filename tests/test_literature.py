@@ -108,6 +108,27 @@ def test_dynamic_rule_with_large_theta_is_the_static_rule(paper_system):
     assert fewer.broadcast_counts.sum() < static.broadcast_counts.sum()
 
 
+def test_dynamic_internal_variable_stays_nonnegative(paper_system):
+    """threshold − σ‖z‖² = ξ/θ ≥ 0 at every sample (the sampled form keeps Girard's η ≥ 0)."""
+    from conftest import PAPER_X0
+
+    res = petlab.simulate(paper_system, PAPER_X0, sampling_period=0.002, horizon=2.0, eta=1.0, sigma=0.3,
+                          strategy="dynamic:theta=0.01,lam=1", delays=[0.01, 0.012], delay_bound=0.012)
+    xi_over_theta = res.threshold - 0.3 * (res.z ** 2).sum(axis=2)
+    assert xi_over_theta.min() >= -1e-9 * np.abs(res.threshold).max()
+    assert xi_over_theta[1:].max() > 0 and 0 < res.triggered[1:].sum()
+
+
+def test_dfj_batch_matches_the_oracle(single_integrators):
+    system, x0 = single_integrators
+    kw = _kw("dfj", None, 1.0, "per-neighbour", horizon=1.0)
+    kw.pop("sigma")
+    batch = petlab.simulate_batch(system, x0, seeds=[0, 1, 2], sigma=[0.2, 0.5, 0.9], record="full", **kw)
+    for r, sg in enumerate([0.2, 0.5, 0.9]):
+        _assert_matches(batch[r], reference_simulate(system, x0, seed=r, sigma=sg, **kw))
+    assert len(set(batch.broadcast_counts.sum(axis=1).tolist())) > 1
+
+
 def test_dfj_threshold_weights(single_integrators):
     """threshold = σ a(1 − aN_i)/N_i ‖z_i‖², with a_i = 1/(2N_i) by default."""
     system, x0 = single_integrators
