@@ -51,7 +51,7 @@ __all__ = [
     "REPORT_META",
 ]
 
-STATUSES = ("match", "differs", "not certified", "holds empirically")
+STATUSES = ("match", "differs", "not certified", "holds empirically", "depends on the system")
 CLAIMS_HEADER = ("claim", "where", "paper_value", "reproduced_value", "status", "explanation")
 CLAIMS_CSV = DATA / "reproduction" / "claims.csv"
 REPORT_MD = FIGURES / "reproduction.md"
@@ -88,7 +88,7 @@ class Claim:
 
     def __post_init__(self):
         if self.status not in STATUSES:
-            raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+            raise PetlabValueError(f"status {self.status!r} is not one of {STATUSES}")
 
     def row(self) -> tuple[str, ...]:
         return (self.claim, self.where, self.paper_value, self.reproduced_value, self.status, self.explanation)
@@ -499,6 +499,13 @@ def build_report(
         if atlas.ATLAS_CSV.exists():
             for row in atlas.atlas_claims(certified=atlas.certified_run(horizon=cfg.horizon)):
                 add(*row)
+
+    from .compare import LEVELS_CSV, model_based_claim_row
+
+    if LEVELS_CSV.exists():  # the rule comparison (petlab.compare, data/comparison/levels.csv)
+        r = model_based_claim_row()
+        add("model_based_saves", r["claim"], r["where"], r["paper_value"], r["reproduced_value"], r["status"],
+            r["explanation"])
 
     # ---- tables -----------------------------------------------------------------------------------
     g = s.graph
