@@ -2,38 +2,110 @@
 Synchronization of Linear Multi-agent Systems with Communication Delays".
 
 The public API is flat: ``petlab.Graph``, ``petlab.MultiAgentSystem``, ``petlab.simulate``,
-``petlab.load_paper_example`` …; every function that implements a formula names the
-paper's equation label in its docstring.
+``petlab.load_paper_example`` …, grouped below as in the documentation's API reference.
+Every function that implements a formula names the paper's equation label in its docstring.
+
+Importing :mod:`petlab` is cheap: each name is imported from its module on first use
+(:pep:`562`), so python-control, cvxpy, matplotlib, dask and numba load only when a function
+that needs them is called.  Plotting (:mod:`petlab.plotting`), result files
+(:mod:`petlab.io`), the command line (:mod:`petlab.cli`) and the pipeline stay submodules;
+validators (:mod:`petlab._validate`), paths (:mod:`petlab.paths`) and tolerances stay
+importable from their modules.
 """
+
+import importlib
+import sys
+import types
 
 __version__ = "0.1.0"
 
-from ._validate import *  # noqa: F401,F403
-from ._validate import __all__ as _v
-from .bounds import *  # noqa: F401,F403
-from .bounds import __all__ as _bo
-from .config import *  # noqa: F401,F403
-from .config import __all__ as _cf
-from .consensus import *  # noqa: F401,F403
-from .consensus import __all__ as _co
-from .delays import *  # noqa: F401,F403
-from .delays import __all__ as _de
-from .design import *  # noqa: F401,F403
-from .design import __all__ as _ds
-from .graph import *  # noqa: F401,F403
-from .graph import __all__ as _gr
-from .paths import *  # noqa: F401,F403
-from .paths import __all__ as _pa
-from .simulate import *  # noqa: F401,F403
-from .simulate import __all__ as _si
-from .strategies import *  # noqa: F401,F403
-from .strategies import __all__ as _st
-from .system import *  # noqa: F401,F403
-from .system import __all__ as _sy
-from .engine import EnsembleResult, simulate_batch  # noqa: E402
-from .report import build_report, write_report  # noqa: E402
-from .sweep import load_grid, read_table, run_sweep  # noqa: E402
+#: The exported names, by group (the API reference follows this grouping), and the module of each.
+_API_GROUPS: dict[str, dict[str, str]] = {
+    "Systems": {
+        "AgentDynamics": "system", "MultiAgentSystem": "consensus", "Theorem1Report": "consensus",
+        "c2d_zoh": "system", "intersample_matrices": "system", "lyapunov_value": "consensus",
+        "disagreement": "consensus", "simulate_continuous": "consensus", "ContinuousResult": "consensus",
+    },
+    "Graphs": {
+        "Graph": "graph", "path_graph": "graph", "ring_graph": "graph", "ring_with_chords": "graph",
+    },
+    "Design": {
+        "lmi_design": "design", "riccati_design": "design", "verify_lmi": "design", "max_alpha": "design",
+        "lmi_matrix": "design", "feedback_gain": "design", "LMIResult": "design",
+    },
+    "Strategies": {
+        "Strategy": "strategies", "Theorem2": "strategies", "Theorem3": "strategies",
+        "Theorem3State": "strategies", "Periodic": "strategies", "ZOH": "strategies",
+        "Continuous": "strategies", "STRATEGY_NAMES": "strategies", "get_strategy": "strategies",
+    },
+    "Simulation and results": {
+        "simulate": "simulate", "SimulationResult": "simulate", "Faults": "simulate",
+        "simulate_batch": "engine", "EnsembleResult": "engine",
+    },
+    "Delays": {
+        "DelayModel": "delays", "NoDelay": "delays", "FixedDelay": "delays", "RandomDelay": "delays",
+        "TraceDelay": "delays", "make_delay_model": "delays",
+    },
+    "Bounds": {
+        "E_matrix": "bounds", "upsilon": "bounds", "NormIntegral": "bounds", "b_e": "bounds",
+        "lambda_bar": "bounds", "V0": "bounds", "V_M": "bounds", "zbar_theorem2": "bounds",
+        "zbar_theorem3": "bounds", "theorem3_constants": "bounds", "Theorem3Constants": "bounds",
+        "upsilon_condition": "bounds", "UpsilonCondition": "bounds",
+        "eta_condition_theorem2": "bounds", "eta_condition_theorem3": "bounds", "EtaCondition": "bounds",
+        "disagreement_bound": "bounds", "V_envelope": "bounds", "consensus_check": "bounds",
+        "consensus_check_result": "bounds", "ConsensusCheck": "bounds",
+    },
+    "Configuration": {
+        "Config": "config", "load_config": "config", "load_paper_example": "config",
+        "config_from_dict": "config", "run_config": "config",
+    },
+    "Sweeps and the report": {
+        "run_sweep": "sweep", "load_grid": "sweep", "read_table": "sweep",
+        "SweepGrid": "sweep", "SweepResult": "sweep", "build_report": "report", "write_report": "report",
+    },
+    "Errors": {
+        "PetlabError": "_validate", "PetlabValueError": "_validate", "PetlabTypeError": "_validate",
+        "NonFiniteStateError": "_validate",
+    },
+}
 
-# petlab.plotting (matplotlib), petlab.io, petlab.bench and petlab.pipeline stay submodules.
-__all__ = ["__version__", *_v, *_bo, *_cf, *_co, *_de, *_ds, *_gr, *_pa, *_si, *_st, *_sy,
-           "EnsembleResult", "simulate_batch", "build_report", "write_report", "load_grid", "read_table", "run_sweep"]
+_MODULE_OF = {name: module for group in _API_GROUPS.values() for name, module in group.items()}
+_SUBMODULES = (
+    "bench", "bounds", "cli", "config", "consensus", "delays", "design", "engine", "graph", "io",
+    "paths", "pipeline", "plotting", "report", "simulate", "strategies", "sweep", "system",
+)
+
+__all__ = ["__version__", *_MODULE_OF]
+
+
+def __getattr__(name: str):
+    """Import an exported name, or a submodule, on first access (:pep:`562`)."""
+    if name in _MODULE_OF:
+        value = getattr(importlib.import_module(f".{_MODULE_OF[name]}", __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'petlab' has no attribute {name!r}")
+    globals()[name] = value  # later accesses skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
+
+
+class _Package(types.ModuleType):
+    """The package module, keeping ``petlab.simulate`` the function although a submodule has that name.
+
+    Importing a submodule sets it as an attribute of its package; for :mod:`petlab.simulate` that
+    would hide the function :func:`petlab.simulate`, so the import system's assignment is skipped
+    (the module stays in ``sys.modules``, where ``from petlab.simulate import ...`` finds it).
+    """
+
+    def __setattr__(self, name, value):
+        if name in _MODULE_OF and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -11,9 +11,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg as sla
 
-from ._validate import PetlabValueError, as_matrix, as_scalar
+from ._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar
 from .design import LMIResult, feedback_gain, lmi_design, verify_lmi
 from .graph import Graph
 from .system import AgentDynamics
@@ -37,26 +36,59 @@ class MultiAgentSystem:
 
     Parameters
     ----------
-    dynamics : AgentDynamics or (A, B)
-    graph : Graph
+    dynamics : AgentDynamics, (A, B) or control.StateSpace
+        The agents' dynamics; a python-control system must be continuous-time (its A
+        and B are used).
+    graph : Graph or networkx.Graph
+        The communication graph; a networkx graph's nodes become agents 1..N in the
+        order of ``G.nodes`` (see :meth:`Graph.from_networkx`).
     P : (n, n) array_like, optional
         A solution of eq:LMI; verified.  When absent, eq:LMI is solved (cvxpy) for ``alpha``.
     alpha : float, optional
         Decay rate of eq:LMI.  With a given ``P`` and no ``alpha``, half the largest
         admissible α is used (only its existence matters to the theorems).
     c : float, optional
-        Coupling gain, ``c ≥ 1/λ2`` (default ``1/λ2``); smaller values are rejected.
+        Coupling gain, ``c ≥ 1/λ2`` (eq:ContInput; default ``1/λ2``); smaller values are rejected.
+
+    Attributes
+    ----------
+    dynamics : AgentDynamics
+    graph : Graph
+    lmi : LMIResult
+        The verified solution of eq:LMI (``P``, ``alpha``).
+    c : float
+        Coupling gain; ``c1 = 2c`` is used with sampled inputs.
+    A, B, P, F : ndarray
+        The agents' matrices, the solution of eq:LMI and ``F = −BᵀP`` (eq:F).
+    N, n : int
+        Number of agents and state dimension.
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``dynamics`` or ``graph`` has a type that cannot be used.
+    PetlabValueError
+        When the pair is not controllable, P fails eq:LMI, or c < 1/λ2.
+
+    Examples
+    --------
+    Four double integrators on a ring, the design solved from eq:LMI:
+
+    >>> import numpy as np
+    >>> import petlab
+    >>> agents = petlab.AgentDynamics([[0, 1], [0, 0]], [[0], [1]])
+    >>> system = petlab.MultiAgentSystem(agents, petlab.ring_graph(4), alpha=0.2)
+    >>> system.N, system.n, system.c
+    (4, 2, 0.5)
+    >>> bool(np.all(np.linalg.eigvalsh(system.P) > 0))
+    True
+    >>> system.theorem1().holds
+    True
     """
 
     def __init__(self, dynamics, graph: Graph, P=None, alpha: float | None = None, c: float | None = None):
-        if not isinstance(dynamics, AgentDynamics):
-            try:
-                A, B = dynamics
-            except (TypeError, ValueError):
-                raise PetlabValueError("dynamics must be an AgentDynamics or a pair (A, B)") from None
-            dynamics = AgentDynamics(A, B)
-        if not isinstance(graph, Graph):
-            raise PetlabValueError(f"graph must be a petlab.Graph; got {type(graph).__name__}")
+        dynamics = AgentDynamics.coerce(dynamics, "dynamics")
+        graph = Graph.coerce(graph, "graph")
         self.dynamics = dynamics
         self.graph = graph
         A, B = dynamics.A, dynamics.B
@@ -80,10 +112,12 @@ class MultiAgentSystem:
     # -- the design --------------------------------------------------------------------------
     @property
     def A(self) -> np.ndarray:
+        """State matrix A of every agent (eq:agents)."""
         return self.dynamics.A
 
     @property
     def B(self) -> np.ndarray:
+        """Input matrix B of every agent (eq:agents)."""
         return self.dynamics.B
 
     @property
@@ -93,14 +127,17 @@ class MultiAgentSystem:
 
     @property
     def alpha(self) -> float:
+        """Decay rate α of eq:LMI."""
         return self.lmi.alpha
 
     @property
     def N(self) -> int:
+        """Number of agents."""
         return self.graph.N
 
     @property
     def n(self) -> int:
+        """State dimension of one agent."""
         return self.dynamics.n
 
     @cached_property
@@ -158,7 +195,13 @@ class MultiAgentSystem:
         return float(self.graph.lambda_max * np.linalg.eigvalsh(self.P)[-1])
 
     def theorem1(self) -> "Theorem1Report":
-        """Check the eigen-structure claimed by Theorem 1 for ``L̄`` (eq:Lbar)."""
+        """Check the eigen-structure claimed by Theorem 1 for ``L̄`` (eq:Lbar).
+
+        Returns
+        -------
+        Theorem1Report
+            The eigenvalues of L̄, how many are zero, and whether the claim holds.
+        """
         w, v = np.linalg.eigh(self.Lbar)
         scale = max(1.0, float(np.max(np.abs(w))))
         zero = np.abs(w) <= ZERO_EIG_RTOL * scale
@@ -188,17 +231,41 @@ class MultiAgentSystem:
     def V(self, x, Q=None) -> np.ndarray:
         """Lyapunov function ``V = χᵀ(ℒ ⊗ Q)χ`` (eq:LyapV); ``Q = P`` by default.
 
-        ``x`` has shape (..., N, n); returns shape (...).
+        Parameters
+        ----------
+        x : (..., N, n) array_like
+            Agent states.
+        Q : (n, n) array_like, optional
+            Weight; the design's P by default.
+
+        Returns
+        -------
+        V : (...) ndarray
         """
         return lyapunov_value(x, self.graph, self.P if Q is None else Q)
 
 
 @dataclass(frozen=True)
 class Theorem1Report:
-    """What Theorem 1 claims about ``L̄`` and what was found.
+    """What Theorem 1 claims about ``L̄`` (eq:Lbar) and what was found.
 
     ``holds`` is True when L̄ has exactly n zero eigenvalues, the others negative, and
     the zero-eigenvalue eigenvectors lie in span{1_N ⊗ ς} (residual ≤ 1e-8).
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        Eigenvalues of L̄, increasing.
+    n_zero, n_expected : int
+        Number of (numerically) zero eigenvalues found, and the n Theorem 1 claims.
+    max_nonzero : float
+        Largest non-zero eigenvalue (negative when Theorem 1 holds).
+    null_space_residual : float
+        Distance of the null space from span{1_N ⊗ ς}.
+    beta : float
+        ``β`` of Theorem 2.
+    holds : bool
+        Whether the claim of Theorem 1 holds.
     """
 
     eigenvalues: np.ndarray
@@ -210,6 +277,7 @@ class Theorem1Report:
 
     @property
     def holds(self) -> bool:
+        """Whether L̄ has the eigen-structure Theorem 1 claims."""
         return bool(self.n_zero == self.n_expected and self.max_nonzero < 0 and self.null_space_residual <= 1e-8)
 
 
@@ -219,19 +287,40 @@ def lyapunov_value(x, graph: Graph, Q) -> np.ndarray:
     Parameters
     ----------
     x : (..., N, n) array_like
-    graph : Graph
+        Agent states.
+    graph : Graph or networkx.Graph
     Q : (n, n) array_like, symmetric positive definite
+
+    Returns
+    -------
+    V : (...) ndarray
     """
-    x = np.asarray(x, dtype=float)
+    graph = Graph.coerce(graph, "graph")
+    x = as_matrix("x", x, finite=False)
+    if x.ndim < 2 or x.shape[-2] != graph.N:
+        raise PetlabValueError(f"x must have shape (..., N, n) with N = {graph.N}; got shape {x.shape}")
+    Q = as_matrix("Q", Q, shape=(x.shape[-1], x.shape[-1]))
     e = graph.edges
     w = graph.adjacency_sparse[e[:, 0], e[:, 1]]
     d = x[..., e[:, 0], :] - x[..., e[:, 1], :]
-    return np.einsum("...ek,kl,...el,e->...", d, np.asarray(Q, dtype=float), d, np.asarray(w).ravel())
+    return np.einsum("...ek,kl,...el,e->...", d, Q, d, np.asarray(w).ravel())
 
 
 def disagreement(x) -> np.ndarray:
-    """``max_{i,j} ‖x_i − x_j‖`` over agents, for ``x`` of shape (..., N, n)."""
-    x = np.asarray(x, dtype=float)
+    """``max_{i,j} ‖x_i − x_j‖`` over agents, the quantity bounded by eq:disagreement.
+
+    Parameters
+    ----------
+    x : (..., N, n) array_like
+        Agent states.
+
+    Returns
+    -------
+    (...) ndarray
+    """
+    x = as_matrix("x", x, finite=False)
+    if x.ndim < 2:
+        raise PetlabValueError(f"x must have shape (..., N, n); got shape {x.shape}")
     if x.shape[-2] <= 64:
         d = x[..., :, None, :] - x[..., None, :, :]
         return np.sqrt(np.max(np.sum(d * d, axis=-1), axis=(-1, -2)))
@@ -245,7 +334,21 @@ def disagreement(x) -> np.ndarray:
 
 @dataclass
 class ContinuousResult:
-    """Trajectory of the continuous protocol eq:ContInput (Lemma 2)."""
+    """Trajectory of the continuous protocol eq:ContInput (Lemma 2).
+
+    Attributes
+    ----------
+    t : (T,) ndarray
+        Times.
+    x : (T, N, n) ndarray
+        States.
+    V : (T,) ndarray
+        Lyapunov function eq:LyapV.
+    Vdot : (T,) ndarray
+        ``χᵀL̄χ``, what Lemma 2 says dV/dt equals.
+    disagreement : (T,) ndarray
+        ``max_{i,j} ‖x_i − x_j‖``.
+    """
 
     t: np.ndarray
     x: np.ndarray  # (len(t), N, n)
@@ -259,7 +362,23 @@ def simulate_continuous(system: MultiAgentSystem, x0, t) -> ContinuousResult:
 
     ``χ(t) = e^{A_c t} χ(0)``; evaluated on a uniform grid by repeated multiplication
     with ``e^{A_c Δt}`` (exact up to rounding), or at arbitrary times by ``expm``.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+    x0 : (N, n) array_like
+        Initial states.
+    t : (T,) array_like
+        Non-negative, non-decreasing times.
+
+    Returns
+    -------
+    ContinuousResult
     """
+    import scipy.linalg as sla
+
+    if not isinstance(system, MultiAgentSystem):
+        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
     x0 = as_matrix("x0", x0, shape=(system.N, system.n))
     t = as_matrix("t", t, ndim=1)
     if np.any(np.diff(t) < 0) or t[0] < 0:

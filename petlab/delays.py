@@ -19,25 +19,79 @@ _TOL = 1e-9
 
 
 def seconds_to_steps(seconds, h: float) -> np.ndarray:
-    """``p = ⌈delay / h⌉`` sampling periods (a tolerance of 1e-9 periods absorbs rounding, so
-    0.014/0.002 is 7, not 8)."""
-    return np.ceil(np.asarray(seconds, dtype=float) / h - _TOL).astype(int)
+    """``p = ⌈delay / h⌉`` sampling periods (Section V).
+
+    A tolerance of 1e-9 periods absorbs rounding, so 0.014/0.002 is 7, not 8.
+
+    Parameters
+    ----------
+    seconds : float or array_like
+        Delays in seconds.
+    h : float, > 0
+        Sampling period.
+
+    Returns
+    -------
+    ndarray of int
+        Same shape as ``seconds``.
+    """
+    h = as_scalar("h", h, low=0, low_open=True)
+    return _ceil_steps(as_matrix("seconds", seconds, finite=False), h)
+
+
+def _ceil_steps(seconds: np.ndarray, h: float) -> np.ndarray:
+    """:func:`seconds_to_steps` without the checks (per broadcast, on checked delays)."""
+    return np.ceil(seconds / h - _TOL).astype(int)
 
 
 class DelayModel:
-    """Base class.  Subclasses implement :meth:`draw_seconds`.
+    """Base class of the delay models.  Subclasses implement :meth:`draw_seconds`.
 
-    ``mode = "same"``: one delay per broadcast to every neighbour (Section V);
-    ``mode = "per-neighbour"``: one delay per (broadcast, neighbour) (end of Section V).
+    Attributes
+    ----------
+    mode : {"same", "per-neighbour"}
+        ``"same"``: one delay per broadcast to every neighbour (Section V);
+        ``"per-neighbour"``: one delay per (broadcast, neighbour) (end of Section V).
+    max_seconds : float
+        Largest delay the model can produce (inf if unknown).
     """
 
     mode = "same"
 
     def draw_seconds(self, sender: int, receivers: np.ndarray, step: int, rng: np.random.Generator) -> np.ndarray:
+        """Delays in seconds of one broadcast, one per receiver.
+
+        Parameters
+        ----------
+        sender : int
+            Broadcasting agent (0-based).
+        receivers : (k,) ndarray of int
+            Its neighbours (0-based).
+        step : int
+            Sampling step μ of the broadcast.
+        rng : numpy.random.Generator
+            The run's seeded generator.
+
+        Returns
+        -------
+        (k,) ndarray of float
+        """
         raise NotImplementedError
 
     def draw_steps(self, sender, receivers, step, rng, h) -> np.ndarray:
-        """Delays in sampling periods, one per receiver (0-based ``sender``/``receivers``)."""
+        """Delays in sampling periods, ``p = ⌈delay/h⌉``, one per receiver.
+
+        Parameters
+        ----------
+        sender, receivers, step, rng
+            As in :meth:`draw_seconds` (0-based agents).
+        h : float
+            Sampling period.
+
+        Returns
+        -------
+        (k,) ndarray of int
+        """
         d = np.asarray(self.draw_seconds(sender, receivers, step, rng), dtype=float)
         d = np.broadcast_to(d, (len(receivers),)) if d.ndim == 0 or d.size == 1 else d
         if d.shape != (len(receivers),) or not np.all(np.isfinite(d)) or np.any(d < 0):
@@ -45,7 +99,7 @@ class DelayModel:
                 f"the delay model returned {d!r} for agent {sender + 1} at step {step}; "
                 f"expected {len(receivers)} finite delays >= 0 in seconds"
             )
-        return seconds_to_steps(d, h)
+        return _ceil_steps(d, h)
 
     @property
     def max_seconds(self) -> float:
@@ -53,6 +107,13 @@ class DelayModel:
         return float("inf")
 
     def describe(self) -> dict:
+        """The model as plain data (written into result files).
+
+        Returns
+        -------
+        dict
+            ``{"kind": ...}`` and the model's parameters.
+        """
         return {"kind": type(self).__name__}
 
 
@@ -71,7 +132,13 @@ class NoDelay(DelayModel):
 
 
 class FixedDelay(DelayModel):
-    """The same delay for every message."""
+    """The same delay for every message.
+
+    Parameters
+    ----------
+    seconds : float, >= 0
+        The delay.
+    """
 
     def __init__(self, seconds: float):
         self.seconds = as_scalar("delay", seconds, low=0)
@@ -92,6 +159,13 @@ class RandomDelay(DelayModel):
 
     Draws use the run's seeded ``numpy.random.Generator``, agents in increasing order
     within a step, so a run is reproducible from its seed.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The possible delays in seconds (each >= 0).
+    mode : {"same", "per-neighbour"}
+        One draw per broadcast, or one per (broadcast, neighbour).
     """
 
     def __init__(self, values: Sequence[float], mode: str = "same"):
@@ -117,7 +191,17 @@ class RandomDelay(DelayModel):
 class TraceDelay(DelayModel):
     """User-supplied delays: ``func(sender, receivers, step, rng) -> seconds``.
 
-    ``sender`` and ``receivers`` are 1-based agent numbers, as in the paper; ``step`` is μ.
+    Parameters
+    ----------
+    func : callable
+        Called as ``func(sender, receivers, step, rng)`` with 1-based agent numbers, as in
+        the paper, ``step`` = μ and the run's generator; returns one delay in seconds per
+        receiver (or one for all).
+    max_seconds : float, optional
+        Largest delay ``func`` returns, if known (the simulator checks it against
+        ``delay_bound``).
+    mode : {"per-neighbour", "same"}
+        Recorded with the model; ``func`` decides what it returns.
     """
 
     def __init__(self, func: Callable, max_seconds: float | None = None, mode: str = "per-neighbour"):
@@ -125,7 +209,7 @@ class TraceDelay(DelayModel):
             raise PetlabTypeError(f"TraceDelay needs a callable; got {type(func).__name__}")
         self.func = func
         self._max = float("inf") if max_seconds is None else as_scalar("max_seconds", max_seconds, low=0)
-        self.mode = mode
+        self.mode = as_choice("mode", mode, ("same", "per-neighbour"))
 
     def draw_seconds(self, sender, receivers, step, rng):
         return self.func(sender + 1, np.asarray(receivers) + 1, step, rng)
@@ -139,8 +223,22 @@ class TraceDelay(DelayModel):
 
     @classmethod
     def from_sequence(cls, seconds, mode: str = "same") -> "TraceDelay":
-        """Replay a recorded delay trace: the k-th draw (broadcasts in simulation order, agents in
-        increasing order within a step) takes ``seconds[k]``; the trace must be long enough."""
+        """Replay a recorded delay trace.
+
+        The k-th draw (broadcasts in simulation order, agents in increasing order within a
+        step) takes ``seconds[k]``; the trace must be long enough.
+
+        Parameters
+        ----------
+        seconds : sequence of float
+            The recorded delays (each >= 0).
+        mode : {"same", "per-neighbour"}
+            One entry per broadcast, or one per (broadcast, neighbour).
+
+        Returns
+        -------
+        TraceDelay
+        """
         trace = as_matrix("delay trace", seconds, ndim=1)
         if np.any(trace < 0):
             raise PetlabValueError("a delay trace must hold delays >= 0 (seconds)")
@@ -162,7 +260,18 @@ class TraceDelay(DelayModel):
 
 
 def make_delay_model(spec) -> DelayModel:
-    """Accept a DelayModel, ``None``/0 (no delay), a number (fixed seconds), or a sequence (random set)."""
+    """The delay model a ``delays=`` argument names.
+
+    Parameters
+    ----------
+    spec : DelayModel, None, float, sequence of float or callable
+        A model; ``None`` or 0 (no delay); a number (fixed delay in seconds); a sequence
+        (random from that set, :class:`RandomDelay`); a callable (:class:`TraceDelay`).
+
+    Returns
+    -------
+    DelayModel
+    """
     if spec is None:
         return NoDelay()
     if isinstance(spec, DelayModel):

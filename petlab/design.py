@@ -14,9 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
-import scipy.linalg as sla
 
 from ._validate import PetlabValueError, as_matrix, as_scalar, as_system
 
@@ -52,6 +50,8 @@ class LMIResult:
     solver : str
         Which solver produced it (``"CLARABEL"``, ``"SCS"``, ``"care"``, or ``"given"``).
     status : str
+        The solver's status (``"optimal"``, ``"optimal_inaccurate"``), or ``"verified"``
+        for a given P.
     """
 
     P: np.ndarray
@@ -62,8 +62,24 @@ class LMIResult:
 
 
 def lmi_matrix(P, A, B, alpha: float) -> np.ndarray:
-    """Left-hand side of eq:LMI, ``PA + AᵀP − 2PBBᵀP + 2αP`` (symmetrised)."""
-    P, A, B = (np.asarray(M, dtype=float) for M in (P, A, B))
+    """Left-hand side of eq:LMI, ``PA + AᵀP − 2PBBᵀP + 2αP`` (symmetrised).
+
+    Parameters
+    ----------
+    P : (n, n) array_like
+    A : (n, n) array_like
+    B : (n, m) array_like
+    alpha : float
+        Decay rate α.
+
+    Returns
+    -------
+    (n, n) ndarray
+        Negative definite exactly when P satisfies eq:LMI for this α.
+    """
+    A, B = as_system(A, B)
+    P = as_matrix("P", P, shape=A.shape)
+    alpha = as_scalar("alpha", alpha)
     M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
     return (M + M.T) / 2
 
@@ -94,6 +110,18 @@ def lmi_design(A, B, alpha: float = 0.1, *, solver: str | None = None, margin: f
     for ``0 < s ≤ 1``), so ``W ⪯ I`` loses nothing.  Under it we maximise ``t`` with
     ``W ⪰ tI``: the best-conditioned ``P = W⁻¹``, with ``λ_min(P) = 1``.  The paper does
     not say which of the many solutions it printed; this one is reproducible.
+
+    Examples
+    --------
+    The double integrator (Section VI's agents are of this kind):
+
+    >>> import numpy as np
+    >>> import petlab
+    >>> lmi = petlab.lmi_design([[0, 1], [0, 0]], [[0], [1]], alpha=0.2)
+    >>> lmi.solver, lmi.max_eig < 0
+    ('CLARABEL', True)
+    >>> bool(np.all(np.linalg.eigvalsh(lmi.P) > 0))
+    True
     """
     import cvxpy as cp
 
@@ -140,7 +168,22 @@ def riccati_design(A, B, alpha: float = 0.1, q: float = 1.0) -> LMIResult:
 
     ``control.care(A + αI, B, qI, R = I/2)`` returns ``P`` with
     ``PA + AᵀP − 2PBBᵀP + 2αP = −qI < 0``, so ``P`` satisfies eq:LMI.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+    B : (n, m) array_like
+    alpha : float, > 0
+        Decay rate in eq:LMI.
+    q : float, > 0
+        Weight of the Riccati equation's ``Q = qI``.
+
+    Returns
+    -------
+    LMIResult
+        With ``solver = "care"``.
     """
+    import control
     A, B = as_system(A, B)
     alpha = as_scalar("alpha", alpha, low=0, low_open=True)
     q = as_scalar("q", q, low=0, low_open=True)
@@ -160,7 +203,19 @@ def max_alpha(P, A, B) -> float:
     ``M₀ + 2αP < 0`` with ``M₀ = PA + AᵀP − 2PBBᵀP`` holds iff ``2α < −λ_max(M₀, P)``,
     the largest generalised eigenvalue of the pencil ``(M₀, P)``.  A non-positive value
     means P satisfies eq:LMI for no α > 0.
+
+    Parameters
+    ----------
+    P : (n, n) array_like
+        Symmetric positive definite.
+    A : (n, n) array_like
+    B : (n, m) array_like
+
+    Returns
+    -------
+    float
     """
+    import scipy.linalg as sla
     A, B = as_system(A, B)
     P = as_matrix("P", P, shape=A.shape, positive_definite=True)
     M0 = lmi_matrix(P, A, B, 0.0)
@@ -174,9 +229,16 @@ def verify_lmi(P, A, B, alpha: float | None = None) -> LMIResult:
     ----------
     P : (n, n) array_like
         Must be symmetric positive definite.
+    A : (n, n) array_like
+    B : (n, m) array_like
     alpha : float, optional
         Decay rate to check; by default the largest one P admits, halved, so that the
         strict inequality holds with room (see :func:`max_alpha`).
+
+    Returns
+    -------
+    LMIResult
+        With ``solver = "given"``.
 
     Raises
     ------
@@ -204,5 +266,21 @@ def verify_lmi(P, A, B, alpha: float | None = None) -> LMIResult:
 
 
 def feedback_gain(P, B) -> np.ndarray:
-    """``F = −BᵀP`` (eq:F)."""
-    return -np.asarray(B, dtype=float).T @ np.asarray(P, dtype=float)
+    """``F = −BᵀP`` (eq:F).
+
+    Parameters
+    ----------
+    P : (n, n) array_like
+        A solution of eq:LMI.
+    B : (n, m) array_like
+
+    Returns
+    -------
+    F : (m, n) ndarray
+    """
+    P = as_matrix("P", P, ndim=2)
+    B = as_matrix("B", B)
+    if B.ndim == 1:
+        B = B.reshape(-1, 1)
+    B = as_matrix("B", B, shape=(P.shape[0], None))
+    return -B.T @ P

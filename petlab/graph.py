@@ -1,29 +1,62 @@
 """Undirected communication graphs (Section II-A of the paper).
 
 Agents are numbered 1..N in the paper and in every user-facing file; inside petlab
-arrays are 0-based.  :class:`Graph` converts at the boundary.
+arrays are 0-based.  :class:`Graph` converts at the boundary.  A networkx graph is
+accepted wherever a :class:`Graph` is (see :meth:`Graph.from_networkx` for the order
+in which its nodes become agents 1..N).
 """
 
 from __future__ import annotations
 
+import sys
 from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from ._validate import PetlabValueError, as_int, as_matrix
+from ._validate import PetlabTypeError, PetlabValueError, as_choice, as_int, as_matrix, as_scalar
 
 __all__ = ["Graph", "path_graph", "ring_graph", "ring_with_chords"]
 
 
+def _is_networkx_graph(value) -> bool:
+    """True for a networkx graph (without importing networkx: none exists before it is imported)."""
+    nx = sys.modules.get("networkx")
+    return nx is not None and isinstance(value, nx.Graph)
+
+
 class Graph:
-    """Connected undirected weighted graph with its Laplacian ``L = D - A``.
+    """Connected undirected weighted graph with its Laplacian ``ℒ = 𝒟 − 𝒜``.
 
     Parameters
     ----------
-    adjacency : (N, N) array_like
+    adjacency : (N, N) array_like or scipy sparse array
         Symmetric, non-negative, zero diagonal.  The paper uses ``a_ij = 1``.
+
+    Attributes
+    ----------
+    N : int
+        Number of agents.
+    adjacency, degree, laplacian : (N, N) ndarray
+        ``𝒜``, ``𝒟`` and ``ℒ`` (dense; ``adjacency_sparse`` and ``laplacian_sparse``
+        are the sparse forms).
+    lambda2, lambda_max : float
+        Algebraic connectivity and largest eigenvalue of ``ℒ``.
+    edges : (|E|, 2) ndarray of int
+        Undirected edges, 0-based, ``i < j``.
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``adjacency`` is not numeric (a networkx graph goes through
+        :meth:`from_networkx`).
+    PetlabValueError
+        When the graph is not square, symmetric, loop-free, non-negative and connected.
+
+    See Also
+    --------
+    from_edges, from_networkx, family
 
     Notes
     -----
@@ -32,9 +65,29 @@ class Graph:
     graph raises :class:`~petlab.PetlabValueError` naming what is wrong.
     The matrices are kept sparse (``scipy.sparse.csr_array``) so that large graphs
     never allocate N x N dense arrays; the dense properties are for small graphs.
+
+    Examples
+    --------
+    The path of the paper's example, from its 1-based edge list:
+
+    >>> import petlab
+    >>> g = petlab.Graph.from_edges([[1, 2], [2, 3], [3, 4]])
+    >>> g
+    Graph(N=4, edges=3)
+    >>> g.neighbors(2)
+    [1, 3]
+    >>> round(g.lambda2, 4)
+    0.5858
     """
 
+    #: Names accepted by :meth:`family`.
+    FAMILIES = ("path", "ring", "ring_with_chords")
+
     def __init__(self, adjacency):
+        if isinstance(adjacency, Graph):
+            adjacency = adjacency.adjacency_sparse
+        if _is_networkx_graph(adjacency):
+            raise PetlabTypeError("adjacency is a networkx graph; use petlab.Graph.from_networkx(G) to convert it")
         if sp.issparse(adjacency):
             adj = sp.csr_array(adjacency, dtype=float)
             if adj.shape[0] != adj.shape[1]:
@@ -92,7 +145,15 @@ class Graph:
             Number of agents N; defaults to the largest number in ``edges``.
         weights : sequence of float, optional
             One positive weight per edge (default 1, the paper's ``a_ij = 1``).
+
+        Returns
+        -------
+        Graph
         """
+        if isinstance(edges, (str, bytes)) or not hasattr(edges, "__len__"):
+            raise PetlabTypeError(
+                f"edges must be a list of pairs [i, j] of agent numbers; got {type(edges).__name__} {edges!r}"
+            )
         try:
             e = np.asarray(edges)
         except ValueError:  # ragged pairs such as [[1, 2], [3]]
@@ -121,6 +182,132 @@ class Graph:
             raise PetlabValueError("edges lists the same undirected edge twice")
         adj = sp.coo_array((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
         return cls(adj)
+
+    @classmethod
+    def from_networkx(cls, G, weight: str = "weight", nodelist=None) -> "Graph":
+        """Build from an undirected networkx graph, carrying its edge weights.
+
+        Parameters
+        ----------
+        G : networkx.Graph
+            Undirected, connected, without self loops (a ``DiGraph`` or ``MultiGraph``
+            is refused).
+        weight : str, optional
+            Edge attribute holding ``a_ij`` (default ``"weight"``); an edge without it
+            has weight 1, the paper's ``a_ij = 1``.
+        nodelist : sequence, optional
+            The nodes in the order they become agents 1..N.  By default the order of
+            ``G.nodes`` (networkx keeps insertion order), so ``nx.path_graph(4)``'s nodes
+            0, 1, 2, 3 become agents 1, 2, 3, 4.
+
+        Returns
+        -------
+        Graph
+
+        Raises
+        ------
+        PetlabTypeError
+            When ``G`` is not a networkx graph or a weight is not a number.
+        PetlabValueError
+            When ``G`` is directed, a multigraph, or fails the checks of :class:`Graph`.
+
+        Examples
+        --------
+        >>> import networkx as nx
+        >>> import petlab
+        >>> G = nx.cycle_graph(["a", "b", "c", "d"])
+        >>> G["a"]["b"]["weight"] = 2.0
+        >>> g = petlab.Graph.from_networkx(G)
+        >>> g.adjacency[0]
+        array([0., 2., 0., 1.])
+        """
+        if not _is_networkx_graph(G):
+            raise PetlabTypeError(f"G must be a networkx graph; got {type(G).__name__}")
+        import networkx as nx
+
+        if G.is_directed():
+            raise PetlabValueError("G is a directed networkx graph; the paper's graphs are undirected (use nx.Graph)")
+        if G.is_multigraph():
+            raise PetlabValueError("G is a networkx multigraph; give a simple nx.Graph (one edge per pair)")
+        nodes = list(G.nodes) if nodelist is None else list(nodelist)
+        if sorted(map(repr, nodes)) != sorted(map(repr, G.nodes)) or len(set(nodes)) != len(nodes):
+            raise PetlabValueError("nodelist must list every node of G exactly once")
+        for u, v, w in G.edges(data=weight, default=1.0):
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.integer, np.floating)):
+                raise PetlabTypeError(f"the weight of edge ({u!r}, {v!r}) must be a number; got {w!r}")
+        return cls(nx.to_scipy_sparse_array(G, nodelist=nodes, weight=weight, dtype=float, format="csr"))
+
+    @classmethod
+    def family(cls, name: str, N: int, seed: int = 0) -> "Graph":
+        """A graph of a named family, as TOML configs and sweeps name them.
+
+        Parameters
+        ----------
+        name : {"path", "ring", "ring_with_chords"}
+            :func:`path_graph`, :func:`ring_graph` or :func:`ring_with_chords`.
+        N : int
+            Number of agents.
+        seed : int, optional
+            Seed of the random chords (``"ring_with_chords"`` only).
+
+        Returns
+        -------
+        Graph
+
+        Examples
+        --------
+        >>> import petlab
+        >>> petlab.Graph.family("ring", 10)
+        Graph(N=10, edges=10)
+        """
+        name = as_choice("graph family", name, cls.FAMILIES)
+        if name == "path":
+            return path_graph(N)
+        if name == "ring":
+            return ring_graph(N)
+        return ring_with_chords(N, seed=as_int("seed", seed, low=0))
+
+    @classmethod
+    def coerce(cls, value, name: str = "graph") -> "Graph":
+        """Accept a :class:`Graph` or a networkx graph (through :meth:`from_networkx`).
+
+        Parameters
+        ----------
+        value : Graph or networkx.Graph
+        name : str, optional
+            Parameter name used in the error message.
+
+        Returns
+        -------
+        Graph
+        """
+        if isinstance(value, Graph):
+            return value
+        if _is_networkx_graph(value):
+            return cls.from_networkx(value)
+        raise PetlabTypeError(f"{name} must be a petlab.Graph or a networkx graph; got {type(value).__name__}")
+
+    def to_networkx(self):
+        """The graph as a ``networkx.Graph`` with nodes 1..N (the paper's agent numbers).
+
+        Returns
+        -------
+        networkx.Graph
+            Every edge carries its ``a_ij`` as the ``"weight"`` attribute.
+
+        Examples
+        --------
+        >>> import petlab
+        >>> sorted(petlab.path_graph(3).to_networkx().edges(data="weight"))
+        [(1, 2, 1.0), (2, 3, 1.0)]
+        """
+        import networkx as nx
+
+        G = nx.Graph()
+        G.add_nodes_from(range(1, self.N + 1))
+        w = np.asarray(self._adj[self.edges[:, 0], self.edges[:, 1]]).ravel()
+        G.add_weighted_edges_from((int(i) + 1, int(j) + 1, float(a)) for (i, j), a in zip(self.edges, w))
+        return G
 
     # -- the paper's quantities -------------------------------------------------------------
     @property
@@ -164,7 +351,18 @@ class Graph:
         return np.diff(self._adj.indptr).astype(int)
 
     def neighbors(self, i: int) -> list[int]:
-        """``𝒩_i`` of agent ``i``; 1-based in and out, as in the paper."""
+        """``𝒩_i``, the neighbours of agent ``i``; 1-based in and out, as in the paper.
+
+        Parameters
+        ----------
+        i : int
+            Agent number, 1..N.
+
+        Returns
+        -------
+        list of int
+            The neighbours' numbers, increasing.
+        """
         i = as_int("agent", i, low=1, high=self.N)
         row = self._adj.indptr[i - 1], self._adj.indptr[i]
         return [int(j) + 1 for j in np.sort(self._adj.indices[row[0]:row[1]])]
@@ -235,7 +433,12 @@ class Graph:
         return float(eigsh(self.laplacian_sparse, k=1, which="LA", return_eigenvectors=False)[0])
 
     def edge_list(self) -> list[list[int]]:
-        """Edges as 1-based ``[i, j]`` pairs (the file format's convention)."""
+        """Edges as 1-based ``[i, j]`` pairs (the file format's convention).
+
+        Returns
+        -------
+        list of [int, int]
+        """
         return (self.edges + 1).tolist()
 
     def __repr__(self) -> str:
@@ -243,21 +446,56 @@ class Graph:
 
 
 def path_graph(N: int) -> Graph:
-    """Path 1–2–…–N (the paper's example uses N = 4)."""
+    """Path 1–2–…–N (the paper's example uses N = 4).
+
+    Parameters
+    ----------
+    N : int
+        Number of agents, at least 2.
+
+    Returns
+    -------
+    Graph
+    """
     N = as_int("N", N, low=2)
     return Graph.from_edges([[k, k + 1] for k in range(1, N)], agents=N)
 
 
 def ring_graph(N: int) -> Graph:
-    """Cycle 1–2–…–N–1."""
+    """Cycle 1–2–…–N–1.
+
+    Parameters
+    ----------
+    N : int
+        Number of agents, at least 3.
+
+    Returns
+    -------
+    Graph
+    """
     N = as_int("N", N, low=3)
     return Graph.from_edges([[k, k % N + 1] for k in range(1, N + 1)], agents=N)
 
 
 def ring_with_chords(N: int, mean_degree: float = 4.0, seed: int = 0) -> Graph:
-    """Ring plus random chords, mean degree about ``mean_degree`` (sparse; for scaling studies)."""
+    """Ring plus random chords, mean degree about ``mean_degree`` (sparse; for scaling studies).
+
+    Parameters
+    ----------
+    N : int
+        Number of agents, at least 3.
+    mean_degree : float, optional
+        Target mean number of neighbours (the ring alone gives 2).
+    seed : int, optional
+        Seed of the chords (``numpy.random.default_rng``).
+
+    Returns
+    -------
+    Graph
+    """
     N = as_int("N", N, low=3)
-    rng = np.random.default_rng(seed)
+    mean_degree = as_scalar("mean_degree", mean_degree, low=2)
+    rng = np.random.default_rng(as_int("seed", seed, low=0))
     ring = np.column_stack([np.arange(N), (np.arange(N) + 1) % N])
     extra = max(0, int(round((mean_degree - 2.0) * N / 2)))
     a, b = rng.integers(0, N, size=(2, 2 * extra + 16))

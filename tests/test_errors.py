@@ -89,8 +89,8 @@ API_CASES = [
      r"eq:LMI has no verified solution for alpha = 100.*try a smaller alpha"),
     ("c-below-1/lambda2", lambda: petlab.MultiAgentSystem((PAPER_A, PAPER_B), _graph(), P=PAPER_P, c=0.1), VE,
      r"c = 0.1 is too small; Theorem 1 needs c >= 1/lambda2 = 1.70711"),
-    ("graph-not-a-Graph", lambda: petlab.MultiAgentSystem((PAPER_A, PAPER_B), [[1, 2]], P=PAPER_P), VE,
-     r"graph must be a petlab.Graph; got list"),
+    ("graph-not-a-Graph", lambda: petlab.MultiAgentSystem((PAPER_A, PAPER_B), [[1, 2]], P=PAPER_P), TE,
+     r"graph must be a petlab.Graph or a networkx graph; got list"),
     # -- graph (Section II-A) ------------------------------------------------------------------
     ("adjacency-not-symmetric", lambda: petlab.Graph([[0, 1], [0, 0]]), VE,
      r"adjacency is not symmetric \(the graph must be undirected\): a_12 = 1 but a_21 = 0"),
