@@ -3,7 +3,8 @@
 Tables and keys::
 
     [system]   A, B
-    [graph]    agents, edges (1-based pairs), weights (optional)
+    [graph]    agents, edges (1-based pairs), weights (optional); or family = "path" | "ring" |
+               "ring_with_chords" with agents (and seed, for the chords) instead of edges
     [design]   P (optional: solved from eq:LMI when absent), alpha, c (default 1/λ2)
     [trigger]  sampling_period, delay_bound, eta, sigma, b
     [delays]   set (random from a finite set) or fixed (seconds); mode = "same" | "per-neighbour"
@@ -37,7 +38,7 @@ __all__ = ["Config", "load_config", "load_paper_example", "config_from_dict", "r
 #: Allowed keys per table (the file format's contract).
 SCHEMA: dict[str, tuple[str, ...]] = {
     "system": ("A", "B"),
-    "graph": ("agents", "edges", "weights"),
+    "graph": ("agents", "edges", "weights", "family", "seed"),
     "design": ("P", "alpha", "c"),
     "trigger": ("sampling_period", "delay_bound", "eta", "sigma", "b"),
     "delays": ("set", "fixed", "mode"),
@@ -45,12 +46,45 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "run": ("horizon", "seed", "strategy"),
     "faults": ("loss_probability", "blackouts", "allow_delay_above_bound"),
 }
-_REQUIRED = {"system": ("A", "B"), "graph": ("edges",), "trigger": ("sampling_period", "eta"), "initial": ("x0",)}
+_REQUIRED = {"system": ("A", "B"), "graph": (), "trigger": ("sampling_period", "eta"), "initial": ("x0",)}
 
 
 @dataclass(frozen=True)
 class Config:
-    """A validated run configuration (typed view of one TOML file)."""
+    """A validated run configuration (typed view of one TOML file).
+
+    Build it with :func:`load_config` or :func:`config_from_dict`; change it with
+    :meth:`replace` (validated again).  The fields are the TOML keys of :data:`SCHEMA`.
+
+    Attributes
+    ----------
+    A, B : ndarray
+        ``[system]``: the agents' matrices (eq:agents).
+    agents : int
+        ``[graph] agents``: N.
+    edges : list of [int, int]
+        ``[graph] edges``, 1-based (a ``family`` is resolved into its edges).
+    weights : list of float or None
+        ``[graph] weights``, one per edge.
+    P, alpha, c
+        ``[design]``: a solution of eq:LMI (or None: solved), its α, the coupling gain.
+    sampling_period, delay_bound, eta, sigma, b : float
+        ``[trigger]``: h, d, η, σ and b of eq:CondDelay and eq:deltadel.
+    delay_set, delay_fixed, delay_mode
+        ``[delays]``: a finite set of delays in seconds, or one fixed delay, and the mode.
+    x0 : (N, n) ndarray
+        ``[initial]``: initial states.
+    horizon : float
+        ``[run] horizon`` in seconds.
+    seed : int
+        ``[run] seed`` of the delay draws and losses.
+    strategy : str
+        ``[run] strategy``, one of ``petlab.STRATEGY_NAMES``.
+    faults : Faults
+        ``[faults]``.
+    source : str or None
+        File name the configuration was read from.
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -77,12 +111,31 @@ class Config:
 
     # -- objects ------------------------------------------------------------------------------
     def graph(self) -> Graph:
+        """The communication graph.
+
+        Returns
+        -------
+        Graph
+        """
         return Graph.from_edges(self.edges, agents=self.agents, weights=self.weights)
 
     def system(self) -> MultiAgentSystem:
+        """The multi-agent system with its design (eq:LMI solved when no P is given).
+
+        Returns
+        -------
+        MultiAgentSystem
+        """
         return MultiAgentSystem(AgentDynamics(self.A, self.B), self.graph(), P=self.P, alpha=self.alpha, c=self.c)
 
     def delay_model(self) -> DelayModel:
+        """The delay model of ``[delays]``.
+
+        Returns
+        -------
+        DelayModel
+            :class:`RandomDelay`, :class:`FixedDelay` or :class:`NoDelay`.
+        """
         if self.delay_set is not None:
             return RandomDelay(self.delay_set, mode=self.delay_mode)
         if self.delay_fixed is not None and self.delay_fixed > 0:
@@ -91,6 +144,7 @@ class Config:
 
     @property
     def delay_set_steps(self) -> list[int]:
+        """The delays in sampling periods, ``p = ⌈delay/h⌉`` (``[0]`` without delays)."""
         from .delays import seconds_to_steps
 
         if self.delay_set is not None:
@@ -100,7 +154,18 @@ class Config:
         return [0]
 
     def replace(self, **changes) -> "Config":
-        """A copy with some fields changed, validated again (e.g. ``cfg.replace(strategy="zoh")``)."""
+        """A copy with some fields changed, validated again.
+
+        Parameters
+        ----------
+        **changes
+            Field names of :class:`Config` and their new values (``strategy="zoh"``,
+            ``eta=2.0``, ...); None removes an optional key.
+
+        Returns
+        -------
+        Config
+        """
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
             raise PetlabValueError(
@@ -137,7 +202,13 @@ class Config:
         return config_from_dict(d, source=self.source)
 
     def to_dict(self) -> dict:
-        """The TOML tables as plain Python (lists, floats); round-trips through :func:`config_from_dict`."""
+        """The TOML tables as plain Python (lists, floats).
+
+        Returns
+        -------
+        dict
+            Round-trips through :func:`config_from_dict`.
+        """
         d: dict[str, Any] = {
             "system": {"A": self.A.tolist(), "B": self.B.tolist()},
             "graph": {"agents": self.agents, "edges": [list(e) for e in self.edges]},
@@ -182,7 +253,26 @@ def _table(raw: dict, name: str, where: str) -> dict:
 
 
 def config_from_dict(raw: dict, source: str | None = None) -> Config:
-    """Validate a dict with the TOML tables (see :data:`SCHEMA`) into a :class:`Config`."""
+    """Validate a dict with the TOML tables into a :class:`Config`.
+
+    Parameters
+    ----------
+    raw : dict
+        The tables and keys of :data:`SCHEMA` (what ``tomllib`` reads from a run file).
+    source : str, optional
+        Name used in error messages (the file name).
+
+    Returns
+    -------
+    Config
+
+    Raises
+    ------
+    PetlabTypeError
+        When a table or value has the wrong type.
+    PetlabValueError
+        On an unknown or missing key, or a value the paper's assumptions exclude.
+    """
     where = source or "config"
     if not isinstance(raw, dict):
         raise PetlabTypeError(f"{where}: a configuration must be a table of tables")
@@ -198,6 +288,7 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
         raise PetlabValueError(f"{where}: system.A must be square; got shape {A.shape}")
     n = A.shape[0]
     B = as_matrix("system.B", sy["B"], shape=(n, None))
+    gr = _graph_family(gr, where)
     edges = _edge_list(gr["edges"])
     e = np.asarray(edges, dtype=int).reshape(-1, 2)
     agents = as_int("graph.agents", gr["agents"], low=2) if "agents" in gr else int(np.max(e)) if e.size else 0
@@ -244,6 +335,28 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     return cfg
 
 
+def _graph_family(gr: dict, where: str) -> dict:
+    """``[graph] family = "ring", agents = N`` (and ``seed``) resolved into ``agents`` and ``edges``."""
+    if "family" not in gr:
+        if "edges" not in gr:
+            raise PetlabValueError(f"{where}: [graph] needs 'edges' (1-based pairs) or 'family' with 'agents'")
+        if "seed" in gr:
+            raise PetlabValueError(f"{where}: graph.seed is the seed of a graph family; give it with 'family'")
+        return gr
+    if "edges" in gr or "weights" in gr:
+        raise PetlabValueError(f"{where}: [graph] takes either 'edges' (and 'weights') or 'family', not both")
+    if "agents" not in gr:
+        raise PetlabValueError(f"{where}: [graph] family = {gr['family']!r} needs 'agents' (the number N)")
+    family = as_choice("graph.family", gr["family"], Graph.FAMILIES)
+    agents = as_int("graph.agents", gr["agents"], low=2)
+    seed = as_int("graph.seed", gr.get("seed", 0), low=0)
+    try:
+        edges = Graph.family(family, agents, seed=seed).edge_list()
+    except PetlabValueError as exc:
+        raise PetlabValueError(f"{where}: graph family {family!r}: {exc}") from None
+    return {"agents": agents, "edges": edges}
+
+
 def _edge_list(edges) -> list:
     """``graph.edges`` as ``[[i, j], ...]`` of whole 1-based agent numbers (checked pair by pair)."""
     if not isinstance(edges, (list, tuple, np.ndarray)):
@@ -264,7 +377,50 @@ def _edge_list(edges) -> list:
 
 
 def load_config(path) -> Config:
-    """Read and validate a TOML run configuration."""
+    """Read and validate a TOML run configuration.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A TOML file with the tables of :data:`SCHEMA` (``data/paper_example.toml`` is
+        the paper's example).
+
+    Returns
+    -------
+    Config
+
+    Raises
+    ------
+    PetlabValueError
+        When the file is missing or not TOML, or its content is invalid (see
+        :func:`config_from_dict`).
+
+    Examples
+    --------
+    A ring of ten double integrators, the graph named by its family:
+
+    >>> import pathlib, tempfile
+    >>> import petlab
+    >>> text = '''
+    ... [system]
+    ... A = [[0.0, 1.0], [0.0, 0.0]]
+    ... B = [[0.0], [1.0]]
+    ... [graph]
+    ... family = "ring"
+    ... agents = 10
+    ... [trigger]
+    ... sampling_period = 0.01
+    ... eta = 0.5
+    ... [initial]
+    ... x0 = [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0],
+    ...       [6.0, 0.0], [7.0, 0.0], [8.0, 0.0], [9.0, 0.0], [10.0, 0.0]]
+    ... '''
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ring.toml"
+    >>> _ = path.write_text(text)
+    >>> cfg = petlab.load_config(path)
+    >>> cfg.agents, len(cfg.edges), cfg.strategy
+    (10, 10, 'theorem3-state')
+    """
     p = Path(path)
     if not p.exists():
         raise PetlabValueError(f"config file {str(path)!r} does not exist")
@@ -281,14 +437,43 @@ def load_config(path) -> Config:
 
 
 def load_paper_example() -> Config:
-    """The example of Section VI (data/paper_example.toml)."""
+    """The example of Section VI (``data/paper_example.toml``).
+
+    Returns
+    -------
+    Config
+    """
     from .paths import PAPER_EXAMPLE
 
     return load_config(PAPER_EXAMPLE)
 
 
 def run_config(cfg: Config, *, record_models: bool = False, progress: bool = False, **overrides) -> SimulationResult:
-    """Simulate a configuration; ``overrides`` replace config fields first (``strategy=``, ``eta=``, …)."""
+    """Simulate a configuration with :func:`petlab.simulate`.
+
+    Parameters
+    ----------
+    cfg : Config
+    record_models : bool, optional
+        Record the neighbour models ``y_ij`` too (memory: one array per directed edge).
+    progress : bool, optional
+        Show a progress bar.
+    **overrides
+        Config fields to replace first (``strategy="zoh"``, ``eta=2.0``, ``horizon=5.0``, ...;
+        see :meth:`Config.replace`).
+
+    Returns
+    -------
+    SimulationResult
+
+    Examples
+    --------
+    >>> import petlab
+    >>> cfg = petlab.load_paper_example()
+    >>> res = petlab.run_config(cfg, horizon=2.0)
+    >>> res.x.shape
+    (1001, 4, 2)
+    """
     if not isinstance(cfg, Config):
         raise PetlabTypeError(f"cfg must be a petlab.Config (from load_config/config_from_dict); got {type(cfg).__name__}")
     if overrides:

@@ -43,8 +43,8 @@ class Graph:
         are the sparse forms).
     lambda2, lambda_max : float
         Algebraic connectivity and largest eigenvalue of ``ℒ``.
-    edges : (|E|, 2) ndarray of int
-        Undirected edges, 0-based, ``i < j``.
+    edges : (E, 2) ndarray of int
+        The E undirected edges, 0-based, ``i < j``.
 
     Raises
     ------
@@ -369,7 +369,7 @@ class Graph:
 
     @cached_property
     def edges(self) -> np.ndarray:
-        """Undirected edges as 0-based pairs ``(i, j)``, ``i < j`` (shape (|E|, 2))."""
+        """Undirected edges as 0-based pairs ``(i, j)``, ``i < j`` (shape ``(|E|, 2)``)."""
         coo = sp.triu(self._adj, k=1).tocoo()
         order = np.lexsort((coo.col, coo.row))
         return np.column_stack([coo.row[order], coo.col[order]]).astype(int)

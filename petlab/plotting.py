@@ -5,20 +5,20 @@ metadata stripped of dates so that ``make figures`` is byte-reproducible.
 
 Figures of the paper (names as written by ``make figures`` into ``figures/``):
 
-=========================  =====================================================  =====================
-file stem                  what it shows (from real simulation data)              drawn by
-=========================  =====================================================  =====================
-fig1_sampling_events       sampling instants t_μ vs event instants t_{k_i},       :func:`plot_sampling_events`
-                           ``x_i(t)`` and ``y_i(t_μ)`` (Fig. 1, fig:tutki)
-fig2_discretisation_errors ``x̆_i(t_μ⁻)``, ``y̆_j(t_μ⁻)`` from current and         :func:`plot_discretisation_errors`
-                           previous samples (Fig. 2, eq:DExiyj)
-fig3_delayed_models        ``x_i``, ``y_ii``, ``y_ij``, ``e_ii``, ``e_ij`` under   :func:`plot_delayed_models`
-                           a delay (Fig. 3, eq:eii, eq:eij)
-fig4_per_neighbour_delays  different delays to different neighbours (Fig. 4)     :func:`plot_delayed_models`
-fig5_states                states of the four agents, both dimensions (Fig. 5)   :func:`plot_states`
-fig6_broadcasts            broadcast instants per agent (Fig. 6)                  :func:`plot_broadcasts`
-fig7_broadcasts_zoom       the same, first 3 s (Fig. 7)                           :func:`plot_broadcasts`
-=========================  =====================================================  =====================
+==========================  =====================================================  ==================================
+file stem                   what it shows (from real simulation data)              drawn by
+==========================  =====================================================  ==================================
+fig1_sampling_events        sampling instants t_μ vs event instants t_{k_i},       :func:`plot_sampling_events`
+                            ``x_i(t)`` and ``y_i(t_μ)`` (Fig. 1, fig:tutki)
+fig2_discretisation_errors  ``x̆_i(t_μ⁻)``, ``y̆_j(t_μ⁻)`` from current and          :func:`plot_discretisation_errors`
+                            previous samples (Fig. 2, eq:DExiyj)
+fig3_delayed_models         ``x_i``, ``y_ii``, ``y_ij``, ``e_ii``, ``e_ij`` under  :func:`plot_delayed_models`
+                            a delay (Fig. 3, eq:eii, eq:eij)
+fig4_per_neighbour_delays   different delays to different neighbours (Fig. 4)      :func:`plot_delayed_models`
+fig5_states                 states of the four agents, both dimensions (Fig. 5)    :func:`plot_states`
+fig6_broadcasts             broadcast instants per agent (Fig. 6)                  :func:`plot_broadcasts`
+fig7_broadcasts_zoom        the same, first 3 s (Fig. 7)                           :func:`plot_broadcasts`
+==========================  =====================================================  ==================================
 
 :func:`paper_figures` draws all of them (the notebooks and ``tests/test_figures.py``
 call it), :func:`save_paper_figures` saves them and writes ``figures/meta.json``.

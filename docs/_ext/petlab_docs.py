@@ -1,0 +1,321 @@
+"""Sphinx extension of petlab's documentation: pages generated from the package at build time.
+
+* ``docs/api/<group>.rst``: one page per group of ``petlab.__all__`` (the groups of
+  ``petlab._API_GROUPS``), each object documented with autodoc + numpydoc.  The tracked
+  files hold only a title; their body is generated here, so a name added to ``__all__``
+  appears without editing a page, and a group without a page (or a page without a group)
+  fails the build.
+* ``docs/paper-to-code.md``: every equation label of the paper that the code cites, with the
+  functions whose docstrings cite it, the notebooks that check it and the rows of the
+  reproduction report that mention it.
+* References to ``petlab.<module>.<name>`` resolve to the flat name ``petlab.<name>`` under
+  which the same object is documented (``petlab.simulate.simulate`` is ``petlab.simulate``).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import inspect
+import json
+import pkgutil
+import re
+from collections import defaultdict
+from pathlib import Path
+
+from sphinx.util import logging
+
+LOG = logging.getLogger(__name__)
+ROOT = Path(__file__).resolve().parents[2]
+LABEL = re.compile(r"\beq:[A-Za-z][A-Za-z0-9_]*")
+#: ``|E|`` (the number of edges) in a docstring is text, not a reST substitution.
+PROLOG = ".. |E| unicode:: U+007C U+0045 U+007C\n\n"
+
+
+def slug(group: str) -> str:
+    """File name of a group's page (``"Simulation and results"`` -> ``simulation-and-results``)."""
+    return re.sub(r"[^a-z0-9]+", "-", group.lower()).strip("-")
+
+
+def _groups() -> dict[str, dict[str, str]]:
+    import petlab
+
+    return petlab._API_GROUPS
+
+
+def _kind(obj) -> str:
+    if inspect.isclass(obj) and issubclass(obj, BaseException):
+        return "autoexception"
+    if inspect.isclass(obj):
+        return "autoclass"
+    if callable(obj):
+        return "autofunction"
+    return "autodata"
+
+
+def group_page(group: str) -> str:
+    """reST body of one API group page."""
+    import petlab
+
+    names = list(_groups()[group])
+    lines = [PROLOG, ".. currentmodule:: petlab", "", ".. autosummary::", ""]
+    lines += [f"   {n}" for n in names] + [""]
+    for n in names:
+        kind = _kind(getattr(petlab, n))
+        lines.append(f".. {kind}:: {n}")
+        if kind == "autoclass":
+            lines.append("   :members:")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def modules_page() -> str:
+    """reST body of the "Modules" page: each module's docstring and the members of its ``__all__``
+    that ``petlab`` does not export (those are on the group pages)."""
+    import petlab
+
+    lines = [PROLOG]
+    for mod in sorted(m.name for m in pkgutil.iter_modules(petlab.__path__) if m.name != "__main__"):
+        full = f"petlab.{mod}"
+        module = importlib.import_module(full)
+        rest = [n for n in getattr(module, "__all__", ()) if n not in petlab._MODULE_OF]
+        lines += [full, "-" * len(full), "", f".. automodule:: {full}"]
+        if mod in petlab._MODULE_OF:
+            # petlab.simulate is also the function's name: the module is not indexed, its members are
+            lines += ["   :no-index:", "", f".. currentmodule:: {full}", ""]
+            for name in rest:
+                lines += [f".. {_kind(getattr(module, name))}:: {name}", ""]
+            continue
+        if rest:
+            lines += ["   :members: " + ", ".join(rest)]
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------
+# From the paper to the code
+# ------------------------------------------------------------------------------------------------
+def paper_labels() -> list[str]:
+    """The paper's equation labels in order of appearance (the list the docstring test uses)."""
+    path = ROOT / "tests" / "data" / "paper_labels.txt"
+    return [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and ln[0] != "#"]
+
+
+def _documented_members(cls) -> dict[str, object]:
+    """Public members autodoc ``:members:`` documents: defined in the class, with their own docstring."""
+    out = {}
+    for name, value in vars(cls).items():
+        if name.startswith("_"):
+            continue
+        if isinstance(value, property):
+            target = value.fget
+        elif isinstance(value, functools.cached_property):
+            target = value.func
+        elif isinstance(value, (staticmethod, classmethod)):
+            target = value.__func__
+        else:
+            target = value
+        if callable(target):
+            if getattr(target, "__doc__", None):
+                out[name] = target
+    return out
+
+
+def citations() -> dict[str, list[tuple[str, bool]]]:
+    """``label -> [(python name, documented?)]`` from every docstring of the package."""
+    import petlab
+
+    flat = {}  # id(object) -> exported flat name
+    for name, module in petlab._MODULE_OF.items():
+        flat[id(getattr(petlab, name))] = f"petlab.{name}"
+    found: dict[str, list[tuple[str, bool]]] = defaultdict(list)
+
+    def note(doc, name, linked):
+        for label in sorted(set(LABEL.findall(doc or ""))):
+            if (name, linked) not in found[label]:
+                found[label].append((name, linked))
+
+    for info in sorted(pkgutil.iter_modules(petlab.__path__), key=lambda m: m.name):
+        if info.name == "__main__":
+            continue
+        module = importlib.import_module(f"petlab.{info.name}")
+        note(module.__doc__, module.__name__, info.name not in petlab._MODULE_OF)  # petlab.simulate: not indexed
+        for name, obj in vars(module).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+                continue
+            if not (inspect.isclass(obj) or inspect.isfunction(obj)):
+                continue
+            exported = flat.get(id(obj))
+            shown = exported or f"{module.__name__}.{name}"
+            in_all = name in getattr(module, "__all__", ())
+            linked = exported is not None or in_all
+            note(obj.__doc__, shown, linked)
+            if inspect.isclass(obj):
+                members = _documented_members(obj)
+                for mname, member in members.items():
+                    note(member.__doc__, f"{shown}.{mname}", linked)
+    return found
+
+
+def notebook_checks() -> dict[str, list[str]]:
+    """``label -> [notebook docname]`` from the cells (markdown and code) of every notebook."""
+    found: dict[str, list[str]] = defaultdict(list)
+    for path in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")):
+        cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+        text = "\n".join("".join(c["source"]) for c in cells)
+        for label in sorted(set(LABEL.findall(text))):
+            found[label].append(f"notebooks/{path.stem}")
+    return found
+
+
+def report_rows() -> dict[str, int]:
+    """``label -> number of rows of the reproduction report's tables that cite it``."""
+    path = ROOT / "figures" / "reproduction.md"
+    counts: dict[str, int] = defaultdict(int)
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if line.startswith("|"):
+                for label in set(LABEL.findall(line)):
+                    counts[label] += 1
+    return counts
+
+
+def paper_to_code_page() -> str:
+    """MyST body of "From the paper to the code"."""
+    labels = paper_labels()
+    cited, checked, rows = citations(), notebook_checks(), report_rows()
+    unknown = sorted((set(cited) | set(checked)) - set(labels))
+    if unknown:  # the docstring test fails on these too; the page would lie about them
+        LOG.warning("labels cited but not in the paper: %s", ", ".join(unknown), type="petlab", subtype="label")
+    used = [lab for lab in labels if lab in cited or lab in checked or lab in rows]
+    out = [
+        f"{len(used)} of the paper's {len(labels)} equation labels are cited by the code, checked by a notebook "
+        "or named in the reproduction report; in the paper's order:",
+        "",
+        "| label | cited by | checked in | report rows |",
+        "| --- | --- | --- | --- |",
+    ]
+    for lab in used:
+        code = ", ".join(f"{{py:obj}}`~{n}`" if linked else f"`{n}`" for n, linked in cited.get(lab, []))
+        nbs = ", ".join(f"{{doc}}`{nb.split('/')[-1][:2]} </{nb}>`" for nb in checked.get(lab, []))
+        rep = f"[{rows[lab]}](/figures/reproduction.md)" if lab in rows else ""
+        out.append(f"| `{lab}` | {code} | {nbs} | {rep} |")
+    rest = [lab for lab in labels if lab not in used]
+    out += ["", f"Not cited anywhere ({len(rest)}): " + ", ".join(f"`{lab}`" for lab in rest) + "."]
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------------------------
+# Sphinx hooks
+# ------------------------------------------------------------------------------------------------
+def _fill(app, docname, source):
+    if docname == "docs/paper-to-code":
+        source[0] += "\n" + paper_to_code_page() + "\n"
+    elif docname == "docs/api/modules":
+        source[0] += "\n" + modules_page() + "\n"
+    elif docname.startswith("docs/api/") and docname != "docs/api/index":
+        by_slug = {slug(g): g for g in _groups()}
+        group = by_slug.get(docname.rsplit("/", 1)[1])
+        if group is None:
+            LOG.warning("%s has no group in petlab._API_GROUPS", docname, type="petlab", subtype="api")
+            return
+        source[0] += "\n" + group_page(group) + "\n"
+
+
+def _check_pages(app, env, docnames):
+    pages = {p.stem for p in (ROOT / "docs" / "api").glob("*.rst")} - {"modules"}
+    missing = sorted(slug(g) for g in _groups() if slug(g) not in pages)
+    if missing:
+        LOG.warning("API groups without a page docs/api/<group>.rst: %s", missing, type="petlab", subtype="api")
+
+
+def _lookup(path: str):
+    """The object a dotted ``petlab...`` path names (modules, then attributes), or None."""
+    parts = path.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[k:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return None
+        return obj
+    return None
+
+
+def documented_name(obj) -> str | None:
+    """The name under which the site documents ``obj``: ``petlab.<name>`` or ``petlab.<Class>.<member>``."""
+    import petlab
+
+    obj = getattr(obj, "__func__", obj)  # a classmethod looked up on its class is a new bound method
+    for name in petlab._MODULE_OF:
+        value = getattr(petlab, name)
+        if value is obj:
+            return f"petlab.{name}"
+        if inspect.isclass(value):
+            for mname, member in _documented_members(value).items():
+                if member is obj or vars(value)[mname] is obj:
+                    return f"petlab.{name}.{mname}"
+    return None
+
+
+def _alias(app, env, node, contnode):
+    """Resolve a reference to an exported object under another path to its documented name.
+
+    ``petlab.simulate.simulate`` is ``petlab.simulate``; ``riccati_design`` written in the
+    docstring of :mod:`petlab.design` is ``petlab.riccati_design``.
+    """
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "").lstrip("~.")
+    scopes = [node.get("py:module") or "petlab"]
+    if node.get("py:class"):
+        scopes.insert(0, f"{scopes[0]}.{node['py:class']}")
+    # the object whose docstring holds the reference (autodoc writes "docstring of petlab.x.y")
+    holder = node
+    while holder is not None and not holder.source:
+        holder = holder.parent
+    source = holder.source if holder is not None else ""
+    if m := re.search(r"docstring of (petlab[\w.]*)", source):
+        parts = m.group(1).split(".")
+        scopes = [".".join(parts[:k]) for k in range(len(parts), 0, -1)] + scopes
+    candidates = [target] + [f"{scope}.{target}" for scope in scopes]
+    domain = env.get_domain("py")
+    for path in dict.fromkeys(p for p in candidates if p.startswith("petlab")):
+        obj = _lookup(path)
+        if obj is None:
+            obj, reftype, path = _dataclass_field(path)
+        else:
+            reftype = node["reftype"]
+        if obj is None:
+            continue
+        for name in dict.fromkeys(n for n in (documented_name(obj), path) if n and n != target):
+            new = node.deepcopy()
+            new["reftarget"] = name
+            found = domain.resolve_xref(env, node["refdoc"], app.builder, reftype, name, new, contnode)
+            if found is not None:
+                return found
+    return None
+
+
+def _dataclass_field(path: str):
+    """``(class, "class", class path)`` when ``path`` names a field of a dataclass (documented in its
+    Attributes section, so the reference goes to the class), else ``(None, None, path)``."""
+    owner, _, field = path.rpartition(".")
+    cls = _lookup(owner) if owner else None
+    if inspect.isclass(cls) and field in getattr(cls, "__dataclass_fields__", {}):
+        return cls, "class", owner
+    return None, None, path
+
+
+def setup(app):
+    app.connect("source-read", _fill)
+    app.connect("env-before-read-docs", _check_pages)
+    app.connect("missing-reference", _alias)
+    return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
+
+
+__all__ = ["setup", "paper_to_code_page", "citations", "notebook_checks", "paper_labels"]
