@@ -59,3 +59,12 @@ clean: ## remove caches and executed scratch output (never source data)
 
 distclean: clean ## also remove the virtual environments
 	rm -rf $(VENV) $(TOOLS)
+
+# -- documentation site (docs/) ------------------------------------------------------------------
+# A fresh Sphinx environment every time (-E), so every warning of every page is seen; -W -n makes
+# warnings and unresolved references to petlab objects errors. Notebooks render from stored outputs.
+DOCS_OUT := build/docs
+.PHONY: docs
+docs: $(STAMP) ## build the documentation site into build/docs (warnings are errors) and check its internal links
+	$(PY) -m sphinx -b html -E -W --keep-going -n -q -c docs . $(DOCS_OUT)
+	$(PY) docs/check_links.py $(DOCS_OUT)
