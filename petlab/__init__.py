@@ -60,7 +60,7 @@ _API_GROUPS: dict[str, dict[str, str]] = {
         "config_from_dict": "config", "run_config": "config",
     },
     "Sweeps and the report": {
-        "run_sweep": "sweep", "load_grid": "sweep", "read_table": "sweep",
+        "run_sweep": "sweep", "load_grid": "sweep", "grid_from_dict": "sweep", "read_table": "sweep",
         "SweepGrid": "sweep", "SweepResult": "sweep", "build_report": "report", "write_report": "report",
     },
     "Errors": {
