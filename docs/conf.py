@@ -30,8 +30,8 @@ extensions = [
 
 root_doc = "docs/index"
 include_patterns = ["README.md", "docs/**", "notebooks/[0-9][0-9]_*.ipynb", "figures/reproduction.md"]
-exclude_patterns = ["docs/_ext/**", "**/.ipynb_checkpoints"]
-templates_path = []
+exclude_patterns = ["docs/_ext/**", "docs/_templates/**", "**/.ipynb_checkpoints"]
+templates_path = ["_templates"]  # relative to this folder
 
 # -- warnings: the build runs with -W -n; every reference to a petlab object must resolve
 nitpicky = True
@@ -55,6 +55,7 @@ suppress_warnings += ["mystnb.unknown_mime_type"]
 
 # -- HTML
 html_theme = "pydata_sphinx_theme"
+html_context = {"default_mode": "light"}
 html_title = f"petlab {release}"
 html_theme_options = {
     "navigation_with_keys": False,
@@ -62,5 +63,7 @@ html_theme_options = {
     "secondary_sidebar_items": ["page-toc"],
 }
 html_static_path = []
+# the root document is docs/index (the source directory is the repository): index.html sends there
+html_additional_pages = {"index": "redirect.html"}
 html_last_updated_fmt = None
 html_show_sourcelink = False
