@@ -204,9 +204,35 @@ def as_bool(name: str, value: Any) -> bool:
 
 
 def as_choice(name: str, value: Any, choices: Iterable[str]) -> str:
-    """Check that ``value`` is one of ``choices`` (strings)."""
+    """Check that ``value`` is one of ``choices`` (strings).
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the message.
+    value : str
+        What the user gave.
+    choices : iterable of str
+        The allowed values.
+
+    Returns
+    -------
+    str
+        ``value``.
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``value`` is not a string.
+    PetlabValueError
+        When it is not one of ``choices``.
+    """
     choices = list(choices)
-    if not isinstance(value, str) or value not in choices:
+    if not isinstance(value, str):
+        raise PetlabTypeError(
+            f"{name} must be a string, one of {', '.join(repr(c) for c in choices)}; got {type(value).__name__} {value!r}"
+        )
+    if value not in choices:
         raise PetlabValueError(f"unknown {name} {value!r}; allowed: {', '.join(repr(c) for c in choices)}")
     return value
 

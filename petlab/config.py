@@ -18,6 +18,7 @@ A key the loader does not know is an error, never ignored.
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -273,6 +274,8 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     PetlabValueError
         On an unknown or missing key, or a value the paper's assumptions exclude.
     """
+    if source is not None and not isinstance(source, str):
+        raise PetlabTypeError(f"source must be a name (a string) or None; got {type(source).__name__}")
     where = source or "config"
     if not isinstance(raw, dict):
         raise PetlabTypeError(f"{where}: a configuration must be a table of tables")
@@ -421,6 +424,8 @@ def load_config(path) -> Config:
     >>> cfg.agents, len(cfg.edges), cfg.strategy
     (10, 10, 'theorem3-state')
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise PetlabTypeError(f"path must be a file path (str or os.PathLike); got {type(path).__name__}")
     p = Path(path)
     if not p.exists():
         raise PetlabValueError(f"config file {str(path)!r} does not exist")

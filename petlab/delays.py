@@ -206,7 +206,7 @@ class TraceDelay(DelayModel):
 
     def __init__(self, func: Callable, max_seconds: float | None = None, mode: str = "per-neighbour"):
         if not callable(func):
-            raise PetlabTypeError(f"TraceDelay needs a callable; got {type(func).__name__}")
+            raise PetlabTypeError(f"func must be a callable (sender, receivers, step, rng) -> seconds; got {type(func).__name__}")
         self.func = func
         self._max = float("inf") if max_seconds is None else as_scalar("max_seconds", max_seconds, low=0)
         self.mode = as_choice("mode", mode, ("same", "per-neighbour"))

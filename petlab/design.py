@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import PetlabValueError, as_matrix, as_scalar, as_system
+from ._validate import PetlabValueError, as_choice, as_matrix, as_scalar, as_system
 
 __all__ = [
     "LMI_MARGIN",
@@ -127,6 +127,9 @@ def lmi_design(A, B, alpha: float = 0.1, *, solver: str | None = None, margin: f
 
     A, B = as_system(A, B)
     alpha = as_scalar("alpha", alpha, low=0, low_open=True)
+    margin = as_scalar("margin", margin, low=0, low_open=True)
+    if solver is not None:
+        solver = as_choice("solver", solver, ("CLARABEL", "SCS"))
     n = A.shape[0]
     W = cp.Variable((n, n), symmetric=True)
     t = cp.Variable()

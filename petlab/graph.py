@@ -225,11 +225,16 @@ class Graph:
             raise PetlabTypeError(f"G must be a networkx graph; got {type(G).__name__}")
         import networkx as nx
 
+        if not isinstance(weight, str):
+            raise PetlabTypeError(f"weight must be the name of an edge attribute (a string); got {type(weight).__name__}")
         if G.is_directed():
             raise PetlabValueError("G is a directed networkx graph; the paper's graphs are undirected (use nx.Graph)")
         if G.is_multigraph():
             raise PetlabValueError("G is a networkx multigraph; give a simple nx.Graph (one edge per pair)")
-        nodes = list(G.nodes) if nodelist is None else list(nodelist)
+        try:
+            nodes = list(G.nodes if nodelist is None else nodelist)
+        except TypeError:
+            raise PetlabTypeError(f"nodelist must be a sequence of the nodes of G; got {type(nodelist).__name__}") from None
         if sorted(map(repr, nodes)) != sorted(map(repr, G.nodes)) or len(set(nodes)) != len(nodes):
             raise PetlabValueError("nodelist must list every node of G exactly once")
         for u, v, w in G.edges(data=weight, default=1.0):
@@ -261,11 +266,12 @@ class Graph:
         Graph(N=10, edges=10)
         """
         name = as_choice("graph family", name, cls.FAMILIES)
+        seed = as_int("seed", seed, low=0)
         if name == "path":
             return path_graph(N)
         if name == "ring":
             return ring_graph(N)
-        return ring_with_chords(N, seed=as_int("seed", seed, low=0))
+        return ring_with_chords(N, seed=seed)
 
     @classmethod
     def coerce(cls, value, name: str = "graph") -> "Graph":
