@@ -156,8 +156,30 @@ def as_scalar(
 ) -> float:
     """Convert ``value`` to a float and check it lies in the allowed interval.
 
-    ``low_open``/``high_open`` make the corresponding end excluded, so
-    ``as_scalar("sigma", s, low=0, high=1, low_open=True, high_open=True)`` means ``0 < sigma < 1``.
+    Parameters
+    ----------
+    name : str
+        Parameter name used in every message.
+    value : real number
+        What the user gave (a bool is refused).
+    low, high : float, optional
+        Ends of the allowed interval.
+    low_open, high_open : bool
+        Exclude the corresponding end, so ``as_scalar("sigma", s, low=0, high=1,
+        low_open=True, high_open=True)`` means ``0 < sigma < 1``.
+    allow_inf : bool
+        Accept ±inf.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``value`` is not a real number.
+    PetlabValueError
+        When it is NaN, infinite (unless allowed) or out of range.
     """
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
         if isinstance(value, np.ndarray) and value.ndim == 0:
@@ -178,7 +200,28 @@ def as_scalar(
 
 
 def as_int(name: str, value: Any, *, low: int | None = None, high: int | None = None) -> int:
-    """Convert ``value`` to an int (no silent truncation of 2.5) and check its range."""
+    """Convert ``value`` to an int (no silent truncation of 2.5) and check its range.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in every message.
+    value : int or whole float
+        What the user gave (a bool is refused).
+    low, high : int, optional
+        Allowed range, ends included.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``value`` is not a whole number.
+    PetlabValueError
+        When it is out of range.
+    """
     if isinstance(value, bool):
         raise PetlabTypeError(f"{name} must be an integer; got a bool {value!r}")
     if isinstance(value, (numbers.Integral, np.integer)):
@@ -197,7 +240,23 @@ def as_int(name: str, value: Any, *, low: int | None = None, high: int | None = 
 
 
 def as_bool(name: str, value: Any) -> bool:
-    """Accept only a real boolean (a TOML ``true``/``false``)."""
+    """Accept only a real boolean (a TOML ``true``/``false``).
+
+    Parameters
+    ----------
+    name : str
+        Parameter name used in the message.
+    value : bool
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    PetlabTypeError
+        For anything but ``True``/``False`` (also 0 and 1).
+    """
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     raise PetlabTypeError(f"{name} must be true or false; got {type(value).__name__} {value!r}")
@@ -240,7 +299,16 @@ def as_choice(name: str, value: Any, choices: Iterable[str]) -> str:
 def as_system(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
     """Validate the pair ``(A, B)`` of eq:agents: ``A`` square (n, n), ``B`` (n, m), finite.
 
-    A flat ``B`` of length n is read as a single input column.
+    Parameters
+    ----------
+    A : (n, n) array_like
+    B : (n, m) array_like
+        A flat ``B`` of length n is read as a single input column.
+
+    Returns
+    -------
+    A : (n, n) ndarray
+    B : (n, m) ndarray
     """
     A = as_matrix("A", A, ndim=2)
     if A.shape[0] != A.shape[1]:

@@ -96,7 +96,24 @@ def save_figure(fig, name: str, folder: Path | str = FIGURES, formats=FIGURE_FOR
     """Write ``fig`` as ``folder/name.<fmt>`` for each format, atomically and deterministically.
 
     Dates are removed from the metadata, and ``svg.hashsalt`` is fixed, so the same figure
-    gives the same bytes on every run.  Returns the written paths.
+    gives the same bytes on every run.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    name : str
+        File stem (``fig5_states``).
+    folder : path, optional
+        Destination folder (default ``figures/``).
+    formats : sequence of str, optional
+        File formats (default PDF and PNG).
+    dpi : int, optional
+        Resolution of the raster formats.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files.
     """
     folder = Path(folder)
     out = []
@@ -128,6 +145,15 @@ def plot_states(result, title: str | None = None):
     """States of every agent, one panel per state dimension (Fig. 5, fig:states).
 
     The samples ``x_i(t_μ)`` are drawn (every k-th, at most ~2500 points per line).
+
+    Parameters
+    ----------
+    result : SimulationResult
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     N, n = result.x.shape[1:]
     fig, axes = _subplots(n, 1, sharex=True, squeeze=False, figsize=(6.4, 1.9 * n + 0.6))
@@ -149,6 +175,17 @@ def plot_broadcasts(result, t_max: float | None = None, title: str | None = None
 
     The initial exchange at t = 0 is included (the simulator records it as every agent's
     first event).  With ``t_max`` only ``t ≤ t_max`` is shown.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    t_max : float, optional
+        Last time shown (default: the horizon).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     N = result.x.shape[1]
     t_end = float(result.t[-1]) if t_max is None else as_scalar("t_max", t_max, low=0, low_open=True)
@@ -174,6 +211,17 @@ def plot_lyapunov(result, eta: float | None = None, title: str | None = None):
 
     ``eta`` defaults to the run's η; for the ``continuous`` protocol (Lemma 2) the
     envelope is ``V(0)e^{−βt}`` (η = 0 in eq:Voft) unless ``eta`` is given.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    eta : float, optional
+        η of the envelope (default: the run's).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     s = result.system
     V = result.V
@@ -204,6 +252,11 @@ def plot_tradeoff(results, title: str | None = None):
     results : dict name -> SimulationResult, or sequence of SimulationResult
         A ``continuous`` run (no broadcasts: ideal continuous communication) is drawn
         as a horizontal line at its disagreement.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     items = results.items() if isinstance(results, dict) else [(r.strategy, r) for r in results]
     fig, ax = _subplots(figsize=(6.4, 3.6))
@@ -254,6 +307,25 @@ def plot_sampling_events(result, agent: int, first_event: int = 1, n_events: int
     between events, reset to ``x_i(t_{k_i})`` at an event), every sampling instant t_μ and the
     event instants ``t_{k_i}`` of agent ``agent`` (1-based) from its ``first_event``-th event
     (0 = the initial exchange) over ``n_events`` inter-event intervals.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run with ``record_models=True``.
+    agent : int
+        Agent number, 1-based.
+    first_event : int, optional
+        First event shown (0 = the initial exchange).
+    n_events : int, optional
+        Number of inter-event intervals shown.
+    component : int, optional
+        State component drawn (0-based).
+    substeps : int, optional
+        Points per sampling period of the exact ``x_i(t)``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     _need_models(result)
     i = as_int("agent", agent, low=1, high=result.x.shape[1]) - 1
@@ -294,6 +366,23 @@ def plot_discretisation_errors(result, agent: int, neighbour: int, step: int, co
     seen by ``agent``, drawn between samples as the hypothetical continuous model eq:ContModel
     ``y_j(t) = e^{A(t−t_{μ−1})} y_j(t_{μ−1})``.  Both errors are the differences of two
     samples, so the agent computes them locally at ``t_μ`` (the arrows).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run with ``record_models=True``.
+    agent, neighbour : int
+        Agent numbers i and j, 1-based; j must be a neighbour of i.
+    step : int
+        Sampling step μ shown.
+    component : int, optional
+        State component drawn (0-based).
+    substeps : int, optional
+        Points per sampling period of the exact curves.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     import scipy.linalg as sla
 
@@ -352,10 +441,24 @@ def plot_delayed_models(result, agent: int, event: int, neighbours=None, compone
 
     Parameters
     ----------
+    result : SimulationResult
+        A run with ``record_models=True``.
+    agent : int
+        Agent number i, 1-based.
     event : int
         Index of the broadcast among agent ``agent``'s events (0 = initial exchange).
     neighbours : sequence of int (1-based), optional
         Default: every neighbour of ``agent``.
+    component : int, optional
+        State component drawn (0-based).
+    before, after : int, optional
+        Sampling periods shown before the broadcast and after the last arrival.
+    substeps : int, optional
+        Points per sampling period of the exact ``x_i(t)``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     _need_models(result)
     N = result.x.shape[1]
@@ -429,9 +532,18 @@ EXPLANATORY_SETTINGS = {
 def explanatory_runs(seed: int = 0) -> dict:
     """The three simulations behind Figures 1-4 (see :data:`EXPLANATORY_SETTINGS`), with models recorded.
 
-    Returns ``{"fig1_fig2": result, "fig3": result, "fig4": result}``.  Fig. 4 uses the
+    The keys are ``"fig1_fig2"``, ``"fig3"`` and ``"fig4"``.  Fig. 4 uses the
     paper's agents on a star (agent 1 with neighbours 2, 3, 4, like the three neighbours of
     the paper's sketch) with a delay drawn per neighbour (``RandomDelay(mode="per-neighbour")``).
+
+    Parameters
+    ----------
+    seed : int, optional
+        Seed of the delay draws.
+
+    Returns
+    -------
+    dict of str to SimulationResult
     """
     from .config import load_paper_example, run_config
 
@@ -471,7 +583,19 @@ EXPLANATORY_RUN_OF = {
 
 
 def figure_sources(runs: dict | None = None, example_result=None) -> dict:
-    """``{figure stem: SimulationResult}`` for the figures whose runs are given."""
+    """``{figure stem: SimulationResult}`` for the figures whose runs are given.
+
+    Parameters
+    ----------
+    runs : dict, optional
+        The runs of :func:`explanatory_runs`.
+    example_result : SimulationResult, optional
+        The run of the paper's example.
+
+    Returns
+    -------
+    dict of str to SimulationResult
+    """
     out = {}
     if runs is not None:
         out.update({stem: runs[key] for stem, key in EXPLANATORY_RUN_OF.items()})
@@ -481,7 +605,17 @@ def figure_sources(runs: dict | None = None, example_result=None) -> dict:
 
 
 def explanatory_figures(runs: dict | None = None) -> dict:
-    """Figures 1-4 as ``{file stem: Figure}`` (from :func:`explanatory_runs` unless given)."""
+    """Figures 1-4 as ``{file stem: Figure}`` (from :func:`explanatory_runs` unless given).
+
+    Parameters
+    ----------
+    runs : dict, optional
+        The runs of :func:`explanatory_runs`.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+    """
     runs = explanatory_runs() if runs is None else runs
     s12, s3, s4 = (EXPLANATORY_SETTINGS[k] for k in ("fig1_fig2", "fig3", "fig4"))
     r12 = runs["fig1_fig2"]
@@ -494,9 +628,20 @@ def explanatory_figures(runs: dict | None = None) -> dict:
 
 
 def example_figures(result=None, zoom: float = 3.0) -> dict:
-    """Figures 5-7 of the paper's example as ``{file stem: Figure}`` (``run_config(load_paper_example())`` unless given).
+    """Figures 5-7 of the paper's example as ``{file stem: Figure}``.
 
-    ``zoom``: the time window of Fig. 7 (the paper shows the first 3 s).
+    From ``run_config(load_paper_example())`` unless a result is given.
+
+    Parameters
+    ----------
+    result : SimulationResult, optional
+        The run of the paper's example.
+    zoom : float, optional
+        The time window of Fig. 7 (the paper shows the first 3 s).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
     """
     if result is None:
         from .config import load_paper_example, run_config
@@ -510,7 +655,21 @@ def example_figures(result=None, zoom: float = 3.0) -> dict:
 
 
 def paper_figures(which=PAPER_FIGURES, example_result=None, runs=None) -> dict:
-    """Draw the paper's Figures 1-7 (``which`` selects by file stem); returns ``{stem: Figure}``."""
+    """Draw the paper's Figures 1-7, as ``{file stem: Figure}``.
+
+    Parameters
+    ----------
+    which : sequence of str, optional
+        File stems to draw (default all of :data:`PAPER_FIGURES`).
+    example_result : SimulationResult, optional
+        The run of the paper's example.
+    runs : dict, optional
+        The runs of :func:`explanatory_runs`.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+    """
     unknown = sorted(set(which) - set(PAPER_FIGURES))
     if unknown:
         raise PetlabValueError(f"unknown figure(s) {unknown}; known: {list(PAPER_FIGURES)}")
@@ -540,6 +699,18 @@ def write_figure_meta(entries: dict, folder: Path | str = FIGURES) -> Path:
     petlab's version and the numerical packages' versions (``petlab.io.provenance``).  The
     git commit is left out on purpose: a committed file cannot hold the hash of its own
     commit, so it would be stale in every checkout and change at every commit.
+
+    Parameters
+    ----------
+    entries : dict
+        ``{figure stem: run record}``.
+    folder : path, optional
+        Folder of ``meta.json`` (default ``figures/``).
+
+    Returns
+    -------
+    pathlib.Path
+        The written ``meta.json``.
     """
     from .io import _json_default, provenance
 
@@ -560,6 +731,19 @@ def save_paper_figures(figures: dict, runs: dict, folder: Path | str = FIGURES) 
     """Save ``{stem: Figure}`` with :func:`save_figure` and record each figure's run in ``meta.json``.
 
     ``runs`` maps each stem to the SimulationResult it was drawn from.
+
+    Parameters
+    ----------
+    figures : dict of str to matplotlib.figure.Figure
+    runs : dict of str to SimulationResult
+        The run each figure was drawn from.
+    folder : path, optional
+        Destination folder (default ``figures/``).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The written files.
     """
     paths = []
     for stem, fig in figures.items():

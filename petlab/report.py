@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bounds
+from ._validate import PetlabValueError
 from .config import Config, load_paper_example, run_config
 from .consensus import simulate_continuous
 from .design import max_alpha
@@ -76,7 +77,21 @@ ETA_GRID_B = (0.1, 0.5, 1.0, 2.0, 10.0)
 
 @dataclass(frozen=True)
 class Claim:
-    """One row of ``claims.csv``; ``key`` is a short internal name (not written)."""
+    """One row of ``claims.csv``.
+
+    Attributes
+    ----------
+    key : str
+        Short internal name (not written).
+    claim, where : str
+        What the paper claims, and where (a label such as ``eq:etadel`` or a section).
+    paper_value, reproduced_value : str
+        The paper's value and the computed one.
+    status : str
+        One of :data:`STATUSES`.
+    explanation : str
+        How the value was computed, or why it differs.
+    """
 
     key: str
     claim: str
@@ -88,15 +103,41 @@ class Claim:
 
     def __post_init__(self):
         if self.status not in STATUSES:
-            raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+            raise PetlabValueError(f"status {self.status!r} is not one of {STATUSES}")
 
     def row(self) -> tuple[str, ...]:
+        """The CSV row (:data:`CLAIMS_HEADER` order).
+
+        Returns
+        -------
+        tuple of str
+        """
         return (self.claim, self.where, self.paper_value, self.reproduced_value, self.status, self.explanation)
 
 
 @dataclass
 class Report:
-    """Everything the report shows; ``values`` keeps the raw numbers for notebooks and tests."""
+    """Everything the report shows.
+
+    Attributes
+    ----------
+    claims : list of Claim
+        The claims, in the report's order.
+    constants : list of (quantity, where, value)
+        The constants of Theorems 2 and 3 on the example.
+    eta_fixed_point, eta_grid : list of tuple of str
+        Rows of the tables about the lower bounds on η (eq:eta, eq:etadel).
+    eta_grid_header, sensitivity_header : tuple of str
+        Column titles of those tables.
+    assumptions : list of (quantity, paper, used here, note)
+        The values the paper leaves open.
+    sensitivity : list of tuple of str
+        Rows of the sensitivity table.
+    versions : dict
+        Versions of the numerical packages.
+    values : dict
+        The raw numbers, for notebooks and tests.
+    """
 
     claims: list[Claim]
     constants: list[tuple[str, str, str]]  # (quantity, where, value)
@@ -110,6 +151,16 @@ class Report:
     values: dict = field(default_factory=dict)
 
     def claim(self, key: str) -> Claim:
+        """The claim with this ``key``.
+
+        Parameters
+        ----------
+        key : str
+
+        Returns
+        -------
+        Claim
+        """
         for c in self.claims:
             if c.key == key:
                 return c
@@ -117,10 +168,17 @@ class Report:
 
     @property
     def not_matching(self) -> list[Claim]:
+        """The claims whose status is not ``match``."""
         return [c for c in self.claims if c.status != "match"]
 
     # -- rendering (deterministic: fixed formats, no dates) --------------------------------------
     def to_csv(self) -> bytes:
+        """``claims.csv`` (deterministic bytes).
+
+        Returns
+        -------
+        bytes
+        """
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(CLAIMS_HEADER)
@@ -129,6 +187,12 @@ class Report:
         return buf.getvalue().encode()
 
     def to_markdown(self) -> str:
+        """``reproduction.md`` (deterministic text: fixed formats, no dates).
+
+        Returns
+        -------
+        str
+        """
         out = [
             "# Reproduction report",
             "",
@@ -294,6 +358,10 @@ def build_report(
         the constants alone.
     eta_grid_h, eta_grid_b : sequences
         The grid of the η table.
+
+    Returns
+    -------
+    Report
     """
     cfg = cfg or load_paper_example()
     s = cfg.system()
@@ -580,11 +648,23 @@ def build_report(
 
 
 def write_report(report: Report, csv_path=CLAIMS_CSV, md_path=REPORT_MD, meta_path=REPORT_META) -> dict:
-    """Write ``claims.csv``, ``reproduction.md`` and ``meta.json`` atomically; returns the meta dict.
+    """Write ``claims.csv``, ``reproduction.md`` and ``meta.json`` atomically.
 
     The CSV and the Markdown contain no date or commit, so they are byte-identical on
     every run; ``meta.json`` adds :func:`petlab.io.provenance` (petlab version, git commit,
     package versions) and the SHA-256 of both files.
+
+    Parameters
+    ----------
+    report : Report
+        From :func:`build_report`.
+    csv_path, md_path, meta_path : path, optional
+        Where to write (default: :data:`CLAIMS_CSV`, :data:`REPORT_MD`, :data:`REPORT_META`).
+
+    Returns
+    -------
+    dict
+        What ``meta.json`` holds.
     """
     import hashlib
 

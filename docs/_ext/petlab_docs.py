@@ -86,9 +86,14 @@ def modules_page() -> str:
             for name in rest:
                 lines += [f".. {_kind(getattr(module, name))}:: {name}", ""]
             continue
-        if rest:
-            lines += ["   :members: " + ", ".join(rest)]
+        code = [n for n in rest if inspect.isclass(getattr(module, n)) or callable(getattr(module, n))]
+        if code:
+            lines += ["   :members: " + ", ".join(code)]
         lines.append("")
+        # data one by one: autodoc's :members: leaves out data without a #: comment
+        for name in rest:
+            if name not in code:
+                lines += [f".. autodata:: {full}.{name}", ""]
     return "\n".join(lines)
 
 
