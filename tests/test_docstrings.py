@@ -253,3 +253,54 @@ def test_module_docstring_says_what_the_module_is(path):
         pytest.xfail(f"{path.name} is being rewritten; its module docstring follows")
     assert doc and doc.strip(), f"{path.name} has no module docstring"
     assert not re.search(r"\bissues? ?#?\d", doc, re.I), f"{path.name}'s docstring names an issue"
+
+
+# ------------------------------------------------------------------------------------------------
+# the public API itself
+# ------------------------------------------------------------------------------------------------
+def _fresh_python(code: str) -> str:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip()
+
+
+def test_all_lists_the_domain_not_the_plumbing():
+    exported = set(petlab.__all__)
+    assert not exported & {"as_matrix", "as_int", "as_scalar", "as_system", "ROOT", "DATA", "PAPER_EXAMPLE",
+                           "QUAD_EPSREL", "LMI_MARGIN", "CTRB_RTOL", "ZERO_EIG_RTOL", "quad_form"}
+    assert {"simulate", "Graph", "MultiAgentSystem", "lmi_design", "run_config", "run_sweep", "Theorem3",
+            "RandomDelay", "eta_condition_theorem3", "PetlabTypeError"} <= exported
+    assert len(exported) == len(petlab.__all__)  # no name twice
+    grouped = [n for group in petlab._API_GROUPS.values() for n in group]
+    assert sorted(grouped) == sorted(exported - {"__version__"})
+
+
+def test_every_exported_name_imports_and_is_its_modules_object():
+    names = ", ".join(n for n in petlab.__all__)
+    out = _fresh_python(
+        "import importlib, petlab\n"
+        f"from petlab import {names}\n"
+        "bad = [n for n, m in petlab._MODULE_OF.items()\n"
+        "       if getattr(petlab, n) is not getattr(importlib.import_module('petlab.' + m), n)]\n"
+        "print(bad)"
+    )
+    assert out == "[]"
+
+
+def test_petlab_simulate_stays_the_function_when_its_module_is_imported():
+    out = _fresh_python("import petlab.simulate, petlab.config, petlab\n"
+                        "from petlab.simulate import SimulationResult\n"
+                        "print(callable(petlab.simulate), type(petlab.simulate).__name__)")
+    assert out == "True function"
+
+
+def test_import_petlab_loads_no_heavy_dependency():
+    out = _fresh_python(
+        "import sys, petlab\n"
+        "heavy = ('numpy', 'scipy', 'control', 'cvxpy', 'matplotlib', 'dask', 'numba', 'pandas', 'networkx')\n"
+        "print([m for m in heavy if m in sys.modules])"
+    )
+    assert out == "[]"
