@@ -79,7 +79,7 @@ def modules_page() -> str:
         full = f"petlab.{mod}"
         module = importlib.import_module(full)
         rest = [n for n in getattr(module, "__all__", ()) if n not in petlab._MODULE_OF]
-        lines += [full, "-" * len(full), "", f".. automodule:: {full}"]
+        lines += [f".. _module-{full}:", "", full, "-" * len(full), "", f".. automodule:: {full}"]
         if mod in petlab._MODULE_OF:
             # petlab.simulate is also the function's name: the module is not indexed, its members are
             lines += ["   :no-index:", "", f".. currentmodule:: {full}", ""]
@@ -126,25 +126,28 @@ def _documented_members(cls) -> dict[str, object]:
     return out
 
 
-def citations() -> dict[str, list[tuple[str, bool]]]:
-    """``label -> [(python name, documented?)]`` from every docstring of the package."""
+def citations() -> dict[str, list[tuple[str, str]]]:
+    """``label -> [(python name, kind)]`` from every docstring of the package.
+
+    ``kind`` is ``"module"``, ``"object"`` (documented: linked) or ``"text"`` (not documented).
+    """
     import petlab
 
     flat = {}  # id(object) -> exported flat name
     for name, module in petlab._MODULE_OF.items():
         flat[id(getattr(petlab, name))] = f"petlab.{name}"
-    found: dict[str, list[tuple[str, bool]]] = defaultdict(list)
+    found: dict[str, list[tuple[str, str]]] = defaultdict(list)
 
-    def note(doc, name, linked):
+    def note(doc, name, kind):
         for label in sorted(set(LABEL.findall(doc or ""))):
-            if (name, linked) not in found[label]:
-                found[label].append((name, linked))
+            if (name, kind) not in found[label]:
+                found[label].append((name, kind))
 
     for info in sorted(pkgutil.iter_modules(petlab.__path__), key=lambda m: m.name):
         if info.name == "__main__":
             continue
         module = importlib.import_module(f"petlab.{info.name}")
-        note(module.__doc__, module.__name__, info.name not in petlab._MODULE_OF)  # petlab.simulate: not indexed
+        note(module.__doc__, module.__name__, "module")
         for name, obj in vars(module).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
                 continue
@@ -153,12 +156,12 @@ def citations() -> dict[str, list[tuple[str, bool]]]:
             exported = flat.get(id(obj))
             shown = exported or f"{module.__name__}.{name}"
             in_all = name in getattr(module, "__all__", ())
-            linked = exported is not None or in_all
-            note(obj.__doc__, shown, linked)
+            kind = "object" if exported is not None or in_all else "text"
+            note(obj.__doc__, shown, kind)
             if inspect.isclass(obj):
                 members = _documented_members(obj)
                 for mname, member in members.items():
-                    note(member.__doc__, f"{shown}.{mname}", linked)
+                    note(member.__doc__, f"{shown}.{mname}", kind)
     return found
 
 
@@ -185,6 +188,14 @@ def report_rows() -> dict[str, int]:
     return counts
 
 
+def _cite(name: str, kind: str) -> str:
+    if kind == "module":
+        return f"{{ref}}`module {name} <module-{name}>`"
+    if kind == "object":
+        return f"{{py:obj}}`~{name}`"
+    return f"`{name}`"
+
+
 def paper_to_code_page() -> str:
     """MyST body of "From the paper to the code"."""
     labels = paper_labels()
@@ -201,7 +212,7 @@ def paper_to_code_page() -> str:
         "| --- | --- | --- | --- |",
     ]
     for lab in used:
-        code = ", ".join(f"{{py:obj}}`~{n}`" if linked else f"`{n}`" for n, linked in cited.get(lab, []))
+        code = ", ".join(_cite(name, kind) for name, kind in cited.get(lab, []))
         nbs = ", ".join(f"{{doc}}`{nb.split('/')[-1][:2]} </{nb}>`" for nb in checked.get(lab, []))
         rep = f"[{rows[lab]}](/figures/reproduction.md)" if lab in rows else ""
         out.append(f"| `{lab}` | {code} | {nbs} | {rep} |")
