@@ -108,10 +108,10 @@ def lmi_design(A, B, alpha: float = 0.1, *, solver: str | None = None, margin: f
     -----
     eq:LMI asks for
 
-    .. math:: PA + A^\top P - 2 P B B^\top P + 2 \alpha P \prec 0, \qquad P = P^\top \succ 0,
+    .. math:: PA + A^\\top P - 2 P B B^\\top P + 2 \\alpha P \\prec 0, \\qquad P = P^\\top \\succ 0,
 
     equivalently (multiplying by :math:`W = P^{-1}` on both sides)
-    :math:`AW + WA^\top - 2BB^\top + 2\alpha W \prec 0`, :math:`W \succ 0`.
+    :math:`AW + WA^\\top - 2BB^\\top + 2\\alpha W \\prec 0`, :math:`W \\succ 0`.
 
     A feasible ``W`` stays feasible when scaled down (``LMI(sW) = s·LMI(W) − 2(1−s)BBᵀ``
     for ``0 < s ≤ 1``), so ``W ⪯ I`` loses nothing.  Under it we maximise ``t`` with
