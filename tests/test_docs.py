@@ -10,6 +10,7 @@ import contextlib
 import shutil
 import subprocess
 import sys
+from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
@@ -98,6 +99,45 @@ def test_every_exported_name_has_an_api_entry(site):
     pages = "".join(p.read_text(encoding="utf-8") for p in (SITE / "docs" / "api").glob("*.html"))
     missing = [name for name in petlab.__all__ if name != "__version__" and f'id="petlab.{name}"' not in pages]
     assert not missing
+
+
+class _Prose(HTMLParser):
+    """The text of a page outside code, scripts and the math MathJax typesets."""
+
+    SKIP = {"pre", "code", "script", "style", "textarea"}
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.depth, self.text = 0, []
+
+    def handle_starttag(self, tag, attrs):
+        classes = (dict(attrs).get("class") or "").split()
+        if self.depth or tag in self.SKIP or "math" in classes:
+            self.depth += tag not in ("br", "img", "hr", "input", "meta", "link")
+
+    def handle_endtag(self, tag):
+        if self.depth:
+            self.depth -= 1
+
+    def handle_data(self, data):
+        if not self.depth:
+            self.text.append(data)
+
+
+@pytest.mark.docs
+def test_no_page_shows_raw_tex(site):
+    # LaTeX outside the math MathJax typesets (e.g. a text/markdown output holding $$...$$) is shown raw
+    shown = []
+    for page in sorted(SITE.rglob("*.html")):
+        if "_static" in page.relative_to(SITE).parts:
+            continue
+        parser = _Prose()
+        parser.feed(page.read_text(encoding="utf-8"))
+        text = "".join(parser.text)
+        for raw in ("$$", "\\begin{", "\\frac{", "\\hspace"):
+            if raw in text:
+                shown.append(f"{page.relative_to(SITE)}: {raw}")
+    assert not shown
 
 
 def test_link_checker_finds_a_broken_link_and_a_missing_fragment(tmp_path):
