@@ -60,9 +60,18 @@ def _build_site() -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def site():
     """The site, built once per module by ``make docs`` (the same command a person runs)."""
+    before = _git_status()
     proc = _build_site()
     assert proc.returncode == 0, f"make docs failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
+    assert _git_status() == before, "make docs changed files of the work tree (it may write only into build/)"
     return proc
+
+
+def _git_status() -> str | None:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        return None
+    return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout
 
 
 @pytest.mark.docs
