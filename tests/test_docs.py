@@ -253,7 +253,9 @@ def test_site_renders_in_a_browser(site):
             page, math, images = _open(browser, url, shot, min_math=min_math,
                                        lands_on="docs/index.html" if what == "index" else None)
             assert not page.console_errors, (what, page.console_errors)
-            assert math["typeset"] == math["total"] and math["raw"] == 0, (what, math)
+            hint = "" if LOCAL_MATHJAX.joinpath("MathJax.js").is_file() else \
+                " (no network and no local MathJax: apt-get install -y libjs-mathjax)"
+            assert math["typeset"] == math["total"] and math["raw"] == 0, (what, math, hint)
             assert math["total"] >= min_math, (what, math)
             assert len(images) >= min_images, (what, images)
             for img in images:
