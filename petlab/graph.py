@@ -235,7 +235,7 @@ class Graph:
             nodes = list(G.nodes if nodelist is None else nodelist)
         except TypeError:
             raise PetlabTypeError(f"nodelist must be a sequence of the nodes of G; got {type(nodelist).__name__}") from None
-        if sorted(map(repr, nodes)) != sorted(map(repr, G.nodes)) or len(set(nodes)) != len(nodes):
+        if len(nodes) != G.number_of_nodes() or set(nodes) != set(G.nodes):
             raise PetlabValueError("nodelist must list every node of G exactly once")
         for u, v, w in G.edges(data=weight, default=1.0):
             if isinstance(w, bool) or not isinstance(w, (int, float, np.integer, np.floating)):

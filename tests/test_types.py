@@ -274,3 +274,9 @@ def test_the_walk_covers_every_exported_function_of_these_modules(calls):
     exported = {n for n in petlab.__all__ if n != "__version__" and inspect.isfunction(getattr(petlab, n))
                 and getattr(petlab, n).__module__ in modules}
     assert exported - {"load_paper_example"} <= set(calls)
+
+
+@pytest.mark.parametrize("nodelist", [["a", "b"], ["a", "b", "c", "c"], ["a", "b", "x"]])
+def test_a_nodelist_must_list_every_node_once(nodelist):
+    with pytest.raises(PetlabValueError, match="nodelist must list every node of G exactly once"):
+        petlab.Graph.from_networkx(nx.path_graph(["a", "b", "c"]), nodelist=nodelist)
