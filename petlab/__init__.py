@@ -70,19 +70,22 @@ _API_GROUPS: dict[str, dict[str, str]] = {
 }
 
 _MODULE_OF = {name: module for group in _API_GROUPS.values() for name, module in group.items()}
-_SUBMODULES = (
-    "bench", "bounds", "cli", "config", "consensus", "delays", "design", "engine", "graph", "io",
-    "paths", "pipeline", "plotting", "report", "simulate", "strategies", "sweep", "system",
-)
 
 __all__ = ["__version__", *_MODULE_OF]
+
+
+def _submodules() -> list[str]:
+    """The public submodules (``petlab.plotting``, ``petlab.io``, ...), from the package folder."""
+    import pkgutil
+
+    return [m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")]
 
 
 def __getattr__(name: str):
     """Import an exported name, or a submodule, on first access (:pep:`562`)."""
     if name in _MODULE_OF:
         value = getattr(importlib.import_module(f".{_MODULE_OF[name]}", __name__), name)
-    elif name in _SUBMODULES:
+    elif not name.startswith("_") and name in _submodules():
         value = importlib.import_module(f".{name}", __name__)
     else:
         raise AttributeError(f"module 'petlab' has no attribute {name!r}")
@@ -91,7 +94,7 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
+    return sorted(set(globals()) | set(__all__) | set(_submodules()))
 
 
 class _Package(types.ModuleType):

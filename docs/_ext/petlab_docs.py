@@ -69,13 +69,21 @@ def group_page(group: str) -> str:
     return "\n".join(lines)
 
 
+def _modules() -> list[str]:
+    """The package's modules the site describes: the public ones and the validation helpers."""
+    import petlab
+
+    names = [m.name for m in pkgutil.iter_modules(petlab.__path__)]
+    return sorted(n for n in names if n == "_validate" or not n.startswith("_"))
+
+
 def modules_page() -> str:
     """reST body of the "Modules" page: each module's docstring and the members of its ``__all__``
     that ``petlab`` does not export (those are on the group pages)."""
     import petlab
 
     lines = [PROLOG]
-    for mod in sorted(m.name for m in pkgutil.iter_modules(petlab.__path__) if m.name != "__main__"):
+    for mod in _modules():
         full = f"petlab.{mod}"
         module = importlib.import_module(full)
         rest = [n for n in getattr(module, "__all__", ()) if n not in petlab._MODULE_OF]
@@ -143,10 +151,8 @@ def citations() -> dict[str, list[tuple[str, str]]]:
             if (name, kind) not in found[label]:
                 found[label].append((name, kind))
 
-    for info in sorted(pkgutil.iter_modules(petlab.__path__), key=lambda m: m.name):
-        if info.name == "__main__":
-            continue
-        module = importlib.import_module(f"petlab.{info.name}")
+    for modname in _modules():
+        module = importlib.import_module(f"petlab.{modname}")
         note(module.__doc__, module.__name__, "module")
         for name, obj in vars(module).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
