@@ -1,4 +1,4 @@
-"""Where do Theorems 2 and 3 certify a finite η?  An atlas over systems and graphs (issue 15).
+"""Where do Theorems 2 and 3 certify a finite η?  An atlas over systems and graphs.
 
 The lower bounds on η (eq:eta, eq:etadel) are ``η > K_i V_M(η)`` with ``V_M = max{V(0), Nη/β}``,
 so some η satisfies them iff the slope ``s = max_i K_i N/β < 1`` (:class:`petlab.bounds.EtaCondition`).
@@ -689,7 +689,7 @@ def certified_run(margin: float = 1.0, *, horizon: float = 20.0, h: float = 0.00
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m petlab.atlas", description="Write data/atlas/atlas.csv (issue 15).")
+    ap = argparse.ArgumentParser(prog="python -m petlab.atlas", description="Write data/atlas/atlas.csv.")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
     ap.add_argument("--scheduler", default=None, help="dask scheduler address tcp://host:port")
     ap.add_argument("--out", default="data/atlas/atlas.csv", help="relative to the repository root")

@@ -105,7 +105,7 @@ GRID_KEYS = (
     "strategy", "graph", "agents", "sampling_period", "delay_bound", "delay_set",
     "eta", "sigma", "b", "horizon", "seed",
 )
-GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")
+GRAPH_FAMILIES = ("base", "path", "ring", "ring_with_chords")  # "base" and Graph.FAMILIES
 _SWEEP_OPTIONS = ("delays", "graph_seed")
 _TOP_TABLES = ("base", "grid", "sweep")
 #: Version of the per-run file format (part of every run key: a new format redoes the runs).
@@ -230,15 +230,10 @@ class SweepGrid:
 
 
 def _family_edges(fam: str, N: int, graph_seed: int, where: str) -> list:
-    from .graph import path_graph, ring_graph, ring_with_chords
+    from .graph import Graph
 
     try:
-        if fam == "path":
-            g = path_graph(N)
-        elif fam == "ring":
-            g = ring_graph(N)
-        else:
-            g = ring_with_chords(N, seed=graph_seed)
+        g = Graph.family(fam, N, seed=graph_seed)
     except PetlabError as exc:
         raise type(exc)(f"{where}: graph {fam!r}: {exc}") from None
     return g.edge_list()

@@ -42,7 +42,7 @@ ENTRY_POINTS = ("simulate", "run_config", "load_config", "MultiAgentSystem", "Gr
 
 #: Modules being rewritten elsewhere: their names are checked, and reported as expected failures until
 #: their docstrings meet the standard (remove a module from here when it does; strict xfail says when).
-PENDING = {"petlab.simulate", "petlab.engine", "petlab.strategies", "petlab.sweep", "petlab.bounds"}
+PENDING = set()
 
 
 def _doc(obj) -> npd.NumpyDocString:
