@@ -9,53 +9,128 @@ KERNEL      := petlab
 STAMP       := $(VENV)/.petlab-env-stamp
 UV_VERSION  := 0.13.8
 TOOLS       := .venv-tools
+LOCK        := environment.lock
+PAPER       := data/paper_example.toml
 NOTEBOOKS   := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
-LIB         := $(wildcard petlab/*.py)
+RUNS        := build/notebooks
 # Headless, reproducible runs: no display, no user config, fixed hash seed.
 export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 export PYDEVD_DISABLE_FILE_VALIDATION := 1
 export JUPYTER_PLATFORM_DIRS := 1
 
-.PHONY: help env figures test lab lock lock-check bench clean distclean
+.DEFAULT_GOAL := help
 
+.PHONY: help
 help: ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
+	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
+	@printf '%s\t%s\n' NN_name 'run one notebook if it is stale, and what it waits for (e.g. make 05_paper_example)' \
+	    | expand -t 14
 
+.PHONY: env
 env: $(STAMP) ## build .venv from environment.lock (skipped while the venv is newer than the lock)
 
-$(STAMP): environment.lock pyproject.toml
+$(STAMP): $(LOCK) pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (petlab)"
 	touch $(STAMP)
 
-figures: $(STAMP) ## run every notebook headless with papermill; writes figures/ and data/reproduction/
-	$(PY) -m petlab.pipeline figures --kernel $(KERNEL)
+# ---- figures: one rule per notebook -----------------------------------------------------------------------
+# A rule makes the notebook's stamp $(RUNS)/NAME.done and the files it writes, from the notebook, the data
+# it reads and the lock; `petlab.pipeline run` adds the petlab modules it uses to $(RUNS)/NAME.d (included
+# below), so touching a module re-runs only the notebooks that use it.  The venv is order-only (|): a
+# reinstall re-runs nothing, a changed lock re-runs everything.
+#
+# An executed notebook is written back in place (it is committed, and nbval's reference), so it is an
+# output as well as an input.  It is not a make target: a target that is its own prerequisite is a loop
+# make would drop.  The stamp stands for it instead: the notebook is written only if a byte changed, and
+# then the stamp and the outputs are touched, so no target is older than the notebook and the next
+# `make figures` runs nothing.  An edit of the notebook makes it newer than its stamp: it runs again.
+run = @$(PY) -m petlab.pipeline run $< --kernel $(KERNEL) --inputs $(filter-out $< petlab/%,$^) --outputs $(1)
+stamp = $(addprefix $(RUNS)/,$(addsuffix .done,$(1)))
 
-test: $(STAMP) ## unit tests, then nbval over the committed notebooks
-	$(PY) -m pytest -q tests
-ifneq ($(NOTEBOOKS),)
-	$(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg \
-	    --nbval-kernel-name $(KERNEL) $(NOTEBOOKS)
-endif
+# A notebook without a rule of its own writes no file (its outputs are the notebook itself).
+$(RUNS)/%.done: notebooks/%.ipynb $(PAPER) $(LOCK) | $(STAMP)
+	$(call run,)
 
+OUT_05 := $(foreach f,fig5_states fig6_broadcasts fig7_broadcasts_zoom,figures/$(f).pdf figures/$(f).png)
+$(call stamp,05_paper_example) $(OUT_05) &: notebooks/05_paper_example.ipynb $(PAPER) $(LOCK) | $(STAMP)
+	$(call run,$(OUT_05) figures/meta.json)
+
+OUT_06 := $(foreach f,fig1_sampling_events fig2_discretisation_errors fig3_delayed_models \
+            fig4_per_neighbour_delays,figures/$(f).pdf figures/$(f).png)
+$(call stamp,06_explanatory_figures) $(OUT_06) &: notebooks/06_explanatory_figures.ipynb $(PAPER) $(LOCK) \
+        | $(STAMP) $(call stamp,05_paper_example)
+	$(call run,$(OUT_06) figures/meta.json)
+
+OUT_07 := data/reproduction/claims.csv data/reproduction/meta.json figures/reproduction.md
+$(call stamp,07_reproduction_report) $(OUT_07) &: notebooks/07_reproduction_report.ipynb $(PAPER) $(LOCK) \
+        | $(STAMP)
+	$(call run,$(OUT_07))
+
+OUT_10 := $(foreach a,d eta h,data/sweeps/$(a)/meta.json data/sweeps/$(a)/sweep.csv figures/sweep_$(a).pdf \
+            figures/sweep_$(a).png)
+$(call stamp,10_sweeps) $(OUT_10) &: notebooks/10_sweeps.ipynb $(PAPER) $(LOCK) \
+        | $(STAMP) $(call stamp,06_explanatory_figures)
+	$(call run,$(OUT_10) figures/meta.json)
+
+# figures/meta.json is written by 05, 06 and 10 (each merges in its own figures), so it cannot be the
+# target of one of them; their order-only prerequisites above keep them from writing it at the same time
+# under -j.  If it is missing while they are up to date, run all three again.
+META_WRITERS := $(call stamp,05_paper_example 06_explanatory_figures 10_sweeps)
+figures/meta.json: | $(META_WRITERS)
+	@test -f $@ || { rm -f $(META_WRITERS) && $(MAKE) --no-print-directory $(META_WRITERS); }
+
+OUTPUTS := $(OUT_05) $(OUT_06) $(OUT_07) $(OUT_10) figures/meta.json
+-include $(wildcard $(RUNS)/*.d)
+
+.PHONY: figures
+figures: $(patsubst notebooks/%.ipynb,$(RUNS)/%.done,$(NOTEBOOKS)) $(OUTPUTS) ## run the notebooks whose inputs changed (headless, papermill); writes figures/ and data/
+
+.PHONY: $(patsubst notebooks/%.ipynb,%,$(NOTEBOOKS))
+$(patsubst notebooks/%.ipynb,%,$(NOTEBOOKS)): %: $(RUNS)/%.done
+
+.PHONY: outputs
+outputs: ## print the files the notebooks write, one a line
+	@printf '%s\n' $(sort $(OUTPUTS))
+
+# ---- tests --------------------------------------------------------------------------------------------------
+# One pytest session: the unit tests, then nbval over the committed notebooks (PETLAB_SAVE=0: they write no
+# file); its last test checks that `git status` is what it was when the session started.
+NBVAL := --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg --nbval-kernel-name $(KERNEL)
+
+.PHONY: test
+test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included); changes no file
+	PETLAB_SAVE=0 $(PY) -m pytest -q $(NBVAL) tests $(NOTEBOOKS)
+
+.PHONY: test-fast
+test-fast: $(STAMP) ## the tests not marked slow, browser, notebooks or docs
+	PETLAB_SAVE=0 $(PY) -m pytest -q -m "not slow and not browser and not notebooks and not docs" tests
+
+.PHONY: lab
 lab: $(STAMP) ## open JupyterLab on the notebooks with the project's kernel
 	$(BIN)/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root)
 
+.PHONY: bench
 bench: $(STAMP) ## benchmark the engines; writes data/bench/bench.json
 	$(PY) -m petlab.bench
 
+.PHONY: lock
 lock: ## re-compile environment.lock from pyproject.toml (needs the package registry)
 	$(PYTHON) -m venv $(TOOLS)
 	$(TOOLS)/bin/pip install --quiet uv==$(UV_VERSION)
 	$(TOOLS)/bin/uv pip compile pyproject.toml --all-extras --generate-hashes \
-	    --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o environment.lock
+	    --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o $(LOCK)
 
-clean: ## remove caches and executed scratch output (never source data)
-	rm -rf .pytest_cache .hypothesis build *.egg-info
-	find . -name __pycache__ -prune -exec rm -rf {} +
+.PHONY: clean
+clean: ## remove what make figures writes (figures, tables, notebook outputs), build/ and caches; never source data
+	rm -f $(OUTPUTS)
+	test ! -x $(PY) || $(PY) -m petlab.pipeline strip $(NOTEBOOKS)
+	rm -rf build .pytest_cache .hypothesis *.egg-info
+	find . \( -path ./$(VENV) -o -path ./$(TOOLS) \) -prune -o -name __pycache__ -prune -exec rm -rf {} +
 
+.PHONY: distclean
 distclean: clean ## also remove the virtual environments
 	rm -rf $(VENV) $(TOOLS)

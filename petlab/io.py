@@ -2,6 +2,13 @@
 
 Files are written to a temporary file in the destination folder and renamed into place
 (``os.replace``), so an interrupted run never leaves a truncated file that looks complete.
+
+Provenance comes in two kinds (:func:`provenance`).  A committed artefact (anything under
+``data/`` or ``figures/``) records only what its bytes depend on: petlab's version, the numerical
+packages' versions and, when ``make figures`` made it, the SHA-256 of its inputs (the notebook's
+source, the library modules it uses, the data files it reads, ``environment.lock``), so it changes
+exactly when an input does and is the same in any checkout.  Any other output (a CLI run, a sweep
+written elsewhere) also records the git commit and whether the tree had uncommitted changes.
 """
 
 from __future__ import annotations
@@ -16,15 +23,17 @@ import subprocess
 import tempfile
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy and the simulator load only when a run is written (the pipeline imports this module)
+    from .simulate import SimulationResult
 
-from .simulate import SimulationResult
-
-__all__ = ["atomic_write", "write_bytes_atomic", "provenance", "write_run", "EVENTS_HEADER", "package_versions"]
+__all__ = ["atomic_write", "write_bytes_atomic", "provenance", "write_run", "EVENTS_HEADER", "package_versions",
+           "INPUTS_ENV"]
 
 EVENTS_HEADER = ("sender", "receiver", "event_step", "event_time", "delay_steps", "arrival_step")
 _PACKAGES = ("numpy", "scipy", "cvxpy", "control", "matplotlib")
+INPUTS_ENV = "PETLAB_INPUTS"  # set by petlab.pipeline for the notebook's kernel: {input path: sha256}
 
 
 @contextlib.contextmanager
@@ -66,24 +75,63 @@ def package_versions() -> dict:
     return out
 
 
-def _git_commit() -> str | None:
+def _git(*args: str) -> str | None:
+    """Output of ``git args`` in the checkout petlab runs from, or None (no git, not a checkout)."""
     from .paths import ROOT
 
+    if not (ROOT / ".git").exists():  # an installed copy: a git repository around site-packages is not ours
+        return None
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=5)
+        r = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
-    return r.stdout.strip() or None if r.returncode == 0 else None
+    return r.stdout if r.returncode == 0 else None
 
 
-def provenance() -> dict:
-    """petlab version, git commit (if available) and the versions of the numerical packages."""
+def _git_commit() -> str | None:
+    head = _git("rev-parse", "HEAD")
+    return head.strip() or None if head is not None else None
+
+
+def _git_dirty() -> bool | None:
+    """True when tracked files differ from the commit (untracked files do not count)."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return None if status is None else bool(status.strip())
+
+
+def is_committed_location(path) -> bool:
+    """Whether ``path`` lies in the checkout's ``data/`` or ``figures/`` (where committed artefacts live)."""
+    from .paths import DATA, FIGURES
+
+    p = Path(path).resolve()
+    return any(p == d or d in p.parents for d in (DATA.resolve(), FIGURES.resolve()))
+
+
+def provenance(out=None) -> dict:
+    """What an output was made with: ``petlab_version``, ``packages`` and, under make, ``inputs``.
+
+    ``inputs`` (``{path relative to the checkout: sha256}``) is present when ``petlab.pipeline``
+    runs the notebook that writes the output (it passes the hashes of the notebook rule's inputs
+    in the environment variable ``PETLAB_INPUTS``).  ``out`` is where the output goes: outside
+    ``data/`` and ``figures/`` (an output that is not committed) the record also holds
+    ``git_commit`` and ``git_dirty``; with ``out=None`` it does not (the safe choice for a
+    committed file, which cannot contain its own commit).  No absolute path is ever recorded.
+    """
     from . import __version__
 
-    return {"petlab_version": __version__, "git_commit": _git_commit(), "packages": package_versions()}
+    prov = {"petlab_version": __version__, "packages": package_versions()}
+    inputs = os.environ.get(INPUTS_ENV)
+    if inputs:
+        prov["inputs"] = json.loads(inputs)
+    if out is not None and not is_committed_location(out):
+        prov["git_commit"] = _git_commit()
+        prov["git_dirty"] = _git_dirty()
+    return prov
 
 
 def _json_default(o):
+    import numpy as np
+
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer, np.bool_)):
@@ -93,8 +141,8 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def run_meta(result: SimulationResult) -> dict:
-    """The fully resolved run, as written to ``meta.json``."""
+def run_meta(result: SimulationResult, out=None) -> dict:
+    """The fully resolved run, as written to ``meta.json`` in ``out`` (see :func:`provenance`)."""
     s = result.system
     p = result.params
     meta = {
@@ -107,10 +155,10 @@ def run_meta(result: SimulationResult) -> dict:
         "seed": p["seed"], "faults": p["faults"],
         "summary": result.summary(),
     }
-    prov = provenance()
-    meta["petlab_version"] = prov["petlab_version"]
-    meta["git_commit"] = prov["git_commit"]
-    meta["package_versions"] = prov["packages"]
+    prov = provenance(out)
+    meta["petlab_version"] = prov.pop("petlab_version")
+    meta["package_versions"] = prov.pop("packages")
+    meta.update(prov)  # git_commit and git_dirty outside data/ and figures/; inputs under make
     return meta
 
 
@@ -127,7 +175,7 @@ def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None)
     ``meta.json`` (a run interrupted between two renames) can be detected.
     """
     out = Path(out_dir)
-    meta = run_meta(result)
+    meta = run_meta(result, out)
     if extra_meta:
         meta.update(extra_meta)
 
@@ -158,6 +206,8 @@ def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None)
 def _npz_bytes(**arrays) -> bytes:
     """An uncompressed .npz with fixed member timestamps (np.savez stamps the current time)."""
     import zipfile
+
+    import numpy as np
 
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:

@@ -583,10 +583,13 @@ def write_report(report: Report, csv_path=CLAIMS_CSV, md_path=REPORT_MD, meta_pa
     """Write ``claims.csv``, ``reproduction.md`` and ``meta.json`` atomically; returns the meta dict.
 
     The CSV and the Markdown contain no date or commit, so they are byte-identical on
-    every run; ``meta.json`` adds :func:`petlab.io.provenance` (petlab version, git commit,
-    package versions) and the SHA-256 of both files.
+    every run; ``meta.json`` adds the SHA-256 of both files and :func:`petlab.io.provenance`
+    (petlab and package versions, and the hashes of the inputs under ``make figures``; the git
+    commit only when written outside ``data/`` and ``figures/``).  File paths are relative to
+    the checkout (or, outside it, to the folder of ``meta.json``), never absolute.
     """
     import hashlib
+    import os
 
     from .io import provenance, write_bytes_atomic
 
@@ -597,17 +600,16 @@ def write_report(report: Report, csv_path=CLAIMS_CSV, md_path=REPORT_MD, meta_pa
 
     def rel(p):
         p = Path(p).resolve()
-        try:
-            return str(p.relative_to(ROOT))
-        except ValueError:
-            return str(p)
+        if p.is_relative_to(ROOT):
+            return p.relative_to(ROOT).as_posix()
+        return Path(os.path.relpath(p, Path(meta_path).resolve().parent)).as_posix()
 
     meta = {
         "files": {rel(csv_path): hashlib.sha256(csv_bytes).hexdigest(), rel(md_path): hashlib.sha256(md_bytes).hexdigest()},
         "made_by": "petlab.report.write_report (notebooks/07_reproduction_report.ipynb, make figures)",
         "claims": len(report.claims),
         "status_counts": {st: sum(c.status == st for c in report.claims) for st in STATUSES},
-        **provenance(),
+        **provenance(meta_path),
     }
     write_bytes_atomic(meta_path, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
     return meta

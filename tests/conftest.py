@@ -1,4 +1,6 @@
+import hashlib
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -6,6 +8,7 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "agg")
+os.environ["PETLAB_SAVE"] = "0"  # the notebooks nbval runs in this session (and their kernels) write no file
 sys.path.insert(0, str(Path(__file__).parent))  # for `import reference`
 
 from hypothesis import settings  # noqa: E402
@@ -43,3 +46,48 @@ def _close_figures():
         import matplotlib.pyplot as plt
 
         plt.close("all")
+
+
+# -- the suite leaves the checkout as it found it ----------------------------------------------------------------
+_GIT_AT_START = pytest.StashKey()
+
+
+def git_state():
+    """``{git status --porcelain line: sha256 of the file}`` of the checkout, or None outside a git checkout.
+
+    Untracked files count (a test that writes into the checkout is caught); ignored ones do not.
+    """
+    from petlab.paths import ROOT
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+    try:
+        top = git("rev-parse", "--show-toplevel")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if top.returncode or Path(top.stdout.strip()).resolve() != ROOT.resolve():
+        return None
+    state = {}
+    for line in git("status", "--porcelain", "--untracked-files=all").stdout.splitlines():
+        f = ROOT / line[3:].strip('"')
+        state[line] = hashlib.sha256(f.read_bytes()).hexdigest() if f.is_file() else None
+    return state
+
+
+def pytest_configure(config):
+    config.stash[_GIT_AT_START] = git_state()  # before any test runs (and before nbval starts a kernel)
+
+
+@pytest.fixture(scope="session")
+def git_state_at_start(pytestconfig):
+    return pytestconfig.stash[_GIT_AT_START]
+
+
+def pytest_collection_modifyitems(config, items):
+    """nbval's cells get the ``notebooks`` marker; tests/test_tree_clean.py runs after everything else."""
+    for item in items:
+        if item.path.suffix == ".ipynb":
+            item.add_marker(pytest.mark.notebooks)
+    last = [item for item in items if item.path.name == "test_tree_clean.py"]
+    items[:] = [item for item in items if item.path.name != "test_tree_clean.py"] + last

@@ -2,13 +2,15 @@
 
 import csv
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from petlab.cli import main
 from petlab.io import EVENTS_HEADER
-from petlab.paths import PAPER_EXAMPLE
+from petlab.paths import PAPER_EXAMPLE, ROOT
 from petlab.strategies import STRATEGY_NAMES
 
 META_KEYS = {"A", "B", "P", "F", "c", "c1", "h", "steps", "horizon", "x0", "edges", "strategy", "eta", "sigma",
@@ -56,3 +58,19 @@ def test_rerun_is_byte_identical_and_options_override_the_file(tmp_path):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     meta = json.loads((tmp_path / "a" / "meta.json").read_text())
     assert (meta["eta"], meta["sigma"], meta["b"], meta["horizon"]) == (5.0, 0.3, 2.0, 1.0)
+
+
+def test_bad_input_is_one_error_line_and_status_2_in_process(tmp_path, capsys):
+    assert main(["simulate", "--config", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("petlab: error: config file") and "does not exist" in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_python_m_petlab_exits_with_status_2_and_one_line_on_a_bad_input(tmp_path):
+    """The real entry point (the other CLI tests call ``main`` in this process)."""
+    r = subprocess.run([sys.executable, "-m", "petlab", "simulate", "--config", str(PAPER_EXAMPLE), "--eta", "-1",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == ["petlab: error: trigger.eta = -1 is out of range; allowed: trigger.eta > 0"]

@@ -3,7 +3,9 @@
 The same config and seed give byte-identical ``events.csv``, ``states.npz`` and ``meta.json``,
 even from two separate processes with different hash seeds; different seeds give different
 delay sequences; ``meta.json`` records the resolved parameters, the seed, the petlab version,
-the git commit and the versions of numpy, scipy, cvxpy, control and matplotlib.
+the versions of numpy, scipy, cvxpy, control and matplotlib and (an output outside ``data/`` and
+``figures/``, so not committed) the git commit and whether the tree had uncommitted changes.
+Issue 13: committed artefacts record no commit, and no absolute path.
 """
 
 import json
@@ -17,28 +19,44 @@ import numpy as np
 import pytest
 
 import petlab
-from petlab.paths import PAPER_EXAMPLE, ROOT
+from petlab.cli import main
+from petlab.io import INPUTS_ENV, provenance
+from petlab.paths import DATA, FIGURES, PAPER_EXAMPLE, ROOT
 
 FILES = ("meta.json", "events.csv", "states.npz")
+ARGS = ("simulate", "--config", str(PAPER_EXAMPLE), "--horizon", "2")
 
 
-def _cli(out, *extra, hashseed="0", config=PAPER_EXAMPLE):
-    env = {**os.environ, "PYTHONHASHSEED": hashseed}
-    r = subprocess.run([sys.executable, "-m", "petlab", "simulate", "--config", str(config), "--horizon", "2",
-                        *extra, "--out", str(out)], capture_output=True, text=True, cwd=ROOT, env=env, timeout=180)
-    assert r.returncode == 0, r.stderr
+def _files(out):
     return {f: (out / f).read_bytes() for f in FILES}
+
+
+def _in_process(out, *extra):
+    assert main([*ARGS, *extra, "--out", str(out)]) == 0
+    return _files(out)
+
+
+def _subprocess(out, *extra, hashseed):
+    """``python -m petlab`` in a fresh interpreter: the entry point, its exit status, another hash seed."""
+    env = {**os.environ, "PYTHONHASHSEED": hashseed}
+    r = subprocess.run([sys.executable, "-m", "petlab", *ARGS, *extra, "--out", str(out)], capture_output=True,
+                       text=True, cwd=ROOT, env=env, timeout=180)
+    assert r.returncode == 0, r.stderr
+    assert "theorem3-state: broadcasts" in r.stdout
+    return _files(out)
 
 
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("det")
-    a = _cli(base / "a", "--seed", "4", hashseed="0")
-    b = _cli(base / "b", "--seed", "4", hashseed="12345")
-    c = _cli(base / "c", "--seed", "5", hashseed="0")
+    other_seed = "12345" if os.environ.get("PYTHONHASHSEED") != "12345" else "54321"
+    a = _in_process(base / "a", "--seed", "4")
+    b = _subprocess(base / "b", "--seed", "4", hashseed=other_seed)
+    c = _in_process(base / "c", "--seed", "5")
     return a, b, c, base
 
 
+@pytest.mark.slow
 def test_same_config_and_seed_give_byte_identical_files_across_processes(two_runs):
     a, b, _, _ = two_runs
     for f in FILES:
@@ -71,8 +89,6 @@ def test_api_delay_sequences_depend_on_the_seed_only():
 def test_same_seed_with_message_loss_is_byte_identical(tmp_path):
     cfg = tmp_path / "lossy.toml"
     cfg.write_text(PAPER_EXAMPLE.read_text() + "\n[faults]\nloss_probability = 0.3\n")
-    from petlab.cli import main
-
     for d in ("a", "b"):
         assert main(["simulate", "--config", str(cfg), "--horizon", "2", "--out", str(tmp_path / d)]) == 0
     for f in FILES:
@@ -85,10 +101,12 @@ def test_meta_json_carries_the_provenance(two_runs):
     assert meta["petlab_version"] == petlab.__version__
     assert meta["package_versions"] == {p: metadata.version(p) for p in ("numpy", "scipy", "cvxpy", "control",
                                                                          "matplotlib")}
-    if shutil.which("git"):
+    if shutil.which("git") and (ROOT / ".git").exists():
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-        if head.returncode == 0:
-            assert meta["git_commit"] == head.stdout.strip() and len(meta["git_commit"]) == 40
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                capture_output=True, text=True)
+        assert meta["git_commit"] == head.stdout.strip() and len(meta["git_commit"]) == 40
+        assert meta["git_dirty"] is bool(status.stdout.strip())
     # the resolved parameters and the seed
     assert meta["seed"] == 4 and meta["strategy"] == "theorem3-state"
     assert (meta["h"], meta["eta"], meta["sigma"], meta["b"], meta["delay_bound"]) == (0.002, 10.85, 0.5, 1.0, 0.014)
@@ -97,6 +115,23 @@ def test_meta_json_carries_the_provenance(two_runs):
     assert meta["config"] == "paper_example.toml" and meta["steps"] == 1000
     np.testing.assert_allclose(meta["P"], [[0.5859, -0.1575], [-0.1575, 0.4274]])
     assert {"consensus_kept", "disagreement_bound", "messages_lost"} <= set(meta["summary"])
+
+
+def test_committed_artefacts_get_no_commit_and_other_outputs_do(tmp_path):
+    for committed in (None, DATA / "reproduction" / "meta.json", FIGURES / "meta.json", DATA / "sweeps" / "h"):
+        prov = provenance(committed)
+        assert not {"git_commit", "git_dirty"} & set(prov), committed
+        assert set(prov) >= {"petlab_version", "packages"}
+    elsewhere = provenance(tmp_path / "meta.json")
+    assert {"git_commit", "git_dirty"} <= set(elsewhere)
+
+
+def test_provenance_records_the_input_hashes_the_pipeline_passes(monkeypatch):
+    monkeypatch.delenv(INPUTS_ENV, raising=False)
+    assert "inputs" not in provenance()
+    digests = {"environment.lock": "0" * 64, "notebooks/07_reproduction_report.ipynb": "1" * 64}
+    monkeypatch.setenv(INPUTS_ENV, json.dumps(digests))
+    assert provenance()["inputs"] == digests
 
 
 def test_meta_json_has_no_volatile_fields(two_runs):
