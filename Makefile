@@ -23,7 +23,7 @@ export JUPYTER_PLATFORM_DIRS := 1
 
 .PHONY: help
 help: ## list the targets
-	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
+	@grep -hE '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
 	@printf '%s\t%s\n' NN_name 'run one notebook if it is stale, and what it waits for (e.g. make 05_paper_example)' \
 	    | expand -t 14
 
@@ -126,7 +126,8 @@ lock: ## re-compile environment.lock from pyproject.toml (needs the package regi
 
 .PHONY: clean
 clean: ## remove what make figures writes (figures, tables, notebook outputs), build/ and caches; never source data
-	rm -f $(OUTPUTS)
+	@rm -f $(OUTPUTS) && echo "removed the $(words $(OUTPUTS)) files of make outputs"
+	rm -rf data/sweeps/*/runs
 	test ! -x $(PY) || $(PY) -m petlab.pipeline strip $(NOTEBOOKS)
 	rm -rf build .pytest_cache .hypothesis *.egg-info
 	find . \( -path ./$(VENV) -o -path ./$(TOOLS) \) -prune -o -name __pycache__ -prune -exec rm -rf {} +

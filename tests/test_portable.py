@@ -1,7 +1,7 @@
 """No tracked text file holds a path of the machine it was made on (issue 13).
 
 Committed artefacts must be the same bytes in any checkout: no absolute path of this checkout, of
-another checkout of petlab (``/somewhere/data/paper_example.toml``), of the temporary folder or of a
+another checkout of petlab (a folder, then ``data/paper_example.toml``), of the temporary folder or of a
 home directory.  A path counts only where one starts (after a quote, a space, a bracket, ...), so
 base64 images and URLs do not trip the test.
 """

@@ -1,0 +1,175 @@
+"""Issue 13: the pipeline behind ``make figures`` (petlab.pipeline and the Makefile's rules)."""
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from petlab import pipeline
+from petlab.paths import NOTEBOOKS, ROOT
+
+NB = {p.stem: p for p in pipeline.notebook_paths()}
+
+
+def _lib(stem):
+    return {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules(NB[stem])}
+
+
+def _notebook(tmp_path, *sources, name="nb.ipynb", tags=()):
+    cells = [{"cell_type": "code", "id": f"cell-{i}", "execution_count": None, "metadata": {"tags": list(tags)} if i == 0 else {},
+              "outputs": [], "source": src} for i, src in enumerate(sources)]
+    nb = {"cells": cells, "metadata": {"kernelspec": {"name": "petlab", "display_name": "Python (petlab)",
+                                                      "language": "python"}}, "nbformat": 4, "nbformat_minor": 5}
+    path = tmp_path / name
+    path.write_text(json.dumps(nb, indent=1))
+    return path
+
+
+# -- which library modules a notebook depends on ---------------------------------------------------------------
+def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
+    libs = {stem: _lib(stem) for stem in NB}
+    users = {mod: {s for s, lib in libs.items() if mod in lib} for mod in ("petlab/report.py", "petlab/sweep.py")}
+    assert users["petlab/report.py"] == {"07_reproduction_report"}
+    assert users["petlab/sweep.py"] == {"10_sweeps"}
+    assert "petlab/plotting.py" not in libs["07_reproduction_report"] | libs["11_faults"]
+    assert "petlab/pipeline.py" not in set().union(*libs.values())
+    for stem, lib in libs.items():  # every notebook imports petlab and simulates
+        assert {"petlab/__init__.py", "petlab/simulate.py", "petlab/config.py"} <= lib, stem
+
+
+@pytest.mark.parametrize("code, module", [
+    ("import petlab\npetlab.run_config(cfg)\n", "petlab.config"),
+    ("import petlab as pl\nx = pl.STRATEGY_NAMES\n", "petlab.strategies"),
+    ("from petlab import plotting\n%matplotlib inline\n", "petlab.plotting"),
+    ("from petlab.sweep import run_sweep\n", "petlab.sweep"),
+    ("import petlab.report as r\n", "petlab.report"),
+    ("from petlab import simulate_batch\n", "petlab.engine"),
+])
+def test_the_names_a_notebook_uses_resolve_to_their_modules(tmp_path, code, module):
+    lib = pipeline.library_modules(_notebook(tmp_path, code))
+    assert pipeline._module_file(module) in lib
+    assert ROOT / "petlab" / "__init__.py" in lib
+
+
+def test_imports_for_annotations_only_are_no_dependency():
+    assert "petlab.simulate" not in pipeline._imports_of("petlab.io")  # under `if TYPE_CHECKING:`
+    assert "petlab.paths" in pipeline._imports_of("petlab.io")  # a lazy import inside a function counts
+
+
+# -- hashes and normalised notebooks ----------------------------------------------------------------------------
+def test_a_notebook_digest_covers_its_sources_and_tags_not_its_outputs(tmp_path):
+    path = _notebook(tmp_path, "x = 1\n", "print(x)\n", tags=["parameters"])
+    before = pipeline.source_digest(path)
+    nb = json.loads(path.read_text())
+    nb["cells"][1]["outputs"] = [{"output_type": "stream", "name": "stdout", "text": ["1\n"]}]
+    nb["cells"][1]["execution_count"] = 2
+    nb["metadata"]["petlab"] = {"inputs": {}}
+    path.write_text(json.dumps(nb))
+    assert pipeline.source_digest(path) == before
+    nb["cells"][0]["metadata"]["tags"] = []
+    path.write_text(json.dumps(nb))
+    assert pipeline.source_digest(path) != before
+    assert pipeline.input_digests([path, ROOT / "environment.lock"]).keys() == {str(path), "environment.lock"}
+
+
+def test_normalising_strips_times_and_widget_state_and_is_idempotent(tmp_path):
+    path = _notebook(tmp_path, "x = 1\n")
+    nb = json.loads(path.read_text())
+    nb["metadata"]["papermill"] = {"start_time": "2026-01-01T00:00:00", "duration": 1.5, "parameters": {},
+                                   "input_path": str(path), "version": "2.7.0"}
+    nb["metadata"]["widgets"] = {"state": {"abc": {}}}
+    nb["cells"][0]["metadata"]["papermill"] = {"duration": 0.1, "status": "completed"}
+    nb["cells"][0]["outputs"] = [{"output_type": "display_data", "metadata": {}, "data": {
+        "text/plain": ["w"], "application/vnd.jupyter.widget-view+json": {"model_id": "abc"}}}]
+    path.write_text(json.dumps(nb))
+    assert pipeline.normalise_notebook(path)
+    out = json.loads(path.read_text())
+    assert out["metadata"]["papermill"] == {"parameters": {}, "version": "2.7.0"}
+    assert "widgets" not in out["metadata"] and "papermill" not in out["cells"][0]["metadata"]
+    assert out["cells"][0]["outputs"][0]["data"] == {"text/plain": ["w"]}
+    assert not pipeline.normalise_notebook(path)  # nothing left to change: the file is not rewritten
+
+
+def test_strip_removes_outputs_and_run_metadata(tmp_path):
+    path = _notebook(tmp_path, "x = 1\n")
+    nb = json.loads(path.read_text())
+    nb["cells"][0].update(outputs=[{"output_type": "stream", "name": "stdout", "text": ["1\n"]}], execution_count=1)
+    nb["metadata"].update(petlab={"inputs": {}}, papermill={"parameters": {}})
+    path.write_text(json.dumps(nb))
+    assert pipeline.strip_outputs(path)
+    out = json.loads(path.read_text())
+    assert out["cells"][0]["outputs"] == [] and out["cells"][0]["execution_count"] is None
+    assert "petlab" not in out["metadata"] and "papermill" not in out["metadata"]
+
+
+# -- one run, as a make recipe does it ------------------------------------------------------------------------
+@pytest.mark.slow
+def test_a_run_writes_the_notebook_stamp_and_dependencies_and_checks_its_outputs(tmp_path):
+    data = tmp_path / "input.txt"
+    data.write_text("42\n")
+    nb = _notebook(tmp_path, "import os\nimport petlab\n",
+                   "print(open('input.txt').read().strip(), os.environ.get('PETLAB_SAVE'))\n"
+                   "open('made.txt', 'w').write(os.environ['PETLAB_INPUTS'])\n")
+    build = tmp_path / "build"
+    res = pipeline.run_notebook(nb, inputs=[data], outputs=[tmp_path / "made.txt"], build=build)
+    executed = json.loads(nb.read_text())
+    assert "".join(executed["cells"][1]["outputs"][0]["text"]) == "42 None\n"  # PETLAB_SAVE is cleared for make figures
+    assert executed["metadata"]["petlab"]["inputs"] == res["inputs"]
+    assert json.loads((tmp_path / "made.txt").read_text()) == res["inputs"]  # what io.provenance records
+    assert str(data) in res["inputs"] and "petlab/__init__.py" in res["inputs"]
+    assert json.loads((build / "nb.done").read_text()) == res["inputs"]
+    deps = (build / "nb.d").read_text().splitlines()
+    assert deps[0].endswith("nb.done: petlab/__init__.py") and deps[1] == "petlab/__init__.py:"
+    for target in (tmp_path / "made.txt", build / "nb.done"):
+        assert target.stat().st_mtime >= nb.stat().st_mtime  # make sees nothing older than the notebook
+    with pytest.raises(pipeline.PipelineError, match=r"did not write .*never.txt"):
+        pipeline.run_notebook(nb, outputs=[tmp_path / "never.txt"], build=build)
+
+
+@pytest.mark.slow
+def test_a_failing_notebook_is_left_as_it_was(tmp_path):
+    nb = _notebook(tmp_path, "raise ValueError('broken on purpose')\n")
+    before = nb.read_bytes()
+    with pytest.raises(pipeline.PipelineError, match=r"failed in cell .*ValueError: broken on purpose"):
+        pipeline.run_notebook(nb, build=tmp_path / "build")
+    assert nb.read_bytes() == before
+    assert (tmp_path / "build" / "nb.ipynb").is_file()  # the failed run, to read
+
+
+# -- the Makefile ---------------------------------------------------------------------------------------------
+def _make(*args):
+    if not shutil.which("make"):
+        pytest.skip("no make")
+    return subprocess.run(["make", "--no-print-directory", "-s", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+
+
+def _tracked(*folders):
+    r = subprocess.run(["git", "ls-files", *folders], cwd=ROOT, capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip("not a git checkout")
+    return set(r.stdout.split())
+
+
+def test_every_generated_file_is_the_declared_output_of_a_rule():
+    declared = set(_make("outputs").stdout.split())
+    generated = {f for f in _tracked("figures", "data/reproduction", "data/sweeps") if not f.endswith("README.md") and not f.split("/")[-1].startswith(".")}
+    assert declared == generated
+
+
+def test_help_lists_every_target():
+    text = _make("help").stdout
+    listed = {line.split()[0] for line in text.splitlines() if line.strip()}
+    makefile = (ROOT / "Makefile").read_text()
+    targets = set(re.findall(r"^([a-z][a-z-]*):(?!=)", makefile, flags=re.M))
+    assert targets <= listed, targets - listed
+    assert "NN_name" in listed and len(listed) == len(text.strip().splitlines())
+
+
+def test_notebooks_have_a_target_each():
+    for stem in NB:
+        r = _make("-n", "--always-make", stem)
+        assert r.returncode == 0 and f"{stem}.ipynb" in r.stdout + r.stderr, (stem, r.stderr)
+    assert NOTEBOOKS.is_dir()
