@@ -30,9 +30,9 @@ help: ## list the targets
 .PHONY: env
 env: $(STAMP) ## build .venv from environment.lock (skipped while the venv is newer than the lock)
 
-$(STAMP): $(LOCK) pyproject.toml
+$(STAMP): environment.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --require-hashes --no-deps -r $(LOCK)
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (petlab)"
 	touch $(STAMP)
@@ -122,7 +122,7 @@ lock: ## re-compile environment.lock from pyproject.toml (needs the package regi
 	$(PYTHON) -m venv $(TOOLS)
 	$(TOOLS)/bin/pip install --quiet uv==$(UV_VERSION)
 	$(TOOLS)/bin/uv pip compile pyproject.toml --all-extras --generate-hashes \
-	    --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o $(LOCK)
+	    --python-version 3.11 --python-platform x86_64-manylinux_2_28 -o environment.lock
 
 .PHONY: clean
 clean: ## remove what make figures writes (figures, tables, notebook outputs), build/ and caches; never source data

@@ -153,9 +153,15 @@ def _tracked(*folders):
     return set(r.stdout.split())
 
 
+# tracked files under data/ and figures/ that no notebook writes: hand-written inputs, and `make bench`'s
+# measurement (machine-dependent, so neither rebuilt by make figures nor removed by make clean)
+NOT_FROM_NOTEBOOKS = {"data/paper_example.toml", "data/sweep_example.toml", "data/bench/bench.json"}
+
+
 def test_every_generated_file_is_the_declared_output_of_a_rule():
     declared = set(_make("outputs").stdout.split())
-    generated = {f for f in _tracked("figures", "data/reproduction", "data/sweeps") if not f.endswith("README.md") and not f.split("/")[-1].startswith(".")}
+    generated = {f for f in _tracked("figures", "data") - NOT_FROM_NOTEBOOKS
+                 if not f.endswith("README.md") and not f.split("/")[-1].startswith(".")}
     assert declared == generated
 
 
