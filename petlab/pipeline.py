@@ -30,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+from ._validate import PetlabError
 from .io import INPUTS_ENV, write_bytes_atomic
 from .paths import NOTEBOOKS, ROOT
 
@@ -44,7 +45,7 @@ _VOLATILE_PAPERMILL = ("start_time", "end_time", "duration", "exception", "statu
                        "environment_variables")
 
 
-class PipelineError(RuntimeError):
+class PipelineError(PetlabError, RuntimeError):
     """A notebook failed, or did not write what its rule declares."""
 
 
