@@ -272,8 +272,11 @@ def _execute(notebook: Path, executed: Path, kernel: str, inputs: dict) -> None:
     os.environ.update({INPUTS_ENV: json.dumps(inputs, sort_keys=True), "MPLBACKEND": "agg"})
     os.environ.pop(SAVE_ENV, None)  # make figures always writes the outputs
     try:
+        # every output is in once the last cell has run: stop the kernel at once rather than wait ~0.3 s for
+        # a graceful exit (a notebook closes what it starts, e.g. notebook 10 its dask client)
         pm.execute_notebook(str(notebook), str(executed), kernel_name=kernel, cwd=str(notebook.parent),
-                            progress_bar=False, log_output=False, request_save_on_cell_execute=False)
+                            progress_bar=False, log_output=False, request_save_on_cell_execute=False,
+                            shutdown_kernel="immediate")
     except pm.PapermillExecutionError as exc:
         raise PipelineError(f"{_rel(notebook)} failed in cell [{exc.exec_count}]: {exc.ename}: {exc.evalue}\n"
                             f"the notebook is unchanged; the failed run is {_rel(executed)}") from None
