@@ -56,7 +56,8 @@ $(RUNS)/%.done: notebooks/%.ipynb $(PAPER) $(LOCK) | $(STAMP)
 	$(call run,)
 
 OUT_05 := $(foreach f,fig5_states fig6_broadcasts fig7_broadcasts_zoom,figures/$(f).pdf figures/$(f).png)
-$(call stamp,05_paper_example) $(OUT_05) &: notebooks/05_paper_example.ipynb $(PAPER) $(LOCK) | $(STAMP)
+$(call stamp,05_paper_example) $(OUT_05) &: notebooks/05_paper_example.ipynb $(PAPER) $(LOCK) \
+        | $(STAMP) $(call stamp,10_sweeps)
 	$(call run,$(OUT_05) figures/meta.json)
 
 OUT_06 := $(foreach f,fig1_sampling_events fig2_discretisation_errors fig3_delayed_models \
@@ -72,14 +73,14 @@ $(call stamp,07_reproduction_report) $(OUT_07) &: notebooks/07_reproduction_repo
 
 OUT_10 := $(foreach a,d eta h,data/sweeps/$(a)/meta.json data/sweeps/$(a)/sweep.csv figures/sweep_$(a).pdf \
             figures/sweep_$(a).png)
-$(call stamp,10_sweeps) $(OUT_10) &: notebooks/10_sweeps.ipynb $(PAPER) $(LOCK) \
-        | $(STAMP) $(call stamp,06_explanatory_figures)
+$(call stamp,10_sweeps) $(OUT_10) &: notebooks/10_sweeps.ipynb $(PAPER) $(LOCK) | $(STAMP)
 	$(call run,$(OUT_10) figures/meta.json)
 
-# figures/meta.json is written by 05, 06 and 10 (each merges in its own figures), so it cannot be the
-# target of one of them; their order-only prerequisites above keep them from writing it at the same time
-# under -j.  If it is missing while they are up to date, run all three again.
-META_WRITERS := $(call stamp,05_paper_example 06_explanatory_figures 10_sweeps)
+# figures/meta.json is written by 10, 05 and 06 (each merges in its own figures), so it cannot be the
+# target of one of them; their order-only prerequisites above (10, then 05, then 06) keep them from writing
+# it at the same time under -j, and `figures` starts with 10, the longest, so that -j2 runs the others beside
+# it.  If meta.json is missing while they are up to date, run all three again.
+META_WRITERS := $(call stamp,10_sweeps 05_paper_example 06_explanatory_figures)
 figures/meta.json: | $(META_WRITERS)
 	@test -f $@ || { rm -f $(META_WRITERS) && $(MAKE) --no-print-directory $(META_WRITERS); }
 
@@ -87,7 +88,7 @@ OUTPUTS := $(OUT_05) $(OUT_06) $(OUT_07) $(OUT_10) figures/meta.json
 -include $(wildcard $(RUNS)/*.d)
 
 .PHONY: figures
-figures: $(patsubst notebooks/%.ipynb,$(RUNS)/%.done,$(NOTEBOOKS)) $(OUTPUTS) ## run the notebooks whose inputs changed (headless, papermill); writes figures/ and data/
+figures: $(META_WRITERS) $(patsubst notebooks/%.ipynb,$(RUNS)/%.done,$(NOTEBOOKS)) $(OUTPUTS) ## run the notebooks whose inputs changed (headless, papermill); writes figures/ and data/
 
 .PHONY: $(patsubst notebooks/%.ipynb,%,$(NOTEBOOKS))
 $(patsubst notebooks/%.ipynb,%,$(NOTEBOOKS)): %: $(RUNS)/%.done
