@@ -109,7 +109,7 @@ def test_strip_removes_outputs_and_run_metadata(tmp_path):
 def test_a_run_writes_the_notebook_stamp_and_dependencies_and_checks_its_outputs(tmp_path):
     data = tmp_path / "input.txt"
     data.write_text("42\n")
-    nb = _notebook(tmp_path, "import os\nimport petlab\n",
+    nb = _notebook(tmp_path, "import os\nif False:  # read by the dependency analysis, not run: a light kernel\n    import petlab\n",
                    "print(open('input.txt').read().strip(), os.environ.get('PETLAB_SAVE'))\n"
                    "open('made.txt', 'w').write(os.environ['PETLAB_INPUTS'])\n")
     build = tmp_path / "build"
