@@ -769,7 +769,7 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
         "columns": list(table.columns),
         "nondeterministic_columns": [c for c in ("wall_s",) if c in table.columns],
         "format": SWEEP_FORMAT,
-        "provenance": provenance(),
+        "provenance": provenance(out),
     }
     text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
     write_bytes_atomic(out / "meta.json", text.encode())
