@@ -17,7 +17,12 @@ META_KEYS = {"A", "B", "P", "F", "c", "c1", "h", "steps", "horizon", "x0", "edge
              "b", "delay_bound_steps", "delay_set_steps", "seed", "petlab_version", "package_versions"}
 
 
-@pytest.mark.parametrize("strategy", STRATEGY_NAMES)
+#: dfj (Dimarogonas, Frazzoli & Johansson) is for single integrators only: the paper's example is refused
+#: (tests/test_literature.py checks that refusal through the CLI).
+RUNS_ON_THE_PAPER_EXAMPLE = [s for s in STRATEGY_NAMES if s != "dfj"]
+
+
+@pytest.mark.parametrize("strategy", RUNS_ON_THE_PAPER_EXAMPLE)
 def test_simulate_writes_the_three_files(tmp_path, strategy, capsys):
     out = tmp_path / strategy
     rc = main(["simulate", "--config", str(PAPER_EXAMPLE), "--strategy", strategy, "--horizon", "0.5",
