@@ -568,9 +568,10 @@ def build_report(
             for row in atlas.atlas_claims(certified=atlas.certified_run(horizon=cfg.horizon)):
                 add(*row)
 
-    from .compare import LEVELS_CSV, model_based_claim_row
+    from .compare import model_based_claim_row
+    from .paths import DATA
 
-    if LEVELS_CSV.exists():  # the rule comparison (petlab.compare, data/comparison/levels.csv)
+    if (DATA / "comparison" / "levels.csv").exists():  # the rule comparison (petlab.compare, make compare)
         r = model_based_claim_row()
         add("model_based_saves", r["claim"], r["where"], r["paper_value"], r["reproduced_value"], r["status"],
             r["explanation"])

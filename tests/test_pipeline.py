@@ -31,7 +31,7 @@ def _notebook(tmp_path, *sources, name="nb.ipynb", tags=()):
 def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
     libs = {stem: _lib(stem) for stem in NB}
     users = {mod: {s for s, lib in libs.items() if mod in lib} for mod in ("petlab/report.py", "petlab/sweep.py")}
-    assert users["petlab/report.py"] == {"07_reproduction_report"}
+    assert users["petlab/report.py"] == {"07_reproduction_report", "12_certificate_atlas"}  # atlas rows use its format
     assert users["petlab/sweep.py"] == {"10_sweeps"}
     assert "petlab/plotting.py" not in libs["07_reproduction_report"] | libs["11_faults"]
     assert "petlab/pipeline.py" not in set().union(*libs.values())
@@ -45,7 +45,8 @@ def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
     ("from petlab import plotting\n%matplotlib inline\n", "petlab.plotting"),
     ("from petlab.sweep import run_sweep\n", "petlab.sweep"),
     ("import petlab.report as r\n", "petlab.report"),
-    ("from petlab import simulate_batch\n", "petlab.engine"),
+    ("from petlab import simulate_batch\n", "petlab.simulate"),
+    ("from petlab import EnsembleResult\n", "petlab.results"),
 ])
 def test_the_names_a_notebook_uses_resolve_to_their_modules(tmp_path, code, module):
     lib = pipeline.library_modules(_notebook(tmp_path, code))

@@ -6,9 +6,9 @@ import scipy.integrate as sint
 from reference import reference_simulate
 
 import petlab
-from petlab.strategies import STRATEGY_NAMES
 
-EVENT_STRATEGIES = [s for s in STRATEGY_NAMES if s != "continuous"]
+#: The paper's rules and baselines (the rules of the literature are checked in tests/test_literature.py).
+EVENT_STRATEGIES = ["theorem2", "theorem3", "theorem3-state", "periodic", "zoh", "zoh-theorem2"]
 
 
 def _random_setup(seed, n=None, N=None):
