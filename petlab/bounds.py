@@ -111,10 +111,25 @@ def _upsilon_quad(A_bytes, A_shape, cBF_bytes, cBF_shape, tau) -> NormIntegral:
     cBF = np.frombuffer(cBF_bytes).reshape(cBF_shape)
 
     def integrand(s):
-        return np.linalg.norm(sla.expm(A * s) @ cBF, 2)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, naming tau
+            M = sla.expm(A * s) @ cBF
+        if not np.all(np.isfinite(M)):
+            raise _Overflow(s)
+        return np.linalg.norm(M, 2)
 
-    val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+    try:
+        val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+    except _Overflow as exc:
+        raise PetlabValueError(
+            f"Upsilon(tau) = integral of ||e^(A s) c B F|| over [0, tau] overflows for tau = {tau:g} s "
+            f"(e^(A s) is not finite at s = {exc.args[0]:.4g} s): a delay bound this long is out of floating-point "
+            "range for these dynamics"
+        ) from None
     return NormIntegral(float(val), float(err))
+
+
+class _Overflow(ArithmeticError):
+    """Raised inside the quadrature when the integrand overflows (caught in :func:`_upsilon_quad`)."""
 
 
 def b_e(N_i, N: int, b: float):
@@ -227,10 +242,19 @@ def theorem3_constants(
         )
     dq = p * h
     G, _ = c2d_zoh(system.A, system.B, h)
-    Gp = np.linalg.matrix_power(G, p)
-    GmIGp1 = (G - np.eye(system.n)) @ np.linalg.matrix_power(G, p - 1)
-    Ups = upsilon(system, dq)
-    Ups_h = upsilon(system, dq - h)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming d
+        Gp = np.linalg.matrix_power(G, p)
+        GmIGp1 = (G - np.eye(system.n)) @ np.linalg.matrix_power(G, p - 1)
+    if not (np.all(np.isfinite(Gp)) and np.all(np.isfinite(GmIGp1))):
+        raise PetlabValueError(
+            f"delay_bound = {d:g} s (p = {p} sampling periods) is too long for these dynamics: G^p = e^(A p h) "
+            "overflows, so the constants of Theorem 3 are not finite; lower delay_bound"
+        )
+    try:
+        Ups = upsilon(system, dq)
+        Ups_h = upsilon(system, dq - h)
+    except PetlabValueError as exc:
+        raise PetlabValueError(f"delay_bound = {d:g} s is too long for Theorem 3's constants: {exc}") from None
     V0 = float(system.V(as_matrix("x0", x0, shape=(system.N, system.n))))
     VM = V_M(system, x0, eta)
     try:

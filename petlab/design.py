@@ -62,9 +62,22 @@ class LMIResult:
 
 
 def lmi_matrix(P, A, B, alpha: float) -> np.ndarray:
-    """Left-hand side of eq:LMI, ``PA + AᵀP − 2PBBᵀP + 2αP`` (symmetrised)."""
+    """Left-hand side of eq:LMI, ``PA + AᵀP − 2PBBᵀP + 2αP`` (symmetrised).
+
+    Raises
+    ------
+    PetlabValueError
+        When it overflows (entries of A, B, P or α near the floating-point range).
+    """
     P, A, B = (np.asarray(M, dtype=float) for M in (P, A, B))
-    M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
+    with np.errstate(over="ignore", invalid="ignore"):
+        M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
+    if not np.all(np.isfinite(M)):
+        big = max(float(np.max(np.abs(X))) for X in (P, A, B))
+        raise PetlabValueError(
+            f"the eq:LMI matrix PA + A^T P - 2 P B B^T P + 2 alpha P overflows for these A, B, P "
+            f"(largest entry {big:.3g}); rescale the problem so that entries stay far below 1e150"
+        )
     return (M + M.T) / 2
 
 

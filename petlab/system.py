@@ -88,8 +88,15 @@ def c2d_zoh(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     n, m = B.shape
-    sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
-    return np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming h
+        sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
+    G, Gamma = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(Gamma))):
+        raise PetlabValueError(
+            f"sampling_period = {h:g} is too large for these dynamics: e^(A h) or its input matrix overflows "
+            f"(largest real part of an eigenvalue of A: {np.max(np.linalg.eigvals(A).real):.3g})"
+        )
+    return G, Gamma
 
 
 def intersample_matrices(A, B, tau: float) -> tuple[np.ndarray, np.ndarray]:
