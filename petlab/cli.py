@@ -2,13 +2,16 @@
 and ``python -m petlab sweep --grid GRID.toml --out DIR [--scheduler tcp://...] [--workers K]``.
 
 Every option is also settable in the TOML file; options given here win.  A bad input
-prints one line ``petlab: error: <message>`` to stderr and exits with status 2.
+prints one line ``petlab: error: <message>`` to stderr and exits with status 2; so does a
+numerical failure petlab did not anticipate (the line then names the command and the failure).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+from numpy.linalg import LinAlgError
 
 from ._validate import PetlabError
 from .strategies import STRATEGY_NAMES
@@ -27,6 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--eta", type=float, help="eta of the threshold (overrides [trigger] eta)")
     s.add_argument("--sigma", type=float, help="sigma in (0, 1) (overrides [trigger] sigma)")
     s.add_argument("--b", type=float, help="b > 0 (overrides [trigger] b)")
+    s.add_argument("--allow-unstable", action="store_true",
+                   help="run even when periodic sampling diverges at this sampling period ([run] allow_unstable)")
+    s.add_argument("--memory-limit", metavar="SIZE",
+                   help='refuse runs needing more memory, e.g. "2 GiB" (default: half the available memory; '
+                        "[run] memory_limit)")
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--progress", action="store_true", help="show a progress bar")
     w = sub.add_parser("sweep", help="run a parameter grid (local processes or dask); writes sweep.csv, meta.json, runs/")
@@ -42,10 +50,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _simulate(args) -> int:
     from .config import load_config, run_config
     from .io import write_run
+    from .preflight import parse_memory_limit
 
     cfg = load_config(args.config)
     overrides = {k: getattr(args, k) for k in ("strategy", "horizon", "seed", "eta", "sigma", "b")
                  if getattr(args, k) is not None}
+    if args.allow_unstable:
+        overrides["allow_unstable"] = True
+    if args.memory_limit is not None:
+        overrides["memory_limit"] = parse_memory_limit("--memory-limit", args.memory_limit)
     if overrides:
         cfg = cfg.replace(**overrides)
     result = run_config(cfg, progress=args.progress)
@@ -66,23 +79,30 @@ def _sweep(args) -> int:
     return 0
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0, or 2 with one ``petlab: error:`` line on stderr)."""
     ap = build_parser()
     args = ap.parse_args(argv)
+    commands = {"simulate": _simulate, "sweep": _sweep}
     try:
-        if args.command == "simulate":
-            return _simulate(args)
-        if args.command == "sweep":
-            return _sweep(args)
+        return commands[args.command](args)
     except PetlabError as exc:
-        msg = str(exc).replace("\n", " ")
-        print(f"{ap.prog}: error: {msg}", file=sys.stderr)
-        return 2
+        print(f"{ap.prog}: error: {_one_line(exc)}", file=sys.stderr)
     except OSError as exc:  # e.g. --out names an existing file or a folder without write permission
         where = f" {exc.filename!r}" if exc.filename else ""
         print(f"{ap.prog}: error: cannot write the results{where}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    return 2  # pragma: no cover
+    except MemoryError as exc:  # the pre-flight estimate was too low, or another process took the memory
+        print(f"{ap.prog}: error: {args.command} ran out of memory ({_one_line(exc)}); lower run.horizon, raise "
+              "trigger.sampling_period, or set a lower --memory-limit so the pre-flight refuses it", file=sys.stderr)
+    except (ArithmeticError, ValueError, TypeError, LinAlgError) as exc:
+        # last resort: a numerical failure that petlab did not convert into a PetlabError where it arose
+        print(f"{ap.prog}: error: {args.command} failed in a numerical routine ({type(exc).__name__}: "
+              f"{_one_line(exc)}); some input is outside what can be computed in floating point", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,8 @@ Tables and keys::
     [trigger]  sampling_period, delay_bound, eta, sigma, b
     [delays]   set (random from a finite set) or fixed (seconds); mode = "same" | "per-neighbour"
     [initial]  x0 (N rows of n)
-    [run]      horizon, seed, strategy
+    [run]      horizon, seed, strategy, allow_unstable (run a sampled loop that diverges anyway),
+               memory_limit (bytes, or "2 GiB"; default a fraction of the available memory)
     [faults]   loss_probability, blackouts = [[agent, t_start, t_end], ...], allow_delay_above_bound
 
 A key the loader does not know is an error, never ignored.
@@ -28,6 +29,15 @@ from ._validate import PetlabTypeError, PetlabValueError, as_bool, as_choice, as
 from .consensus import MultiAgentSystem
 from .delays import DelayModel, FixedDelay, NoDelay, RandomDelay
 from .graph import Graph
+from .preflight import (
+    B_RANGE,
+    MAX_DELAY_STEPS,
+    MAX_STEPS,
+    check_count,
+    check_memory,
+    parse_memory_limit,
+    require_stable_sampled_loop,
+)
 from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, SimulationResult, simulate
 from .strategies import STRATEGY_NAMES
 from .system import AgentDynamics
@@ -42,7 +52,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "trigger": ("sampling_period", "delay_bound", "eta", "sigma", "b"),
     "delays": ("set", "fixed", "mode"),
     "initial": ("x0",),
-    "run": ("horizon", "seed", "strategy"),
+    "run": ("horizon", "seed", "strategy", "allow_unstable", "memory_limit"),
     "faults": ("loss_probability", "blackouts", "allow_delay_above_bound"),
 }
 _REQUIRED = {"system": ("A", "B"), "graph": ("edges",), "trigger": ("sampling_period", "eta"), "initial": ("x0",)}
@@ -73,6 +83,8 @@ class Config:
     seed: int
     strategy: str
     faults: Faults = field(default_factory=Faults)
+    allow_unstable: bool = False
+    memory_limit: int | None = None
     source: str | None = None
 
     # -- objects ------------------------------------------------------------------------------
@@ -114,7 +126,8 @@ class Config:
             "eta": ("trigger", "eta"), "sigma": ("trigger", "sigma"), "b": ("trigger", "b"),
             "delay_set": ("delays", "set"), "delay_fixed": ("delays", "fixed"), "delay_mode": ("delays", "mode"),
             "x0": ("initial", "x0"), "horizon": ("run", "horizon"), "seed": ("run", "seed"),
-            "strategy": ("run", "strategy"),
+            "strategy": ("run", "strategy"), "allow_unstable": ("run", "allow_unstable"),
+            "memory_limit": ("run", "memory_limit"),
         }
         for key, value in changes.items():
             if key == "faults":
@@ -146,7 +159,8 @@ class Config:
                         "eta": self.eta, "sigma": self.sigma, "b": self.b},
             "delays": {"mode": self.delay_mode},
             "initial": {"x0": self.x0.tolist()},
-            "run": {"horizon": self.horizon, "seed": self.seed, "strategy": self.strategy},
+            "run": {"horizon": self.horizon, "seed": self.seed, "strategy": self.strategy,
+                    "allow_unstable": self.allow_unstable},
             "faults": {"loss_probability": self.faults.loss_probability,
                        "blackouts": [list(x) for x in self.faults.blackouts],
                        "allow_delay_above_bound": self.faults.allow_delay_above_bound},
@@ -163,6 +177,8 @@ class Config:
             d["delays"]["set"] = list(self.delay_set)
         if self.delay_fixed is not None:
             d["delays"]["fixed"] = self.delay_fixed
+        if self.memory_limit is not None:
+            d["run"]["memory_limit"] = self.memory_limit
         return d
 
 
@@ -208,7 +224,8 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     h = as_scalar("trigger.sampling_period", tr["sampling_period"], low=0, low_open=True)
     eta = as_scalar("trigger.eta", tr["eta"], low=0, low_open=True)
     sigma = as_scalar("trigger.sigma", tr.get("sigma", DEFAULT_SIGMA), low=0, high=1, low_open=True, high_open=True)
-    b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=0, low_open=True)
+    # b enters eq:kekz / eq:deltadel as (1 + b)² and (1 + 1/b): outside B_RANGE they overflow
+    b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=B_RANGE[0], high=B_RANGE[1])
     if "set" in dl and "fixed" in dl:
         raise PetlabValueError(f"{where}: [delays] takes either 'set' or 'fixed', not both")
     dset = as_matrix("delays.set", dl["set"], ndim=1).tolist() if "set" in dl else None
@@ -228,11 +245,13 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     horizon = as_scalar("run.horizon", ru.get("horizon", 20.0), low=0, low_open=True)
     seed = as_int("run.seed", ru.get("seed", 0), low=0)
     strategy = as_choice("run.strategy", ru.get("strategy", "theorem3-state"), STRATEGY_NAMES)
+    allow_unstable = as_bool("run.allow_unstable", ru.get("allow_unstable", False))
+    memory_limit = parse_memory_limit("run.memory_limit", ru.get("memory_limit"))
     cfg = Config(
         A=A, B=B, agents=agents, edges=[[int(a), int(b_)] for a, b_ in e.tolist()] if e.ndim == 2 else edges,
         weights=weights, P=P, alpha=alpha, c=c, sampling_period=h, delay_bound=d, eta=eta, sigma=sigma, b=b,
         delay_set=dset, delay_fixed=dfix, delay_mode=mode, x0=x0, horizon=horizon, seed=seed,
-        strategy=strategy, faults=faults, source=source,
+        strategy=strategy, faults=faults, allow_unstable=allow_unstable, memory_limit=memory_limit, source=source,
     )
     # Validate the graph and the design now, before any work: connected, no self loops, agents in range,
     # (A, B) controllable, P positive definite and satisfying eq:LMI, c >= 1/lambda2 (cheap: n x n matrices;
@@ -242,6 +261,55 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     except PetlabValueError as exc:
         raise PetlabValueError(f"{where}: {exc}") from None
     return cfg
+
+
+def _check_counts(cfg: "Config") -> int:
+    """``steps = ⌈T/h⌉`` and ``p = ⌈d/h⌉`` (Section V) finite and not absurd, before anything is allocated."""
+    h = cfg.sampling_period
+    steps = check_count("run.horizon / trigger.sampling_period (the number of steps)", cfg.horizon / h,
+                        max_value=MAX_STEPS, hint="use a shorter run.horizon or a larger trigger.sampling_period")
+    largest = max(cfg.delay_set) if cfg.delay_set else (cfg.delay_fixed or 0.0)
+    for name, value in (("trigger.delay_bound", cfg.delay_bound), ("the largest delay in [delays]", largest)):
+        check_count(f"{name} / trigger.sampling_period (delay in sampling periods)", value / h,
+                    max_value=MAX_DELAY_STEPS, hint="lower the delays or raise trigger.sampling_period")
+    return steps
+
+
+def _recorded_bytes(cfg: "Config", system: MultiAgentSystem, steps: int, record_models: bool) -> float:
+    """Estimate of the memory :func:`simulate` (full recording) and writing its three files take.
+
+    Per sampling instant: x, z (N n each), u (N m), δ, threshold (N), t, V, disagreement, three
+    (N,) bool arrays, the (N, N, n) temporaries of the disagreement for N <= 64, the copy
+    ``write_run`` renders, and for strategies that broadcast at every sample the message log
+    (5 integers per directed link).  Event-triggered runs log fewer messages; they are not counted.
+    """
+    N, n, m = system.N, system.n, system.dynamics.m
+    links = 2 * len(cfg.edges)
+    per_row = 8 * (2 * N * n + N * m + 2 * N + 3) + 3 * N
+    per_row += 16 * N * N * n if N <= 64 else 8 * N * n
+    per_row += 8 * (N * n + 2 * N + 3) + N  # the states.npz copy
+    if record_models:
+        per_row += 8 * n * (N + links)
+    if cfg.strategy == "periodic":
+        per_row += 5 * 8 * links + 40 * links  # message log + its events.csv text
+    return float(steps + 1) * per_row
+
+
+def _preflight(cfg: "Config", system: MultiAgentSystem, record_models: bool) -> None:
+    """The count, sampled-loop and memory pre-flight of :mod:`petlab.preflight`, before :func:`simulate` allocates."""
+    steps = _check_counts(cfg)
+    if cfg.strategy != "continuous":  # the continuous protocol has no sampled loop
+        try:
+            require_stable_sampled_loop(system, cfg.sampling_period, cfg.allow_unstable)
+        except PetlabValueError as exc:
+            raise PetlabValueError(f"{cfg.source or 'config'}: {exc}") from None
+    N = system.N
+    check_memory(
+        _recorded_bytes(cfg, system, steps, record_models), limit_bytes=cfg.memory_limit,
+        what=f"recording {steps + 1} samples of {N} agents",
+        ways_out=("a shorter run.horizon or a larger trigger.sampling_period",
+                  "a higher [run] memory_limit (--memory-limit)"),
+    )
 
 
 def _edge_list(edges) -> list:
@@ -288,13 +356,26 @@ def load_paper_example() -> Config:
 
 
 def run_config(cfg: Config, *, record_models: bool = False, progress: bool = False, **overrides) -> SimulationResult:
-    """Simulate a configuration; ``overrides`` replace config fields first (``strategy=``, ``eta=``, …)."""
+    """Simulate a configuration; ``overrides`` replace config fields first (``strategy=``, ``eta=``, …).
+
+    Before simulating, the periodic sampled loop at ``cfg.sampling_period`` is checked
+    (:func:`petlab.preflight.require_stable_sampled_loop`; skipped with ``allow_unstable``) and the
+    memory the recorded run needs is compared with ``memory_limit`` (:func:`petlab.preflight.check_memory`).
+
+    Raises
+    ------
+    PetlabValueError
+        When the sampled loop diverges even with periodic sampling, or the run does not fit in memory.
+    """
     if not isinstance(cfg, Config):
         raise PetlabTypeError(f"cfg must be a petlab.Config (from load_config/config_from_dict); got {type(cfg).__name__}")
     if overrides:
         cfg = cfg.replace(**overrides)
+    system = cfg.system()
+    # until petlab.simulate runs these checks itself (issue 10: allow_unstable=, memory_limit=)
+    _preflight(cfg, system, record_models)
     return simulate(
-        cfg.system(), cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
+        system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
         eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
         seed=cfg.seed, faults=cfg.faults, record_models=record_models, progress=progress,
     )

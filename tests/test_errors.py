@@ -317,7 +317,8 @@ def test_cli_unknown_key(tmp_path):
     f = tmp_path / "typo.toml"
     f.write_text(PAPER_EXAMPLE.read_text().replace("[run]\n", "[run]\nhorizn = 3.0\n"))
     r = _cli("simulate", "--config", str(f), "--out", str(tmp_path / "o"))
-    _assert_one_error_line(r, r"typo.toml: unknown key\(s\) \['horizn'\] in \[run\]; allowed keys: horizon, seed, strategy")
+    _assert_one_error_line(r, r"typo.toml: unknown key\(s\) \['horizn'\] in \[run\]; "
+                          r"allowed keys: horizon, seed, strategy, allow_unstable, memory_limit")
 
 
 def test_cli_eta_not_positive_on_the_command_line(tmp_path):

@@ -173,8 +173,11 @@ def test_an_overflowing_run_stops_with_an_error_naming_step_and_time(tmp_path):
     f = tmp_path / "unstable.toml"
     f.write_text(UNSTABLE)
     cfg = petlab.load_config(f)
-    with pytest.raises(petlab.NonFiniteStateError, match=r"overflowed at step (\d+) \(t = ([\d.]+) s\)") as info:
+    # the sampled loop itself diverges at this h (issue 14): refused before simulating, unless allowed
+    with pytest.raises(petlab.PetlabValueError, match=r"sampling_period = 0.01 is too large for this design"):
         petlab.run_config(cfg)
+    with pytest.raises(petlab.NonFiniteStateError, match=r"overflowed at step (\d+) \(t = ([\d.]+) s\)") as info:
+        petlab.run_config(cfg, allow_unstable=True)
     assert isinstance(info.value, FloatingPointError) and isinstance(info.value, petlab.PetlabError)
     step, t = re.search(r"step (\d+) \(t = ([\d.]+) s\)", str(info.value)).groups()
     assert float(t) == pytest.approx(int(step) * 0.01) and 0 < int(step) < 6000
@@ -183,8 +186,8 @@ def test_an_overflowing_run_stops_with_an_error_naming_step_and_time(tmp_path):
 def test_an_overflowing_run_on_the_command_line_is_one_error_line(tmp_path):
     f = tmp_path / "unstable.toml"
     f.write_text(UNSTABLE)
-    r = subprocess.run([sys.executable, "-m", "petlab", "simulate", "--config", str(f), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = subprocess.run([sys.executable, "-m", "petlab", "simulate", "--config", str(f), "--allow-unstable",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("petlab: error: the trigger quantities") and "step" in lines[0]
