@@ -327,6 +327,11 @@ def _edge_list(edges) -> list:
             raise PetlabValueError(
                 f"graph.edges[{k}] = {pair!r} is not a pair [i, j] of whole agent numbers (1-based)"
             )
+        bad = [int(a) for a in pair if not 1 <= int(a) <= 2**62]  # 2**63 would overflow the int64 edge array
+        if bad:
+            raise PetlabValueError(
+                f"graph.edges[{k}] = {pair!r} names agent {bad[0]}; agents are numbered 1, 2, ..., graph.agents"
+            )
         out.append([int(pair[0]), int(pair[1])])
     return out
 

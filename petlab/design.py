@@ -12,6 +12,7 @@ route through ``control.care``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import control
@@ -127,7 +128,9 @@ def lmi_design(A, B, alpha: float = 0.1, *, solver: str | None = None, margin: f
     last = "not run"
     for name in solvers:
         try:
-            prob.solve(solver=name)
+            with warnings.catch_warnings():  # OPTIMAL_INACCURATE is accepted only if the numpy check below passes
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                prob.solve(solver=name)
         except cp.error.SolverError as exc:
             last = f"{name} failed: {exc}"
             continue
