@@ -27,6 +27,7 @@ Deviations and readings (collected in the reproduction report)
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -118,7 +119,16 @@ def _upsilon_quad(A_bytes, A_shape, cBF_bytes, cBF_shape, tau) -> NormIntegral:
         return np.linalg.norm(M, 2)
 
     try:
-        val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", sint.IntegrationWarning)
+            try:
+                val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+            except sint.IntegrationWarning:
+                # a stiff A (fast modes, e.g. eigenvalues ~1e7) decays on a scale far below tau: give quad
+                # geometric break points down to tau·1e-14, where it meets the tolerance again
+                warnings.simplefilter("ignore", sint.IntegrationWarning)
+                val, err = sint.quad(integrand, 0.0, tau, points=tau * np.logspace(-14, -1, 14), epsabs=0.0,
+                                     epsrel=QUAD_EPSREL, limit=400)
     except _Overflow as exc:
         raise PetlabValueError(
             f"Upsilon(tau) = integral of ||e^(A s) c B F|| over [0, tau] overflows for tau = {tau:g} s "
