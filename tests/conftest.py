@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "agg")
+# before numpy is imported: the suite's matrices are small, and OpenBLAS's spinning threads on a shared
+# 2-core machine made one 2x2 expm take 2 ms instead of 16 µs (the fuzz test runs thousands)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).parent))  # for `import reference`
 
 from hypothesis import settings  # noqa: E402
