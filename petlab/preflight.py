@@ -115,10 +115,11 @@ class SampledLoopReport:
 
 def _mode_radii(G: np.ndarray, c1GF: np.ndarray, lambdas: np.ndarray) -> np.ndarray:
     """``ρ(G + λ c₁ΓF)`` for every λ (one batched eigenvalue call on the stack of blocks)."""
-    blocks = G[None, :, :] + lambdas[:, None, None] * c1GF[None, :, :]
+    with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+        blocks = G[None, :, :] + lambdas[:, None, None] * c1GF[None, :, :]
     if not np.all(np.isfinite(blocks)):
         raise PetlabValueError(
-            "the sampled loop G + λ c1 Γ F has non-finite entries (A, B, P, c or sampling_period too large)"
+            "the sampled loop G + λ c₁ΓF overflows (entries of A, B, P, the gain c or sampling_period too large)"
         )
     return np.max(np.abs(np.linalg.eigvals(blocks)), axis=1)
 

@@ -12,8 +12,8 @@ import petlab
 from petlab import preflight
 from petlab.cli import main
 from petlab.config import config_from_dict, run_config
-from petlab.graph import ring_graph
 from petlab.system import c2d_zoh
+from test_fuzz import to_toml  # the suite's small TOML writer (conftest puts tests/ on the path)
 
 VE = petlab.PetlabValueError
 
@@ -31,18 +31,7 @@ def ring_config(N=100, h=0.002, strategy="theorem2", **run):
 
 
 def write_toml(path, raw):
-    """The few shapes ring_config uses (tables of numbers, strings, bools and nested lists)."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return f'"{v}"'
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    path.write_text("".join(f"[{t}]\n" + "".join(f"{k} = {value(v)}\n" for k, v in kv.items()) + "\n"
-                            for t, kv in raw.items()))
+    path.write_text(to_toml(raw))
     return path
 
 
@@ -102,7 +91,8 @@ def test_ring_of_100_through_the_cli(tmp_path):
     cfg = write_toml(tmp_path / "ring.toml", ring_config())
     rc, out, err = run_cli(["simulate", "--config", str(cfg), "--out", str(tmp_path / "refused")])
     assert rc == 2 and out == ""
-    assert err.count("\n") == 1 and err.startswith("petlab: error: ring.toml: sampling_period = 0.002 is too large")
+    assert err.count("\n") == 1 and err.startswith("petlab: error: ")
+    assert "sampling_period = 0.002 is too large for this design" in err
     assert "stable for sampling_period < 0.000986" in err
     assert not (tmp_path / "refused").exists()
 
