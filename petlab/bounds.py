@@ -51,6 +51,8 @@ __all__ = [
     "zbar_theorem3",
     "Theorem3Constants",
     "theorem3_constants",
+    "delay_steps",
+    "delay_matrices",
     "lambda_min_Lhat",
     "V0",
     "upsilon_gauss_legendre",
@@ -244,7 +246,7 @@ def theorem3_constants(
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
     eta = as_scalar("eta", eta, low=0, low_open=True)
-    p = int(np.ceil(d / h - 1e-9))
+    p = delay_steps(d, h)
     if p < 1:
         raise PetlabValueError(
             f"Theorem 3 needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g} "
@@ -252,14 +254,7 @@ def theorem3_constants(
         )
     dq = p * h
     G, _ = c2d_zoh(system.A, system.B, h)
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming d
-        Gp = np.linalg.matrix_power(G, p)
-        GmIGp1 = (G - np.eye(system.n)) @ np.linalg.matrix_power(G, p - 1)
-    if not (np.all(np.isfinite(Gp)) and np.all(np.isfinite(GmIGp1))):
-        raise PetlabValueError(
-            f"delay_bound = {d:g} s (p = {p} sampling periods) is too long for these dynamics: G^p = e^(A p h) "
-            "overflows, so the constants of Theorem 3 are not finite; lower delay_bound"
-        )
+    Gp, GmIGp1 = delay_matrices(G, p, d)
     try:
         Ups = upsilon(system, dq)
         Ups_h = upsilon(system, dq - h)
@@ -278,6 +273,34 @@ def theorem3_constants(
         Upsilon=Ups, Upsilon_h=Ups_h, lambda_bar=lambda_bar(system),
         b_e=b_e(system.graph.neighbor_counts, system.N, b), V0=V0, V_M=VM, zbar=zbar,
     )
+
+
+def delay_steps(d: float, h: float) -> int:
+    """``p = ⌈d/h⌉`` (Section V), checked for finiteness and size first (:func:`petlab.preflight.check_count`)."""
+    from .preflight import MAX_DELAY_STEPS, check_count
+
+    return check_count("delay_bound / sampling_period", d / h, max_value=MAX_DELAY_STEPS,
+                       hint="lower delay_bound or raise sampling_period")
+
+
+def delay_matrices(G, p: int, delay_bound: float) -> tuple[np.ndarray, np.ndarray]:
+    """``G^p`` and ``(G − I)G^{p−1}``, the matrices of eq:deltadd and eq:deltacur (Theorem 3, p >= 1).
+
+    Raises
+    ------
+    PetlabValueError
+        Naming ``delay_bound`` when they overflow (``G^p = e^{Aph}`` for an unstable A and a long delay).
+    """
+    G = np.asarray(G, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming d
+        Gp = np.linalg.matrix_power(G, p)
+        GmIGp1 = (G - np.eye(len(G))) @ np.linalg.matrix_power(G, p - 1)
+    if not (np.all(np.isfinite(Gp)) and np.all(np.isfinite(GmIGp1))):
+        raise PetlabValueError(
+            f"delay_bound = {delay_bound:g} s (p = {p} sampling periods) is too long for these dynamics: "
+            "G^p = e^(A p h) overflows, so the constants of Theorem 3 are not finite; lower delay_bound"
+        )
+    return Gp, GmIGp1
 
 
 # -- the remaining constants of Theorems 2 and 3 ------------------------------------------------
@@ -496,7 +519,7 @@ def eta_condition_theorem3(
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
-    p = int(np.ceil(d / h - 1e-9))
+    p = delay_steps(d, h)
     if p < 1:
         raise PetlabValueError(
             f"eq:etadel needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g}"
@@ -508,9 +531,10 @@ def eta_condition_theorem3(
     Ups = upsilon(system, p * h).value
     Ups_h = upsilon(system, (p - 1) * h).value
     nE = float(np.linalg.norm(E_matrix(system, h), 2))
-    nGp = float(np.linalg.norm(np.linalg.matrix_power(G, p), 2))
+    Gp, GmIGp1 = delay_matrices(G, p, d)
+    nGp = float(np.linalg.norm(Gp, 2))
     nGmI = float(np.linalg.norm(G - np.eye(n), 2))
-    nGmIGp1 = float(np.linalg.norm((G - np.eye(n)) @ np.linalg.matrix_power(G, p - 1), 2))
+    nGmIGp1 = float(np.linalg.norm(GmIGp1, 2))
     c1 = system.c1
     L2 = _L2_over_lmin(system)
     ok = bool(np.all(be * Ups < 1) and np.all(be * Ups_h < 1))

@@ -271,7 +271,7 @@ def test_memory_helpers():
 
 
 def test_memory_limit_in_the_config_and_on_the_command_line(tmp_path, paper_config):
-    with pytest.raises(VE, match=r"recording 26 samples of 4 agents needs about .* above the memory limit of 1000 B"):
+    with pytest.raises(VE, match=r"^recording .* needs about .* above the memory limit of 1000 B \(memory_limit\)"):
         run_config(paper_config, horizon=0.05, memory_limit="1 kB")
     run_config(paper_config, horizon=0.05, memory_limit="1 MiB")
     assert paper_config.replace(memory_limit="1 MiB").to_dict()["run"]["memory_limit"] == 2**20
