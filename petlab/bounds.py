@@ -246,7 +246,7 @@ def theorem3_constants(
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
     eta = as_scalar("eta", eta, low=0, low_open=True)
-    p = delay_steps(d, h)
+    p = int(np.ceil(d / h - 1e-9))
     if p < 1:
         raise PetlabValueError(
             f"Theorem 3 needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g} "
@@ -519,7 +519,7 @@ def eta_condition_theorem3(
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
-    p = delay_steps(d, h)
+    p = int(np.ceil(d / h - 1e-9))
     if p < 1:
         raise PetlabValueError(
             f"eq:etadel needs delay_bound >= sampling_period (p = d/h >= 1); got d = {d:g}, h = {h:g}"
