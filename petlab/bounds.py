@@ -27,6 +27,7 @@ Deviations and readings (collected in the reproduction report)
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -51,6 +52,8 @@ __all__ = [
     "zbar_theorem3",
     "Theorem3Constants",
     "theorem3_constants",
+    "delay_steps",
+    "delay_matrices",
     "lambda_min_Lhat",
     "V0",
     "upsilon_gauss_legendre",
@@ -118,10 +121,34 @@ def _upsilon_quad(A_bytes, A_shape, cBF_bytes, cBF_shape, tau) -> NormIntegral:
     cBF = np.frombuffer(cBF_bytes).reshape(cBF_shape)
 
     def integrand(s):
-        return np.linalg.norm(sla.expm(A * s) @ cBF, 2)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, naming tau
+            M = sla.expm(A * s) @ cBF
+        if not np.all(np.isfinite(M)):
+            raise _Overflow(s)
+        return np.linalg.norm(M, 2)
 
-    val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", sint.IntegrationWarning)
+            try:
+                val, err = sint.quad(integrand, 0.0, tau, epsabs=0.0, epsrel=QUAD_EPSREL, limit=200)
+            except sint.IntegrationWarning:
+                # a stiff A (fast modes, e.g. eigenvalues ~1e7) decays on a scale far below tau: give quad
+                # geometric break points down to tau·1e-14, where it meets the tolerance again
+                warnings.simplefilter("ignore", sint.IntegrationWarning)
+                val, err = sint.quad(integrand, 0.0, tau, points=tau * np.logspace(-14, -1, 14), epsabs=0.0,
+                                     epsrel=QUAD_EPSREL, limit=400)
+    except _Overflow as exc:
+        raise PetlabValueError(
+            f"Upsilon(tau) = integral of ||e^(A s) c B F|| over [0, tau] overflows for tau = {tau:g} s "
+            f"(e^(A s) is not finite at s = {exc.args[0]:.4g} s): a delay bound this long is out of floating-point "
+            "range for these dynamics"
+        ) from None
     return NormIntegral(float(val), float(err))
+
+
+class _Overflow(ArithmeticError):
+    """Raised inside the quadrature when the integrand overflows (caught in :func:`_upsilon_quad`)."""
 
 
 def b_e(N_i, N: int, b: float):
@@ -244,10 +271,12 @@ def theorem3_constants(
         )
     dq = p * h
     G, _ = c2d_zoh(system.A, system.B, h)
-    Gp = np.linalg.matrix_power(G, p)
-    GmIGp1 = (G - np.eye(system.n)) @ np.linalg.matrix_power(G, p - 1)
-    Ups = upsilon(system, dq)
-    Ups_h = upsilon(system, dq - h)
+    Gp, GmIGp1 = delay_matrices(G, p, d)
+    try:
+        Ups = upsilon(system, dq)
+        Ups_h = upsilon(system, dq - h)
+    except PetlabValueError as exc:
+        raise PetlabValueError(f"delay_bound = {d:g} s is too long for Theorem 3's constants: {exc}") from None
     V0 = float(system.V(as_matrix("x0", x0, shape=(system.N, system.n))))
     VM = V_M(system, x0, eta)
     try:
@@ -261,6 +290,34 @@ def theorem3_constants(
         Upsilon=Ups, Upsilon_h=Ups_h, lambda_bar=lambda_bar(system),
         b_e=b_e(system.graph.neighbor_counts, system.N, b), V0=V0, V_M=VM, zbar=zbar,
     )
+
+
+def delay_steps(d: float, h: float) -> int:
+    """``p = ⌈d/h⌉`` (Section V), checked for finiteness and size first (:func:`petlab.preflight.check_count`)."""
+    from .preflight import MAX_DELAY_STEPS, check_count
+
+    return check_count("delay_bound / sampling_period", d / h, max_value=MAX_DELAY_STEPS,
+                       hint="lower delay_bound or raise sampling_period")
+
+
+def delay_matrices(G, p: int, delay_bound: float) -> tuple[np.ndarray, np.ndarray]:
+    """``G^p`` and ``(G − I)G^{p−1}``, the matrices of eq:deltadd and eq:deltacur (Theorem 3, p >= 1).
+
+    Raises
+    ------
+    PetlabValueError
+        Naming ``delay_bound`` when they overflow (``G^p = e^{Aph}`` for an unstable A and a long delay).
+    """
+    G = np.asarray(G, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming d
+        Gp = np.linalg.matrix_power(G, p)
+        GmIGp1 = (G - np.eye(len(G))) @ np.linalg.matrix_power(G, p - 1)
+    if not (np.all(np.isfinite(Gp)) and np.all(np.isfinite(GmIGp1))):
+        raise PetlabValueError(
+            f"delay_bound = {delay_bound:g} s (p = {p} sampling periods) is too long for these dynamics: "
+            "G^p = e^(A p h) overflows, so the constants of Theorem 3 are not finite; lower delay_bound"
+        )
+    return Gp, GmIGp1
 
 
 # -- the remaining constants of Theorems 2 and 3 ------------------------------------------------
@@ -491,9 +548,10 @@ def eta_condition_theorem3(
     Ups = upsilon(system, p * h).value
     Ups_h = upsilon(system, (p - 1) * h).value
     nE = float(np.linalg.norm(E_matrix(system, h), 2))
-    nGp = float(np.linalg.norm(np.linalg.matrix_power(G, p), 2))
+    Gp, GmIGp1 = delay_matrices(G, p, d)
+    nGp = float(np.linalg.norm(Gp, 2))
     nGmI = float(np.linalg.norm(G - np.eye(n), 2))
-    nGmIGp1 = float(np.linalg.norm((G - np.eye(n)) @ np.linalg.matrix_power(G, p - 1), 2))
+    nGmIGp1 = float(np.linalg.norm(GmIGp1, 2))
     c1 = system.c1
     L2 = _L2_over_lmin(system)
     ok = bool(np.all(be * Ups < 1) and np.all(be * Ups_h < 1))

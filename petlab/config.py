@@ -9,7 +9,8 @@ Tables and keys::
     [trigger]  sampling_period, delay_bound, eta, sigma, b
     [delays]   set (random from a finite set) or fixed (seconds); mode = "same" | "per-neighbour"
     [initial]  x0 (N rows of n)
-    [run]      horizon, seed, strategy
+    [run]      horizon, seed, strategy, allow_unstable (run a sampled loop that diverges anyway),
+               memory_limit (bytes, or "2 GiB"; default a fraction of the available memory)
     [faults]   loss_probability, blackouts = [[agent, t_start, t_end], ...], allow_delay_above_bound
 
 A key the loader does not know is an error, never ignored.
@@ -30,8 +31,15 @@ from ._validate import PetlabTypeError, PetlabValueError, as_bool, as_choice, as
 from .consensus import MultiAgentSystem
 from .delays import DelayModel, FixedDelay, NoDelay, RandomDelay
 from .graph import Graph
+from .preflight import (
+    B_RANGE,
+    MAX_DELAY_STEPS,
+    MAX_STEPS,
+    check_count,
+    parse_memory_limit,
+)
 from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, SimulationResult, simulate
-from .strategies import STRATEGY_NAMES
+from .strategies import get_strategy
 from .system import AgentDynamics
 
 __all__ = ["Config", "load_config", "load_paper_example", "config_from_dict", "run_config", "SCHEMA"]
@@ -44,7 +52,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "trigger": ("sampling_period", "delay_bound", "eta", "sigma", "b"),
     "delays": ("set", "fixed", "mode"),
     "initial": ("x0",),
-    "run": ("horizon", "seed", "strategy"),
+    "run": ("horizon", "seed", "strategy", "allow_unstable", "memory_limit"),
     "faults": ("loss_probability", "blackouts", "allow_delay_above_bound"),
 }
 _REQUIRED = {"system": ("A", "B"), "graph": (), "trigger": ("sampling_period", "eta"), "initial": ("x0",)}
@@ -80,7 +88,7 @@ class Config:
     seed : int
         ``[run] seed`` of the delay draws and losses.
     strategy : str
-        ``[run] strategy``, one of ``petlab.STRATEGY_NAMES``.
+        ``[run] strategy``, a name of ``petlab.STRATEGY_NAMES`` (with options: ``"name:key=value,…"``).
     faults : Faults
         ``[faults]``.
     source : str or None
@@ -108,6 +116,8 @@ class Config:
     seed: int
     strategy: str
     faults: Faults = field(default_factory=Faults)
+    allow_unstable: bool = False
+    memory_limit: int | None = None
     source: str | None = None
 
     # -- objects ------------------------------------------------------------------------------
@@ -180,7 +190,8 @@ class Config:
             "eta": ("trigger", "eta"), "sigma": ("trigger", "sigma"), "b": ("trigger", "b"),
             "delay_set": ("delays", "set"), "delay_fixed": ("delays", "fixed"), "delay_mode": ("delays", "mode"),
             "x0": ("initial", "x0"), "horizon": ("run", "horizon"), "seed": ("run", "seed"),
-            "strategy": ("run", "strategy"),
+            "strategy": ("run", "strategy"), "allow_unstable": ("run", "allow_unstable"),
+            "memory_limit": ("run", "memory_limit"),
         }
         for key, value in changes.items():
             if key == "faults":
@@ -218,7 +229,8 @@ class Config:
                         "eta": self.eta, "sigma": self.sigma, "b": self.b},
             "delays": {"mode": self.delay_mode},
             "initial": {"x0": self.x0.tolist()},
-            "run": {"horizon": self.horizon, "seed": self.seed, "strategy": self.strategy},
+            "run": {"horizon": self.horizon, "seed": self.seed, "strategy": self.strategy,
+                    "allow_unstable": self.allow_unstable},
             "faults": {"loss_probability": self.faults.loss_probability,
                        "blackouts": [list(x) for x in self.faults.blackouts],
                        "allow_delay_above_bound": self.faults.allow_delay_above_bound},
@@ -235,6 +247,8 @@ class Config:
             d["delays"]["set"] = list(self.delay_set)
         if self.delay_fixed is not None:
             d["delays"]["fixed"] = self.delay_fixed
+        if self.memory_limit is not None:
+            d["run"]["memory_limit"] = self.memory_limit
         return d
 
 
@@ -302,7 +316,8 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     h = as_scalar("trigger.sampling_period", tr["sampling_period"], low=0, low_open=True)
     eta = as_scalar("trigger.eta", tr["eta"], low=0, low_open=True)
     sigma = as_scalar("trigger.sigma", tr.get("sigma", DEFAULT_SIGMA), low=0, high=1, low_open=True, high_open=True)
-    b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=0, low_open=True)
+    # b enters eq:kekz / eq:deltadel as (1 + b)² and (1 + 1/b): outside B_RANGE they overflow
+    b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=B_RANGE[0], high=B_RANGE[1])
     if "set" in dl and "fixed" in dl:
         raise PetlabValueError(f"{where}: [delays] takes either 'set' or 'fixed', not both")
     dset = as_matrix("delays.set", dl["set"], ndim=1).tolist() if "set" in dl else None
@@ -321,12 +336,17 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     x0 = as_matrix("initial.x0", ini["x0"], shape=(agents, n))
     horizon = as_scalar("run.horizon", ru.get("horizon", 20.0), low=0, low_open=True)
     seed = as_int("run.seed", ru.get("seed", 0), low=0)
-    strategy = as_choice("run.strategy", ru.get("strategy", "theorem3-state"), STRATEGY_NAMES)
+    strategy = ru.get("strategy", "theorem3-state")
+    if not isinstance(strategy, str):
+        raise PetlabTypeError(f"run.strategy must be a strategy name (a string); got {strategy!r}")
+    get_strategy(strategy, label="run.strategy")  # a known name, with valid options
+    allow_unstable = as_bool("run.allow_unstable", ru.get("allow_unstable", False))
+    memory_limit = parse_memory_limit("run.memory_limit", ru.get("memory_limit"))
     cfg = Config(
         A=A, B=B, agents=agents, edges=[[int(a), int(b_)] for a, b_ in e.tolist()] if e.ndim == 2 else edges,
         weights=weights, P=P, alpha=alpha, c=c, sampling_period=h, delay_bound=d, eta=eta, sigma=sigma, b=b,
         delay_set=dset, delay_fixed=dfix, delay_mode=mode, x0=x0, horizon=horizon, seed=seed,
-        strategy=strategy, faults=faults, source=source,
+        strategy=strategy, faults=faults, allow_unstable=allow_unstable, memory_limit=memory_limit, source=source,
     )
     # Validate the graph and the design now, before any work: connected, no self loops, agents in range,
     # (A, B) controllable, P positive definite and satisfying eq:LMI, c >= 1/lambda2 (cheap: n x n matrices;
@@ -360,6 +380,18 @@ def _graph_family(gr: dict, where: str) -> dict:
     return {"agents": agents, "edges": edges}
 
 
+def _check_counts(cfg: "Config") -> int:
+    """``steps = ⌈T/h⌉`` and ``p = ⌈d/h⌉`` (Section V) finite and not absurd, before anything is allocated."""
+    h = cfg.sampling_period
+    steps = check_count("run.horizon / trigger.sampling_period (the number of steps)", cfg.horizon / h,
+                        max_value=MAX_STEPS, hint="use a shorter run.horizon or a larger trigger.sampling_period")
+    largest = max(cfg.delay_set) if cfg.delay_set else (cfg.delay_fixed or 0.0)
+    for name, value in (("trigger.delay_bound", cfg.delay_bound), ("the largest delay in [delays]", largest)):
+        check_count(f"{name} / trigger.sampling_period (delay in sampling periods)", value / h,
+                    max_value=MAX_DELAY_STEPS, hint="lower the delays or raise trigger.sampling_period")
+    return steps
+
+
 def _edge_list(edges) -> list:
     """``graph.edges`` as ``[[i, j], ...]`` of whole 1-based agent numbers (checked pair by pair)."""
     if not isinstance(edges, (list, tuple, np.ndarray)):
@@ -374,6 +406,11 @@ def _edge_list(edges) -> list:
         if not ok:
             raise PetlabValueError(
                 f"graph.edges[{k}] = {pair!r} is not a pair [i, j] of whole agent numbers (1-based)"
+            )
+        bad = [int(a) for a in pair if not 1 <= int(a) <= 2**62]  # 2**63 would overflow the int64 edge array
+        if bad:
+            raise PetlabValueError(
+                f"graph.edges[{k}] = {pair!r} names agent {bad[0]}; agents are numbered 1, 2, ..., graph.agents"
             )
         out.append([int(pair[0]), int(pair[1])])
     return out
@@ -453,12 +490,22 @@ def load_paper_example() -> Config:
     return load_config(PAPER_EXAMPLE)
 
 
-def run_config(cfg: Config, *, record_models: bool = False, progress: bool = False, **overrides) -> SimulationResult:
+def run_config(cfg: Config, *, record: str = "full", decimate: int | None = None, record_models: bool = False,
+               progress: bool = False, **overrides) -> SimulationResult:
     """Simulate a configuration with :func:`petlab.simulate`.
+
+    Before simulating, the counts of sampling periods are checked (finite, not absurd), and
+    :func:`petlab.simulate` checks the periodic sampled loop at ``cfg.sampling_period``
+    (:func:`petlab.preflight.require_stable_sampled_loop`; skipped with ``[run] allow_unstable``) and
+    the memory the recorded run needs against ``[run] memory_limit`` (:func:`petlab.preflight.check_memory`).
 
     Parameters
     ----------
     cfg : Config
+    record : {"full", "states", "summary"}, optional
+        What the run keeps (see :func:`petlab.simulate`).
+    decimate : int, optional
+        With ``record="states"``, keep every ``decimate``-th instant.
     record_models : bool, optional
         Record the neighbour models ``y_ij`` too (memory: one array per directed edge).
     progress : bool, optional
@@ -483,8 +530,16 @@ def run_config(cfg: Config, *, record_models: bool = False, progress: bool = Fal
         raise PetlabTypeError(f"cfg must be a petlab.Config (from load_config/config_from_dict); got {type(cfg).__name__}")
     if overrides:
         cfg = cfg.replace(**overrides)
-    return simulate(
-        cfg.system(), cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
-        eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
-        seed=cfg.seed, faults=cfg.faults, record_models=record_models, progress=progress,
-    )
+    _check_counts(cfg)
+    try:
+        system = cfg.system()
+        return simulate(
+            system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
+            eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
+            seed=cfg.seed, faults=cfg.faults, record=record, decimate=decimate, record_models=record_models,
+            allow_unstable=cfg.allow_unstable, memory_limit=cfg.memory_limit, progress=progress,
+        )
+    except PetlabValueError as exc:
+        if cfg.source and "sampling_period =" in str(exc) and "periodic sampling diverges" in str(exc):
+            raise PetlabValueError(f"{cfg.source}: {exc}") from None
+        raise

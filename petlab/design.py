@@ -12,6 +12,7 @@ route through ``control.care``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,11 +77,23 @@ def lmi_matrix(P, A, B, alpha: float) -> np.ndarray:
     -------
     (n, n) ndarray
         Negative definite exactly when P satisfies eq:LMI for this α.
+
+    Raises
+    ------
+    PetlabValueError
+        When it overflows (entries of A, B, P or α near the floating-point range).
     """
     A, B = as_system(A, B)
     P = as_matrix("P", P, shape=A.shape)
     alpha = as_scalar("alpha", alpha)
-    M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
+    with np.errstate(over="ignore", invalid="ignore"):
+        M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
+    if not np.all(np.isfinite(M)):
+        big = max(float(np.max(np.abs(X))) for X in (P, A, B))
+        raise PetlabValueError(
+            f"the eq:LMI matrix PA + A^T P - 2 P B B^T P + 2 alpha P overflows for these A, B, P "
+            f"(largest entry {big:.3g}); rescale the problem so that entries stay far below 1e150"
+        )
     return (M + M.T) / 2
 
 
@@ -152,7 +165,9 @@ def lmi_design(A, B, alpha: float = 0.1, *, solver: str | None = None, margin: f
     last = "not run"
     for name in solvers:
         try:
-            prob.solve(solver=name)
+            with warnings.catch_warnings():  # OPTIMAL_INACCURATE is accepted only if the numpy check below passes
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                prob.solve(solver=name)
         except cp.error.SolverError as exc:
             last = f"{name} failed: {exc}"
             continue

@@ -52,7 +52,7 @@ from ._validate import (
     as_matrix,
     as_scalar,
 )
-from .delays import DelayModel, make_delay_model, seconds_to_steps
+from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawStreams, Links, blackout_arrays
 from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, SimulationResult, recording_bytes
 from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, get_strategy
@@ -153,9 +153,9 @@ def resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, fau
     d = as_scalar("delay_bound", delay_bound, low=0)
     faults = Faults.coerce(faults).validated(N)
     steps = _count("horizon / sampling_period", horizon, h)
-    p_bound = _count("delay_bound / sampling_period", d, h)
+    p_bound = _count("delay_bound / sampling_period", d, h, "delay")
     if np.isfinite(dmodel.max_seconds) and not faults.allow_delay_above_bound:
-        if _count("largest delay / sampling_period", dmodel.max_seconds, h) > p_bound:
+        if _count("largest delay / sampling_period", dmodel.max_seconds, h, "delay") > p_bound:
             raise PetlabValueError(
                 f"the delay model produces delays up to {dmodel.max_seconds:g} s, above delay_bound = {d:g} s; "
                 "raise delay_bound, or set allow_delay_above_bound to test a violated assumption"
@@ -163,16 +163,11 @@ def resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, fau
     return RunParameters(h, horizon, dmodel, d, faults, p_bound, steps)
 
 
-#: Largest number of sampling periods a run (or a delay) may span.
-MAX_STEPS = 2**40
+def _count(name: str, seconds: float, h: float, limit: str = "steps") -> int:
+    """``⌈seconds / h⌉`` checked for finiteness and size (:func:`petlab.preflight.check_count`)."""
+    from .preflight import MAX_DELAY_STEPS, MAX_STEPS, check_count
 
-
-def _count(name: str, seconds: float, h: float) -> int:
-    """``⌈seconds / h⌉`` (the one place a count of sampling periods is derived), checked for size."""
-    ratio = seconds / h
-    if not np.isfinite(ratio) or ratio > MAX_STEPS:
-        raise PetlabValueError(f"{name} = {ratio:.3g} sampling periods is too many; at most {MAX_STEPS} are allowed")
-    return int(seconds_to_steps(seconds, h))
+    return check_count(name, seconds / h, max_value=MAX_STEPS if limit == "steps" else MAX_DELAY_STEPS)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -266,7 +261,8 @@ class _Run:
         d, t, f, decay, xi0 = _rules(strat, self.ctxs, n, N)
         self.streams = [DrawStreams(run.delays, s, h, run.faults.loss_probability) for s in seeds]
         self.same = bool(self.streams[0].same)
-        pmax = max(run.p_bound, int(seconds_to_steps(run.delays.max_seconds, h)) if np.isfinite(run.delays.max_seconds) else 0)
+        pmax = max(run.p_bound, _count("largest delay / sampling_period", run.delays.max_seconds, h, "delay")
+                   if np.isfinite(run.delays.max_seconds) else 0)
         self.QB = pmax + 1
         self.Mpow = self._powers(Mm, self.QB)
         bo = blackout_arrays(run.faults.blackouts, h, steps)
@@ -455,7 +451,7 @@ class _Run:
         where = f" in run {r}" if self.M > 1 else ""
         what = ("the state became non-finite" if st["status"][r] == _k.NONFINITE_STATE
                 else "the trigger quantities (delta_i, threshold) overflowed")
-        hint = _divergence_hint(self.system, self.run.h)
+        hint = _divergence_hint(self.system, self.run)
         return NonFiniteStateError(
             f"{what} at step {mu} (t = {mu * self.run.h:.6g} s){where} for agent {i + 1} with strategy "
             f"{self.strat.name!r}; {hint}"
@@ -503,13 +499,11 @@ class _Run:
         )
 
 
-def _divergence_hint(system, h) -> str:
-    """The likely cause of a divergence, from the sampled-loop analysis when it is available."""
-    try:
-        from .preflight import divergence_hint
-    except ImportError:  # pragma: no cover - the pre-flight module is optional
-        return "the agents diverged (unstable A with too little communication?)"
-    return divergence_hint(system, h)
+def _divergence_hint(system, run: RunParameters) -> str:
+    """The likely cause of a divergence (:func:`petlab.preflight.divergence_hint`)."""
+    from .preflight import divergence_hint
+
+    return divergence_hint(system, run.h, faults=run.faults, delay_bound=run.delay_bound)
 
 
 def _per_run(name, value, M, **limits) -> list:
@@ -533,10 +527,8 @@ def _check_system(system):
 def _preflight(system, run: RunParameters, strat, allow_unstable, memory_limit, runs, record, decimate,
                record_models):
     """The pre-flight checks: the sampled loop (eq:newinputs with every agent broadcasting) and memory."""
-    try:
-        from . import preflight
-    except ImportError:  # pragma: no cover
-        return
+    from . import preflight
+
     if not strat.continuous:
         preflight.require_stable_sampled_loop(system, run.h, allow_unstable=allow_unstable)
     est = recording_bytes(runs=runs, steps=run.steps, N=system.N, n=system.n, m=system.dynamics.m,

@@ -333,8 +333,9 @@ class Theorem3(Strategy):
     def delta_terms(self, ctx):
         ctx.require_delay_bound(self.name)
         b, c1, lb, G, p = ctx.b, ctx.c1, ctx.lambda_bar, ctx.G, ctx.p
-        Gp = np.linalg.matrix_power(G, p)
-        GmIGp1 = (G - np.eye(len(G))) @ np.linalg.matrix_power(G, p - 1)
+        from .bounds import delay_matrices
+
+        Gp, GmIGp1 = delay_matrices(G, p, ctx.delay_bound)
         kd, kc = c1 * (1 + 1 / b) * lb, c1 * (1 + b) * (1 + 1 / b) * lb
         terms = [quad("z_breve", ctx.PBBP, c1 * (1 + b) ** 2), sqnorm("e", Gp, kd), sqnorm("e", GmIGp1, kc)]
         if self.include_constants:

@@ -204,8 +204,15 @@ def _c2d_cached(A_bytes, A_shape, B_bytes, B_shape, h):
     A = np.frombuffer(A_bytes).reshape(A_shape)
     B = np.frombuffer(B_bytes).reshape(B_shape)
     n, m = B.shape
-    sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
-    return np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported just below, naming h
+        sysd = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, m))), h, method="zoh")
+    G, Gamma = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(Gamma))):
+        raise PetlabValueError(
+            f"sampling_period = {h:g} is too large for these dynamics: e^(A h) or its input matrix overflows "
+            f"(largest real part of an eigenvalue of A: {np.max(np.linalg.eigvals(A).real):.3g})"
+        )
+    return G, Gamma
 
 
 def intersample_matrices(A, B, tau: float) -> tuple[np.ndarray, np.ndarray]:
