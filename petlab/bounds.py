@@ -79,7 +79,15 @@ QUAD_EPSREL = 1e-10
 
 @dataclass(frozen=True)
 class NormIntegral:
-    """Value of a norm integral and quad's estimate of its absolute error."""
+    """Value of a norm integral and quad's estimate of its absolute error.
+
+    Attributes
+    ----------
+    value : float
+        The integral (Υ or Υ_h of Theorem 3, under eq:deltacur).
+    abserr : float
+        ``scipy.integrate.quad``'s estimate of the absolute error of ``value``.
+    """
 
     value: float
     abserr: float
@@ -92,6 +100,18 @@ def E_matrix(system: MultiAgentSystem, h: float) -> np.ndarray:
     python-control's ``c2d``.  Note that E is printed with ``c``, while the inputs
     use ``c₁ = 2c``: the one-step error is ``e_i(t_k + h) = −2E z_i`` rather than the
     ``−E z_i`` of eq:erroriDyn (recorded as a deviation in the report).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (A, B, c, F).
+    h : float
+        Sampling period, ``h > 0``.
+
+    Returns
+    -------
+    E : (n, n) ndarray
+        ``c Γ(h) F``.
     """
     _, Gamma = c2d_zoh(system.A, system.B, h)
     return system.c * Gamma @ system.F
@@ -102,6 +122,19 @@ def upsilon(system: MultiAgentSystem, tau: float) -> NormIntegral:
 
     Adaptive Gauss–Kronrod quadrature (``scipy.integrate.quad``) of the spectral norm,
     with the substitution ``σ = τ − s``; returns the value and quad's error estimate.
+    The definitions of Υ and Υ_h are printed under eq:deltacur.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (A, B, c, F).
+    tau : float
+        Upper limit ``τ ≥ 0`` of the integral (``Υ(0) = 0``).
+
+    Returns
+    -------
+    NormIntegral
+        ``Υ(τ)`` and quad's absolute error estimate.
     """
     tau = as_scalar("tau", tau, low=0)
     if tau == 0:
@@ -125,7 +158,24 @@ def _upsilon_quad(A_bytes, A_shape, cBF_bytes, cBF_shape, tau) -> NormIntegral:
 
 
 def b_e(N_i, N: int, b: float):
-    """``b_e = sqrt(N_i N (N−1)(b/2 + 1/(2b)))`` (Theorems 2 and 3); vectorised over ``N_i``."""
+    """``b_e = sqrt(N_i N (N−1)(b/2 + 1/(2b)))`` (Theorems 2 and 3); vectorised over ``N_i``.
+
+    Defined under eq:zibar (Theorem 2) and eq:deltacur (Theorem 3).
+
+    Parameters
+    ----------
+    N_i : int or array_like of int
+        Number of neighbours of agent i (one value, or one per agent).
+    N : int
+        Number of agents.
+    b : float
+        The free constant ``b > 0`` of the theorems.
+
+    Returns
+    -------
+    float or ndarray
+        ``b_e``, with the shape of ``N_i``.
+    """
     b = as_scalar("b", b, low=0, low_open=True)
     return np.sqrt(np.asarray(N_i, dtype=float) * N * (N - 1) * (b / 2 + 1 / (2 * b)))
 
@@ -138,7 +188,17 @@ def lambda_bar(system: MultiAgentSystem) -> float:
     Above 1000 agents the spectral radius comes from ``eigsh`` on the sparse adjacency: by
     Perron–Frobenius the spectral radius of a non-negative symmetric matrix is its largest
     eigenvalue, so ``which="LA"`` is exact (also for bipartite graphs, where ±ρ share the
-    largest magnitude).
+    largest magnitude).  λ̄ is defined under eq:deltacur and enters eq:deltadd and eq:deltacur.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (graph adjacency 𝒜, P, B).
+
+    Returns
+    -------
+    float
+        λ̄.
     """
     if system.N <= 1000:
         rho = float(np.max(np.abs(np.linalg.eigvalsh(system.graph.adjacency))))
@@ -152,19 +212,67 @@ def lambda_bar(system: MultiAgentSystem) -> float:
 
 
 def V_M(system: MultiAgentSystem, x0, eta: float) -> float:
-    """``V_M = max{V(0), Nη/β}`` (Theorem 2, used by both theorems)."""
+    """``V_M = max{V(0), Nη/β}`` (Theorem 2, used by both theorems).
+
+    ``V(0)`` is eq:LyapV at ``x0``; ``V_M`` bounds ``V(t)`` by eq:Voft.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (N, β, L̂).
+    x0 : (N, n) array_like
+        Initial states.
+    eta : float
+        Threshold constant ``η > 0``.
+
+    Returns
+    -------
+    float
+        ``V_M``.
+    """
     x0 = as_matrix("x0", x0, shape=(system.N, system.n))
     eta = as_scalar("eta", eta, low=0, low_open=True)
     return float(max(system.V(x0), system.N * eta / system.beta))
 
 
 def zbar_theorem2(system: MultiAgentSystem, VM: float) -> float:
-    """``z̄_i = λ_max(ℒ) sqrt(V_M / λ_min(L̂))`` (eq:zibar); λ_min(L̂) read as the smallest non-zero eigenvalue."""
+    """``z̄_i = λ_max(ℒ) sqrt(V_M / λ_min(L̂))`` (eq:zibar); λ_min(L̂) read as the smallest non-zero eigenvalue.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (graph Laplacian ℒ, L̂).
+    VM : float
+        ``V_M`` (see :func:`V_M`).
+
+    Returns
+    -------
+    float
+        z̄_i, the same for every agent.
+    """
     return float(system.graph.lambda_max * np.sqrt(VM / system.lambda_min_nonzero_Lhat))
 
 
 def zbar_theorem3(system: MultiAgentSystem, VM: float, Ups: float, b: float) -> np.ndarray:
     """``z̄_i = λ_max(ℒ)/(1 − b_e Υ) sqrt(V_M / λ_min(L̂))`` (Theorem 3), one per agent.
+
+    Defined under eq:deltacur (the bound eq:zdelb3 of the proof).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (graph Laplacian ℒ, L̂).
+    VM : float
+        ``V_M`` (see :func:`V_M`).
+    Ups : float
+        ``Υ`` (see :func:`upsilon`).
+    b : float
+        The free constant ``b > 0``.
+
+    Returns
+    -------
+    (N,) ndarray
+        z̄_i per agent.
 
     Raises
     ------
@@ -183,7 +291,41 @@ def zbar_theorem3(system: MultiAgentSystem, VM: float, Ups: float, b: float) -> 
 
 @dataclass(frozen=True)
 class Theorem3Constants:
-    """Everything eq:deltadd and eq:deltacur need, evaluated once for a run."""
+    """Everything eq:deltadd and eq:deltacur need, evaluated once for a run.
+
+    Built by :func:`theorem3_constants`.
+
+    Attributes
+    ----------
+    h : float
+        Sampling period.
+    d : float
+        Delay bound as used, ``p h``.
+    p : int
+        ``⌈d/h⌉``.
+    b, eta : float
+        The constants b and η.
+    G : (n, n) ndarray
+        ``e^{Ah}``.
+    E : (n, n) ndarray
+        ``cΓ(h)F`` (:func:`E_matrix`).
+    Gp : (n, n) ndarray
+        ``G^p``.
+    GmIGp1 : (n, n) ndarray
+        ``(G − I)G^{p−1}``.
+    Upsilon, Upsilon_h : NormIntegral
+        ``Υ = Υ(p h)`` and ``Υ_h = Υ((p − 1)h)`` (:func:`upsilon`).
+    lambda_bar : float
+        λ̄ (:func:`lambda_bar`).
+    b_e : (N,) ndarray
+        ``b_e`` per agent (:func:`b_e`).
+    V0, V_M : float
+        ``V(0)`` (eq:LyapV) and ``V_M = max{V(0), Nη/β}``.
+    zbar : (N,) ndarray
+        z̄_i per agent (Theorem 3's definition; NaN when ``Υ ≥ 1/b_e`` and ``strict=False``).
+    norm_E, norm_GmI : float
+        ``‖E‖`` and ``‖G − I‖`` (spectral norms, computed from the fields).
+    """
 
     h: float
     d: float
@@ -214,8 +356,21 @@ class Theorem3Constants:
         return self.norm_GmI * self.Upsilon_h.value + self.norm_E
 
     def constant_terms(self, c1: float) -> np.ndarray:
-        """The state-independent part of δ_i in eq:deltadel, per agent:
-        ``c₁(1+1/b)λ̄(Υz̄_i)² + c₁(1+b)(1+1/b)λ̄(Kz̄_i)²``."""
+        """The state-independent part of δ_i in eq:deltadel, per agent.
+
+        ``c₁(1+1/b)λ̄(Υz̄_i)² + c₁(1+b)(1+1/b)λ̄(Kz̄_i)²``: the last terms of eq:deltadd and
+        eq:deltacur.
+
+        Parameters
+        ----------
+        c1 : float
+            The coupling ``c₁ = 2c``.
+
+        Returns
+        -------
+        (N,) ndarray
+            One value per agent.
+        """
         b, lb = self.b, self.lambda_bar
         return c1 * (1 + 1 / b) * lb * (self.Upsilon.value * self.zbar) ** 2 + c1 * (1 + b) * (
             1 + 1 / b
@@ -231,6 +386,33 @@ def theorem3_constants(
     of raising (the state-dependent rule does not use z̄_i).
 
     ``p = ⌈d/h⌉`` (a delay bound that is not a multiple of h acts at the next sample, Section V).
+    The constants are those printed under eq:deltacur, used by eq:deltadd and eq:deltacur.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design.
+    x0 : (N, n) array_like
+        Initial states (for ``V(0)`` and ``V_M``).
+    h : float
+        Sampling period, ``h > 0``.
+    d : float
+        Delay bound, ``d > 0`` (used as ``p h`` with ``p = ⌈d/h⌉ ≥ 1``).
+    b : float
+        The free constant ``b > 0``.
+    eta : float
+        Threshold constant ``η > 0``.
+    strict : bool
+        Raise when ``Υ ≥ 1/b_e`` (default); ``False`` leaves ``zbar`` as NaN.
+
+    Returns
+    -------
+    Theorem3Constants
+
+    Raises
+    ------
+    PetlabValueError
+        When ``p = ⌈d/h⌉ < 1`` (no delay bound), or with ``strict=True`` when ``Υ ≥ 1/b_e`` for some agent.
     """
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
@@ -276,7 +458,20 @@ def lambda_min_Lhat(system: MultiAgentSystem) -> float:
 
 
 def V0(system: MultiAgentSystem, x0) -> float:
-    """``V(0) = x(0)ᵀL̂x(0)`` (eq:LyapV with Q = P; Theorem 2's ``V_M`` and eq:Voft)."""
+    """``V(0) = x(0)ᵀL̂x(0)`` (eq:LyapV with Q = P; Theorem 2's ``V_M`` and eq:Voft).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (L̂ = ℒ ⊗ P).
+    x0 : (N, n) array_like
+        Initial states.
+
+    Returns
+    -------
+    float
+        ``V(0)``.
+    """
     return float(system.V(as_matrix("x0", x0, shape=(system.N, system.n))))
 
 
@@ -319,6 +514,7 @@ class UpsilonCondition:
 
     @property
     def holds(self) -> bool:
+        """Whether ``Υ < 1/b_e`` for every agent."""
         return bool(np.all(self.Upsilon.value < self.inv_b_e))
 
     @property
@@ -328,7 +524,25 @@ class UpsilonCondition:
 
 
 def upsilon_condition(system: MultiAgentSystem, h: float, d: float, b: float) -> UpsilonCondition:
-    """Check ``Υ = ∫_0^d ‖e^{A(d−s)}cBF‖ds < 1/b_e`` (Theorem 3), d quantised to ``⌈d/h⌉h``."""
+    """Check ``Υ = ∫_0^d ‖e^{A(d−s)}cBF‖ds < 1/b_e`` (Theorem 3), d quantised to ``⌈d/h⌉h``.
+
+    The condition is printed under eq:deltacur.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design.
+    h : float
+        Sampling period, ``h > 0``.
+    d : float
+        Delay bound, ``d ≥ 0``.
+    b : float
+        The free constant ``b > 0``.
+
+    Returns
+    -------
+    UpsilonCondition
+    """
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
     p = int(seconds_to_steps(d, h))
@@ -354,6 +568,7 @@ class EtaCondition:
     V0, beta : float
         ``V(0)`` and β.
     N : int
+        Number of agents.
     upsilon_ok : bool
         Theorem 3's ``Υ < 1/b_e`` (always True for Theorem 2).  When False the right-hand
         side is undefined, ``coefficients`` are ``inf`` and no η satisfies the condition.
@@ -411,19 +626,62 @@ class EtaCondition:
         return float("-inf") if self.slope < 1 else self.eta_star * (self.slope - 1)
 
     def V_M(self, eta) -> np.ndarray:
-        """``V_M = max{V(0), Nη/β}`` (Theorem 2)."""
+        """``V_M = max{V(0), Nη/β}`` (Theorem 2).
+
+        Parameters
+        ----------
+        eta : float or array_like
+            Threshold constant(s) η.
+
+        Returns
+        -------
+        ndarray
+            ``V_M``, with the shape of ``eta``.
+        """
         return np.maximum(self.V0, self.N * np.asarray(eta, dtype=float) / self.beta)
 
     def rhs(self, eta) -> np.ndarray:
-        """``RHS_i(η)`` per agent (last axis) for scalar or array ``eta``."""
+        """``RHS_i(η)`` per agent (last axis) for scalar or array ``eta``.
+
+        Parameters
+        ----------
+        eta : float or array_like
+            Threshold constant(s) η.
+
+        Returns
+        -------
+        ndarray
+            Shape ``eta.shape + (N,)``.
+        """
         return np.asarray(self.V_M(eta))[..., None] * self.coefficients
 
     def margin(self, eta) -> np.ndarray:
-        """``max_i RHS_i(η) − η`` (negative where the condition holds)."""
+        """``max_i RHS_i(η) − η`` (negative where the condition holds).
+
+        Parameters
+        ----------
+        eta : float or array_like
+            Threshold constant(s) η.
+
+        Returns
+        -------
+        ndarray
+            With the shape of ``eta``.
+        """
         return self.rhs(eta).max(axis=-1) - np.asarray(eta, dtype=float)
 
     def holds(self, eta) -> bool:
-        """Whether ``η > RHS_i(η)`` for every agent."""
+        """Whether ``η > RHS_i(η)`` for every agent.
+
+        Parameters
+        ----------
+        eta : float or array_like
+            Threshold constant(s) η (all must satisfy the condition).
+
+        Returns
+        -------
+        bool
+        """
         return bool(self.upsilon_ok and np.all(self.margin(eta) < 0))
 
 
@@ -441,6 +699,22 @@ def eta_condition_theorem2(system: MultiAgentSystem, x0, h: float, b: float) -> 
     says makes η arbitrarily small.  The z̆ term ``c₁(1+2bN_i)(2 + b_e‖E‖)²`` tends to
     ``4c₁(1+2bN_i)``, not 0: it comes from eq:Lapy, which bounds ``‖ℒ_n x̆‖`` by
     ``2λ_max(ℒ)sqrt(V_M/λ_min(L̂))`` whatever h is.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design.
+    x0 : (N, n) array_like
+        Initial states (for ``V(0)``).
+    h : float
+        Sampling period, ``h ≥ 0``.
+    b : float
+        The free constant ``b > 0``.
+
+    Returns
+    -------
+    EtaCondition
+        With ``equation = "eq:eta"`` and ``d = 0``.
     """
     h = as_scalar("sampling_period", h, low=0)
     b = as_scalar("b", b, low=0, low_open=True)
@@ -472,9 +746,30 @@ def eta_condition_theorem3(
 
     Parameters
     ----------
+    system : MultiAgentSystem
+        The design.
+    x0 : (N, n) array_like
+        Initial states (for ``V(0)``).
+    h : float
+        Sampling period, ``h > 0``.
+    d : float
+        Delay bound, ``d > 0`` (used as ``p h`` with ``p = ⌈d/h⌉ ≥ 1``).
+    b : float
+        The free constant ``b > 0``.
     include_lambda_bar : bool
         Multiply the 2nd and 3rd terms by λ̄ (the constant terms of eq:deltadd and
         eq:deltacur carry it; the printed eq:etadel does not).  Default: as printed.
+
+    Returns
+    -------
+    EtaCondition
+        With ``equation = "eq:etadel"``; ``upsilon_ok`` is False (and the coefficients
+        ``inf``) when ``Υ ≥ 1/b_e`` or ``Υ_h ≥ 1/b_e``.
+
+    Raises
+    ------
+    PetlabValueError
+        When ``p = ⌈d/h⌉ < 1`` (no delay bound).
     """
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     d = as_scalar("delay_bound", d, low=0)
@@ -529,13 +824,43 @@ def eta_slope_floor(system: MultiAgentSystem) -> float:
 
 # -- the consensus bounds along a trajectory ---------------------------------------------------
 def disagreement_bound(system: MultiAgentSystem, eta: float) -> float:
-    """``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη/(βλ_min(P))`` (eq:disagreement), the squared distance."""
+    """``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη/(βλ_min(P))`` (eq:disagreement), the squared distance.
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (N, β, P).
+    eta : float
+        Threshold constant ``η > 0``.
+
+    Returns
+    -------
+    float
+        ``Nη/(βλ_min(P))``, a bound on the squared distance.
+    """
     eta = as_scalar("eta", eta, low=0, low_open=True)
     return float(system.N * eta / (system.beta * np.linalg.eigvalsh(system.P)[0]))
 
 
 def V_envelope(system: MultiAgentSystem, V_initial: float, eta: float, t) -> np.ndarray:
-    """``V(t) ≤ (V(0) − Nη/β)e^{−βt} + Nη/β`` (eq:Voft)."""
+    """``V(t) ≤ (V(0) − Nη/β)e^{−βt} + Nη/β`` (eq:Voft).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design (N, β).
+    V_initial : float
+        ``V(0)`` (eq:LyapV).
+    eta : float
+        Threshold constant ``η > 0``.
+    t : float or array_like
+        Times ``t ≥ 0``.
+
+    Returns
+    -------
+    ndarray
+        The right-hand side of eq:Voft, with the shape of ``t``.
+    """
     eta = as_scalar("eta", eta, low=0, low_open=True)
     t = np.asarray(t, dtype=float)
     Vinf = system.N * eta / system.beta
@@ -576,6 +901,7 @@ class ConsensusCheck:
 
     @property
     def V_under_envelope(self) -> bool:
+        """Whether ``V(t) ≤ envelope(t)`` at every t (eq:Voft, up to a relative 1e-9)."""
         return bool(np.all(self.V <= self.envelope * (1 + 1e-9) + 1e-12))
 
     @property
@@ -585,6 +911,7 @@ class ConsensusCheck:
 
     @property
     def max_adjacent_ratio(self) -> float:
+        """``max_t max_{(i,j) ∈ edges}‖x_i − x_j‖² / pair_bound(t)`` over neighbouring pairs."""
         return float(np.max(self.sq_disagreement_adjacent / self.pair_bound))
 
     @property
@@ -594,10 +921,12 @@ class ConsensusCheck:
 
     @property
     def all_pairs_under_bound(self) -> bool:
+        """Whether ``max_{i,j}‖x_i − x_j‖² ≤ pair_bound(t)`` at every t (up to a relative 1e-9)."""
         return bool(np.all(self.sq_disagreement <= self.pair_bound * (1 + 1e-9)))
 
     @property
     def all_pairs_under_limit(self) -> bool:
+        """Whether ``max_{i,j}‖x_i − x_j‖² ≤ Nη/(βλ_min(P))`` (eq:disagreement) at every t (up to 1e-9)."""
         return bool(np.all(self.sq_disagreement <= self.limit_bound * (1 + 1e-9)))
 
 
@@ -605,6 +934,21 @@ def consensus_check(system: MultiAgentSystem, t, x, eta: float) -> ConsensusChec
     """Evaluate eq:Voft and eq:disagreement on states ``x`` (shape (T, N, n)) at times ``t``.
 
     ``V(0)`` is taken from ``x[0]`` (``t[0]`` must be 0).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        The design.
+    t : (T,) array_like
+        Times, starting at 0.
+    x : (T, N, n) array_like
+        States at ``t``.
+    eta : float
+        Threshold constant ``η > 0``.
+
+    Returns
+    -------
+    ConsensusCheck
     """
     from .consensus import disagreement
 
@@ -625,8 +969,21 @@ def consensus_check(system: MultiAgentSystem, t, x, eta: float) -> ConsensusChec
 
 
 def consensus_check_result(result, substeps: int = 10) -> ConsensusCheck:
-    """:func:`consensus_check` on a :class:`~petlab.SimulationResult`, with ``substeps`` exact
-    intersample states per sampling period (``result.dense``)."""
+    """:func:`consensus_check` on a simulation result, with exact intersample states.
+
+    Evaluates eq:Voft and eq:disagreement on ``result.dense(substeps)``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run recorded with ``record="full"``.
+    substeps : int
+        Exact intersample states per sampling period.
+
+    Returns
+    -------
+    ConsensusCheck
+    """
     t, x = result.dense(substeps)
     return consensus_check(result.system, t, x, result.params["eta"])
 

@@ -94,7 +94,9 @@ class SimulationResult:
     record : str
     y_self, y_neighbors : ndarray or None
         ``y_ii`` (steps+1, N, n) and ``y_ji`` (steps+1, 2|E|, n) after the updates at each t_μ
-        (``record_models=True``); ``neighbor_links`` gives (sender, receiver) of each row.
+        (``record_models=True``).
+    neighbor_links : (senders, receivers) tuple of (2|E|,) int ndarray, or None
+        Sender and receiver (0-based) of each row of ``y_neighbors`` (``record_models=True``).
     theorem3 : Theorem3Constants or None
         Theorem 3's constants, for the rules that use them.
     """
@@ -141,6 +143,7 @@ class SimulationResult:
 
     @property
     def N(self) -> int:
+        """Number of agents."""
         return len(self.broadcast_counts)
 
     def _require(self, what: str, needed: str = "full"):
@@ -150,17 +153,45 @@ class SimulationResult:
 
     # -- events ----------------------------------------------------------------------------------
     def event_steps(self, agent: int) -> np.ndarray:
-        """Sampling indices μ of agent ``agent``'s broadcasts (1-based agent, initial exchange included)."""
+        """Sampling indices μ of agent ``agent``'s broadcasts (1-based agent, initial exchange included).
+
+        Parameters
+        ----------
+        agent : int
+            Agent number, 1 to N.
+
+        Returns
+        -------
+        (K_i,) int ndarray
+            The indices μ, increasing.
+        """
         agent = as_int("agent", agent, low=1, high=self.N)
         return self.events[self.events[:, 1] == agent, 0]
 
     def event_times(self, agent: int) -> np.ndarray:
-        """Broadcast instants t_{k_i} of agent ``agent`` (1-based)."""
+        """Broadcast instants t_{k_i} of agent ``agent`` (1-based).
+
+        Parameters
+        ----------
+        agent : int
+            Agent number, 1 to N.
+
+        Returns
+        -------
+        (K_i,) ndarray
+            ``μ h`` of each broadcast, in seconds, the initial exchange (t = 0) included.
+        """
         return self.event_steps(agent) * self.h
 
     def events_frame(self):
-        """One row per message: sender, receiver (1-based), event time, delay and arrival time
-        in seconds (arrival NaN when lost), as a pandas DataFrame (``record="full"``)."""
+        """One row per message, as a pandas DataFrame (``record="full"``).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``sender``, ``receiver`` (1-based), ``event_time``, ``delay``,
+            ``arrival_time`` (seconds; NaN when lost) and ``lost``.
+        """
         import pandas as pd
 
         m = self._require("messages")
@@ -172,8 +203,14 @@ class SimulationResult:
         })
 
     def summary_frame(self):
-        """One row per agent: broadcasts and minimum inter-event time, with the run's disagreement
-        numbers repeated on every row, as a pandas DataFrame."""
+        """One row per agent, as a pandas DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``agent`` (1-based), ``broadcasts``, ``min_inter_event_time``, and the run's
+            ``final_disagreement``, ``max_disagreement`` and ``strategy`` repeated on every row.
+        """
         import pandas as pd
 
         s = self.summary()
@@ -189,6 +226,16 @@ class SimulationResult:
 
         ``x(t_μ + τ) = e^{Aτ}x(t_μ) + Γ(τ)u(t_μ)`` with the augmented matrix exponential; for the
         continuous protocol the closed loop ``χ̇ = A_c χ`` (eq:ContInput) is integrated instead.
+
+        Parameters
+        ----------
+        times : float or array_like
+            Times in ``[0, t_steps]``.
+
+        Returns
+        -------
+        (len(times), N, n) ndarray
+            The states at ``times``.
         """
         from .system import intersample_matrices
 
@@ -218,7 +265,17 @@ class SimulationResult:
     def dense(self, substeps: int = 10) -> tuple[np.ndarray, np.ndarray]:
         """Exact states on a grid of ``substeps`` points per sampling interval (``record="full"``).
 
-        Returns ``(t, x)`` with ``len(t) = steps·substeps + 1``.
+        Parameters
+        ----------
+        substeps : int
+            Points per sampling interval, ``≥ 1``.
+
+        Returns
+        -------
+        t : (steps·substeps + 1,) ndarray
+            The times.
+        x : (steps·substeps + 1, N, n) ndarray
+            The exact states at ``t``.
         """
         from .system import intersample_matrices
 
@@ -244,6 +301,11 @@ class SimulationResult:
 
         Theorems 2 and 3 claim ``lim_{t→∞} ‖x_i(t) − x_j(t)‖² ≤ Nη / (β λ_min(P))``.  ``None``
         when ``N·n > 1000`` (β needs the dense eigenvalues of L̄ of eq:Lbar, too costly for a summary).
+
+        Returns
+        -------
+        float or None
+            ``sqrt(Nη/(βλ_min(P)))``, a bound on the distance (not squared).
         """
         s = self.system
         if s.N * s.n > 1000:
@@ -261,6 +323,14 @@ class SimulationResult:
         whose delay exceeds ``delay_bound`` (only with ``allow_delay_above_bound``);
         ``triggers_suppressed`` counts (instant, agent) pairs where the trigger condition held during
         a blackout, so no message was sent (the error is not reset, so it holds at almost every sample).
+
+        Returns
+        -------
+        dict
+            ``strategy``, ``broadcasts`` (list per agent), ``min_inter_event_time`` (list per
+            agent), ``final_disagreement``, ``max_disagreement``, ``messages_lost``,
+            ``messages_above_bound``, ``triggers_suppressed``, ``disagreement_bound`` and
+            ``consensus_kept``.
         """
         bound = self.disagreement_bound()
         return {
@@ -292,6 +362,45 @@ class EnsembleResult:
     Arrays have shape ``(M, ...)``; ``events``, ``messages`` and ``theorem3`` are lists with one
     entry per run; ``params`` holds what the runs share plus per-run ``seed``, ``eta``, ``sigma``
     and ``b`` as lists.  ``ensemble[r]`` is run r as a :class:`SimulationResult`.
+
+    Attributes
+    ----------
+    t : (R,) ndarray
+        Instants with recorded states, shared by the runs.
+    x : (M, R, N, n) ndarray or None
+        States at ``t``.
+    events : list of (K, 2) int ndarray
+        Per run, ``(μ, agent)`` of every broadcast (agent 1-based).
+    broadcast_counts : (M, N) int ndarray
+        Broadcasts per run and agent, the initial exchange included.
+    min_inter_event_time : (M, N) ndarray
+        Minimum inter-event time per run and agent.
+    final_disagreement, max_disagreement, tail_disagreement : (M,) ndarray
+        As in :class:`SimulationResult`, one per run.
+    messages_lost, messages_above_bound, triggers_suppressed : (M,) int ndarray
+        As in :class:`SimulationResult`, one per run.
+    strategy : str
+        The rule's name.
+    params : dict
+        Shared parameters; ``seed``, ``eta``, ``sigma`` and ``b`` as one value per run.
+    system : MultiAgentSystem
+        The system every run simulates.
+    record : str
+        One of :data:`RECORD_MODES`.
+    u, delta, threshold, z, triggered, suppressed : ndarray or None
+        As in :class:`SimulationResult`, with a leading run axis (``record="full"``).
+    messages : list of dict or None
+        Per run, the message log of :class:`SimulationResult` (``record="full"``).
+    V, disagreement : (M, R) ndarray or None
+        eq:LyapV (Q = P) and ``max_{i,j} ‖x_i − x_j‖`` at ``t``.
+    y_self, y_neighbors : ndarray or None
+        The models, with a leading run axis (``record_models=True``).
+    neighbor_links : (senders, receivers) tuple of (2|E|,) int ndarray, or None
+        Sender and receiver (0-based) of each row of ``y_neighbors`` (``record_models=True``).
+    theorem3 : list of Theorem3Constants or None
+        Per run, Theorem 3's constants, for the rules that use them.
+    wall_s : float
+        Wall time of the simulation in seconds.
     """
 
     t: np.ndarray
@@ -334,14 +443,17 @@ class EnsembleResult:
 
     @property
     def h(self) -> float:
+        """The sampling period."""
         return self.params["sampling_period"]
 
     @property
     def steps(self) -> int:
+        """Number of sampling periods simulated."""
         return self.params["steps"]
 
     @property
     def seeds(self) -> np.ndarray:
+        """The seed of each run, shape (M,)."""
         return np.asarray(self.params["seed"])
 
     def __getitem__(self, r) -> SimulationResult:
@@ -366,17 +478,47 @@ class EnsembleResult:
         return (self[r] for r in range(self.runs))
 
     def event_steps(self, run: int, agent: int) -> np.ndarray:
-        """Sampling indices μ of one agent's broadcasts in one run (agent 1-based)."""
+        """Sampling indices μ of one agent's broadcasts in one run (agent 1-based).
+
+        Parameters
+        ----------
+        run : int
+            Run index, 0 to M − 1.
+        agent : int
+            Agent number, 1 to N.
+
+        Returns
+        -------
+        (K_i,) int ndarray
+            The indices μ, increasing.
+        """
         ev = self.events[as_int("run", run, low=0, high=self.runs - 1)]
         return ev[ev[:, 1] == as_int("agent", agent, low=1, high=self.broadcast_counts.shape[1]), 0]
 
     def summary(self, run: int = 0) -> dict:
-        """:meth:`SimulationResult.summary` of one run."""
+        """:meth:`SimulationResult.summary` of one run.
+
+        Parameters
+        ----------
+        run : int
+            Run index (negative counts from the end).
+
+        Returns
+        -------
+        dict
+        """
         return self[run].summary()
 
     def summary_frame(self):
-        """One row per (run, agent): the run's seed, η, σ, b, the agent's broadcasts and minimum
-        inter-event time, and the run's final and maximum disagreement (pandas DataFrame)."""
+        """One row per (run, agent), as a pandas DataFrame.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``run``, ``seed``, ``eta``, ``sigma``, ``b``, ``agent`` (1-based),
+            ``broadcasts``, ``min_inter_event_time``, ``final_disagreement`` and
+            ``max_disagreement``.
+        """
         import pandas as pd
 
         M, N = self.broadcast_counts.shape
@@ -389,7 +531,12 @@ class EnsembleResult:
         })
 
     def events_frame(self):
-        """:meth:`SimulationResult.events_frame` of every run, with a ``run`` column."""
+        """:meth:`SimulationResult.events_frame` of every run, with a ``run`` column.
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         import pandas as pd
 
         return pd.concat([self[r].events_frame().assign(run=r) for r in range(self.runs)], ignore_index=True)

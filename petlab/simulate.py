@@ -88,7 +88,27 @@ class Faults:
 
     @classmethod
     def coerce(cls, value, name: str = "faults") -> "Faults":
-        """A :class:`Faults` from ``None``, a Faults, or a mapping with its field names (the TOML table)."""
+        """A :class:`Faults` from ``None``, a Faults, or a mapping with its field names (the TOML table).
+
+        Parameters
+        ----------
+        value : Faults, dict or None
+            None gives no faults; a dict has keys among the field names.
+        name : str
+            The parameter's name in error messages.
+
+        Returns
+        -------
+        Faults
+            Not yet checked against a system (see :meth:`validated`).
+
+        Raises
+        ------
+        PetlabValueError
+            A dict with an unknown key.
+        PetlabTypeError
+            Anything else than None, a Faults or a dict.
+        """
         if value is None:
             return cls()
         if isinstance(value, cls):
@@ -104,7 +124,20 @@ class Faults:
         )
 
     def validated(self, N: int, name: str = "faults") -> "Faults":
-        """The faults with every field checked against a system of ``N`` agents."""
+        """The faults with every field checked against a system of ``N`` agents.
+
+        Parameters
+        ----------
+        N : int
+            Number of agents (blackout agents must be 1 to N).
+        name : str
+            The parameter's name in error messages.
+
+        Returns
+        -------
+        Faults
+            A new Faults with ``blackouts`` as a tuple of ``(agent, t_start, t_end)``.
+        """
         q = as_scalar(f"{name}.loss_probability", self.loss_probability, low=0, high=1, high_open=True)
         if not isinstance(self.blackouts, (list, tuple, np.ndarray)):
             raise PetlabTypeError(
@@ -701,7 +734,7 @@ def simulate(
     record_models : bool
         Also keep ``y_ii`` and ``y_ji`` at every step.
     allow_unstable : bool
-        Run even when periodic sampling at this h diverges (:func:`petlab.preflight.sampled_loop`).
+        Run even when periodic sampling at this h diverges (``petlab.preflight.sampled_loop``).
     memory_limit : float, optional
         Bytes the recorded arrays may take (default: a fraction of the available memory).
     progress : bool

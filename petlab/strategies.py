@@ -39,7 +39,7 @@ Built-in rules (:func:`get_strategy` names):
     Neighbours' last received values (and the agent's own last broadcast) are held instead of
     propagated by G (the zero-order-hold approach the paper compares with).  They are the
     declarations of ``theorem3-state`` / ``theorem2`` evaluated with the model matrix G
-    replaced by I (:attr:`Strategy.propagate_models` is False), not separate formulas.
+    replaced by I (``Strategy.propagate_models`` is False), not separate formulas.
 ``continuous``
     Lemma 2's continuous protocol (eq:ContInput): no sampling, no events.
 """
@@ -180,7 +180,7 @@ class RuleContext:
     """What a rule may use to declare its terms: the design, the run's parameters, the graph.
 
     ``G`` is the model matrix: ``e^{Ah}`` for model-based rules, ``I`` when
-    :attr:`Strategy.propagate_models` is False (zero-order hold).  ``p`` is the delay bound in
+    ``Strategy.propagate_models`` is False (zero-order hold).  ``p`` is the delay bound in
     sampling periods, ``⌈d/h⌉``.  :meth:`theorem3_constants` evaluates Theorem 3's constants
     (``Υ``, ``z̄_i``, …) on request.
     """
@@ -280,18 +280,58 @@ class Strategy:
     depends_on_x0 = False
 
     def delta_terms(self, ctx: RuleContext) -> list:
-        """The terms of δ_i."""
+        """The terms of δ_i.
+
+        Parameters
+        ----------
+        ctx : RuleContext
+            The design, the run's parameters and the graph.
+
+        Returns
+        -------
+        list of Term
+            Their sum is δ_i.
+        """
         raise NotImplementedError(f"strategy {self.name!r} declares no delta_terms")
 
     def threshold_terms(self, ctx: RuleContext) -> list:
-        """``σ c₁ z_iᵀPBBᵀPz_i + η`` (eq:DecCond, eq:CondDelay)."""
+        """``σ c₁ z_iᵀPBBᵀPz_i + η`` (eq:DecCond, eq:CondDelay).
+
+        Parameters
+        ----------
+        ctx : RuleContext
+            The design, the run's parameters and the graph.
+
+        Returns
+        -------
+        list of Term
+            Their sum is the threshold; agent i broadcasts when δ_i exceeds it.
+        """
         return [quad("z", ctx.PBBP, ctx.sigma * ctx.c1), const(ctx.eta)]
 
     def internal(self, ctx: RuleContext) -> Internal | None:
-        """The rule's internal variable, or None (static rules)."""
+        """The rule's internal variable, or None (static rules).
+
+        Parameters
+        ----------
+        ctx : RuleContext
+            The design, the run's parameters and the graph.
+
+        Returns
+        -------
+        Internal or None
+            None for a static rule (the default).
+        """
         return None
 
     def describe(self) -> dict:
+        """The rule's name and options, as plain data (results and files record it).
+
+        Returns
+        -------
+        dict
+            ``{"name": ...}`` and any options.
+        """
         return {"name": self.name}
 
     def __repr__(self) -> str:
@@ -299,10 +339,23 @@ class Strategy:
 
 
 class Theorem2(Strategy):
-    """δ_i of eq:kekz (Theorem 2, no delays)::
+    """δ_i of eq:kekz (Theorem 2, no delays).
+
+    Agent i broadcasts when δ_i exceeds the threshold of eq:DecCond, where::
 
         δ_i = cN_i(b(N−1) + (3N−1)/b) e_iᵀPBBᵀPe_i + c₁(1+2bN_i) z̆_iᵀPBBᵀPz̆_i
               + cN_i((N+1)/b + 3b(N−1)) ĕ_iᵀPBBᵀPĕ_i
+
+    Examples
+    --------
+    The paper's example without delays, for 0.2 s:
+
+    >>> import petlab
+    >>> cfg = petlab.load_paper_example()
+    >>> res = petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=0.2, eta=10.85,
+    ...                       strategy=petlab.Theorem2())
+    >>> res.broadcast_counts.tolist()
+    [1, 2, 3, 2]
     """
 
     name = "theorem2"
@@ -317,13 +370,27 @@ class Theorem2(Strategy):
 
 
 class Theorem3(Strategy):
-    """δ_i of eq:deltadel, ``c₁(1+b)² z̆_iᵀPBBᵀPz̆_i + δ_di + δ̆_i``, as printed::
+    """δ_i of eq:deltadel, ``c₁(1+b)² z̆_iᵀPBBᵀPz̆_i + δ_di + δ̆_i``, as printed.
+
+    Agent i broadcasts when δ_i exceeds the threshold of eq:CondDelay, where::
 
         δ_di = c₁(1+1/b)λ̄ [‖G^p e_ii‖² + 2‖G^p e_ii‖Υz̄_i + (Υz̄_i)²]                     (eq:deltadd)
         δ̆_i  = c₁(1+b)(1+1/b)λ̄ [‖(G−I)G^{p−1}e_ii‖² + 2‖(G−I)G^{p−1}e_ii‖Kz̄_i + (Kz̄_i)²]  (eq:deltacur)
 
     with ``K = ‖G−I‖Υ_h + ‖E‖``; the constant parts are
     :meth:`petlab.bounds.Theorem3Constants.constant_terms`.
+
+    Examples
+    --------
+    The paper's example with its delays, for 0.2 s (100 sampling periods): the constant terms
+    alone exceed η = 10.85, so every agent broadcasts at every instant (and at t = 0):
+
+    >>> import petlab
+    >>> cfg = petlab.load_paper_example()
+    >>> res = petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=0.2, eta=10.85,
+    ...                       strategy=petlab.Theorem3(), delays=[0.010, 0.012, 0.014], delay_bound=0.014)
+    >>> res.broadcast_counts.tolist()
+    [101, 101, 101, 101]
     """
 
     name = "theorem3"
@@ -345,7 +412,20 @@ class Theorem3(Strategy):
 
 
 class Theorem3State(Theorem3):
-    """eq:deltadel keeping only the quadratic terms in z̆_i and e_ii (no term with z̄_i)."""
+    """eq:deltadel keeping only the quadratic terms in z̆_i and e_ii (no term with z̄_i).
+
+    Examples
+    --------
+    The paper's example with its delays, for 0.2 s:
+
+    >>> import petlab
+    >>> cfg = petlab.load_paper_example()
+    >>> res = petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=0.2, eta=10.85,
+    ...                       strategy=petlab.Theorem3State(), delays=[0.010, 0.012, 0.014],
+    ...                       delay_bound=0.014)
+    >>> res.broadcast_counts.tolist()
+    [1, 1, 2, 2]
+    """
 
     name = "theorem3-state"
     include_constants = False
@@ -369,6 +449,18 @@ class ZOH(Strategy):
     ``c₁(1+b)² z̆ᵀPBBᵀPz̆ + c₁(1+1/b)λ̄‖e‖²`` (the ``(G−I)`` term vanishes).  For single
     integrators (A = 0) G = I and this coincides with the model-based rule, as the paper
     remarks in Section II.
+
+    Parameters
+    ----------
+    base : {"theorem3-state", "theorem2"}
+        The rule whose declaration is evaluated with G = I.
+
+    Attributes
+    ----------
+    base : Strategy
+        The base rule (:class:`Theorem3State` or :class:`Theorem2`).
+    name : str
+        ``"zoh"`` or ``"zoh-theorem2"``.
     """
 
     propagate_models = False
@@ -382,6 +474,13 @@ class ZOH(Strategy):
         return self.base.delta_terms(ctx)  # ctx.G is I: the core builds it from propagate_models
 
     def describe(self):
+        """The rule's name and its base rule's name.
+
+        Returns
+        -------
+        dict
+            ``{"name": ..., "base": ...}``.
+        """
         return {"name": self.name, "base": self.base.name}
 
 
@@ -407,8 +506,24 @@ STRATEGY_NAMES = tuple(_REGISTRY)
 
 
 def register_strategy(name: str, factory) -> None:
-    """Make ``factory(**options)`` available as ``name`` to :func:`get_strategy` (and so to TOML files,
-    sweeps and the CLI).  Names with options are written ``"name:key=value,key=value"``."""
+    """Make ``factory(**options)`` available as ``name`` to :func:`get_strategy`.
+
+    And so to TOML files, sweeps and the CLI.  Names with options are written
+    ``"name:key=value,key=value"``; an existing name is replaced.
+
+    Parameters
+    ----------
+    name : str
+        Non-empty, without ``:`` or ``,``.
+    factory : callable
+        Called with the options as keyword arguments (numbers); returns a :class:`Strategy`
+        (a Strategy subclass is such a factory).
+
+    Raises
+    ------
+    PetlabValueError
+        When ``name`` is not a non-empty string without ``:`` or ``,``.
+    """
     global STRATEGY_NAMES
     if not isinstance(name, str) or not name or ":" in name or "," in name:
         raise PetlabValueError(f"a strategy name must be a non-empty string without ':' or ','; got {name!r}")
@@ -434,8 +549,34 @@ def _parse_spec(spec: str) -> tuple[str, dict]:
 
 
 def get_strategy(strategy, label: str = "strategy") -> Strategy:
-    """A :class:`Strategy` from its name (see :data:`STRATEGY_NAMES`, optionally with options,
-    ``"name:key=value,…"``), a Strategy subclass, or a Strategy instance."""
+    """A :class:`Strategy` from its name, a Strategy subclass, or a Strategy instance.
+
+    Parameters
+    ----------
+    strategy : str, Strategy subclass or Strategy
+        A name of :data:`STRATEGY_NAMES` (or registered by :func:`register_strategy`),
+        optionally with options, ``"name:key=value,…"``; a subclass is instantiated without
+        arguments; an instance is returned as it is.
+    label : str
+        The parameter's name in error messages.
+
+    Returns
+    -------
+    Strategy
+
+    Raises
+    ------
+    PetlabTypeError
+        When ``strategy`` is none of these.
+    PetlabValueError
+        An unknown name, malformed options, or options the rule does not take.
+
+    Examples
+    --------
+    >>> from petlab.strategies import get_strategy
+    >>> get_strategy("zoh").describe()
+    {'name': 'zoh', 'base': 'theorem3-state'}
+    """
     if isinstance(strategy, Strategy):
         return strategy
     if isinstance(strategy, type) and issubclass(strategy, Strategy):

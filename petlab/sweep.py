@@ -136,6 +136,21 @@ class SweepGrid:
 
     Use :func:`load_grid` or :func:`grid_from_dict`; :meth:`runs` expands the grid into
     fully resolved run configurations (validated, before any work is done).
+
+    Attributes
+    ----------
+    base : Config
+        The configuration every run starts from (``[base]``).
+    axes : dict of str -> list
+        The ``[grid]`` lists, keys among :data:`GRID_KEYS`.
+    delays : {"scale", "keep"}
+        ``[sweep] delays``: scale the base delays with ``delay_bound``, or keep them.
+    graph_seed : int
+        Seed of the random chords of ``graph = "ring_with_chords"``.
+    source : str or None
+        Where the grid came from (a file path), for messages.
+    raw : dict
+        The grid as parsed (JSON-safe), recorded in ``meta.json``.
     """
 
     base: Config
@@ -149,12 +164,25 @@ class SweepGrid:
         return math.prod(len(v) for v in self.axes.values()) if self.axes else 1
 
     def points(self) -> list[dict]:
-        """The grid points (dicts over the given axes) in table order."""
+        """The grid points (dicts over the given axes) in table order.
+
+        Returns
+        -------
+        list of dict
+            One dict per point, the Cartesian product over :data:`GRID_KEYS` (the last fastest).
+        """
         keys = [k for k in GRID_KEYS if k in self.axes]
         return [dict(zip(keys, combo)) for combo in itertools.product(*(self.axes[k] for k in keys))]
 
     def runs(self) -> list[dict]:
-        """Every run as a spec ``{"run", "key", "labels", "config"}`` (plain, picklable)."""
+        """Every run as a spec ``{"run", "key", "labels", "config"}`` (plain, picklable).
+
+        Returns
+        -------
+        list of dict
+            One spec per grid point, in table order; a point whose configuration is refused
+            has ``"config": None`` and the message under ``"error"``.
+        """
         specs = []
         for k, point in enumerate(self.points()):
             try:
@@ -276,7 +304,25 @@ def _axis(name: str, values, where: str) -> list:
 def grid_from_dict(raw: dict, *, base_dir: str | Path | None = None, source: str | None = None) -> SweepGrid:
     """Validate a parsed grid file (see the module docstring) into a :class:`SweepGrid`.
 
-    ``base_dir`` resolves a relative ``[base] config`` path (default: the current folder).
+    Parameters
+    ----------
+    raw : dict
+        The parsed TOML: tables ``base``, ``grid`` and (optionally) ``sweep``.
+    base_dir : str or Path, optional
+        Folder against which a relative ``[base] config`` path is resolved (default: the
+        current folder).
+    source : str, optional
+        Where the grid came from, for error messages.
+
+    Returns
+    -------
+    SweepGrid
+        With every run resolved and validated.
+
+    Raises
+    ------
+    PetlabValueError, PetlabTypeError
+        An unknown table or key, or a value the config loader refuses.
     """
     where = source or "grid"
     if not isinstance(raw, dict):
@@ -331,7 +377,22 @@ def grid_from_dict(raw: dict, *, base_dir: str | Path | None = None, source: str
 
 
 def load_grid(path) -> SweepGrid:
-    """Read and validate a grid TOML file (relative ``[base] config`` paths are taken from its folder)."""
+    """Read and validate a grid TOML file (relative ``[base] config`` paths are taken from its folder).
+
+    Parameters
+    ----------
+    path : str or Path
+        The grid file (see the module docstring for its tables).
+
+    Returns
+    -------
+    SweepGrid
+
+    Raises
+    ------
+    PetlabValueError
+        When the file does not exist or is not valid TOML (and see :func:`grid_from_dict`).
+    """
     p = Path(path)
     if not p.is_file():
         raise PetlabValueError(f"grid file {str(p)!r} does not exist")
@@ -507,7 +568,21 @@ def make_batches(todo: list[dict], workers: int) -> list[list[dict]]:
 # ------------------------------------------------------------------------------------------------
 @dataclass
 class SweepResult:
-    """What :func:`run_sweep` did: the table, where it is, and how many runs were reused."""
+    """What :func:`run_sweep` did: the table, where it is, and how many runs were reused.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per run in grid order, columns :data:`TABLE_COLUMNS`.
+    out_dir : Path
+        The output folder.
+    n_runs, n_reused, n_computed : int
+        Runs in the grid, taken from existing run files, and simulated now.
+    executor : str
+        What ran the batches: ``"in-process"``, ``"local processes (W)"`` or ``"dask <address>"``.
+    wall_s : float
+        Wall time of the sweep in seconds.
+    """
 
     table: Any  # pandas.DataFrame, one row per run in grid order
     out_dir: Path
@@ -519,6 +594,7 @@ class SweepResult:
 
     @property
     def csv(self) -> Path:
+        """Path of the table, ``out_dir/sweep.csv``."""
         return self.out_dir / "sweep.csv"
 
 
@@ -666,6 +742,24 @@ def run_sweep(
     Returns
     -------
     SweepResult
+
+    Examples
+    --------
+    Two values of η on the paper's example, 0.2 s each, in this process:
+
+    >>> import tempfile
+    >>> import petlab
+    >>> from petlab.paths import PAPER_EXAMPLE
+    >>> grid = petlab.grid_from_dict({
+    ...     "base": {"config": str(PAPER_EXAMPLE), "run": {"horizon": 0.2}},
+    ...     "grid": {"eta": [2.0, 10.85]},
+    ... })
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     res = petlab.run_sweep(grid, out, workers=1)
+    >>> res.n_runs, res.n_computed
+    (2, 2)
+    >>> res.table["eta"].tolist()
+    [2.0, 10.85]
     """
     import pandas as pd
 
@@ -776,7 +870,23 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
 
 
 def read_table(out_dir):
-    """Read ``out_dir/sweep.csv`` back as a DataFrame."""
+    """Read ``out_dir/sweep.csv`` back as a DataFrame.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The folder :func:`run_sweep` wrote.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The table, one row per run.
+
+    Raises
+    ------
+    PetlabValueError
+        When there is no ``sweep.csv`` in ``out_dir``.
+    """
     import pandas as pd
 
     p = Path(out_dir) / "sweep.csv"
