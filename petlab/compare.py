@@ -26,7 +26,7 @@ Disagreement is ``max_{i,j} ‖x_i − x_j‖`` (:func:`petlab.disagreement`).  
 
 ``mean_disagreement``
     its time average over ``[0, T]`` (trapezoid over the instants recorded every
-    :data:`DECIMATE`-th sample).  This is the primary measure: it charges a rule for a slow
+    ``DECIMATE``-th sample).  This is the primary measure: it charges a rule for a slow
     transient *and* for its residual ball, so "equal quality" means the same thing for rules
     that converge exactly (periodic sampling, relative thresholds) and rules with a constant
     threshold η (which stop in a ball whose size η sets); and it is the level periodic
@@ -326,7 +326,7 @@ def run_batch(batch: Batch) -> list[dict]:
     Returns
     -------
     list of dict
-        One row per seed with the keys of :data:`RUN_COLUMNS`.
+        One row per seed with the keys of ``RUN_COLUMNS``.
     """
     from .simulate import simulate_batch
 
@@ -576,7 +576,7 @@ def reduce_runs(runs) -> dict:
     Parameters
     ----------
     runs : DataFrame
-        One row per run (:data:`RUN_COLUMNS`).
+        One row per run (``RUN_COLUMNS``).
 
     Returns
     -------
@@ -689,7 +689,7 @@ def model_based_claim_row(levels=None, measure: str = "mean_disagreement") -> di
     holding their last values (ZOH, ``LiuHill12``, ``Zhu14``) need fewer events.  It is judged on
     the comparison's fronts at equal time-averaged disagreement (``LEVEL_FACTOR`` × periodic
     sampling's), for each pair of a model-based rule and its held-value twin
-    (:data:`MODEL_PAIRS`), on every system where the two differ (not single integrators,
+    (``MODEL_PAIRS``), on every system where the two differ (not single integrators,
     where ``G = I``): ``holds empirically`` when the model-based rule needs fewer broadcasts
     (95 % intervals apart) in every pair on every system, ``differs`` when it never does, and
     ``depends on the system`` otherwise.

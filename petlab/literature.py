@@ -35,16 +35,17 @@ Names registered with :func:`petlab.strategies.register_strategy` (knobs as opti
 ``"name:key=value,…"``):
 
 ``relative``
-    :class:`RelativeThreshold` (Heemels, Donkers & Teel 2013), knob σ (the run's ``sigma``, or
+    :class:`RelativeThreshold` (Heemels, Donkers & Teel 2013 [HDT13]_), knob σ (the run's ``sigma``, or
     the option ``sigma`` for σ ≥ 1).
 ``dfj``
-    :class:`DimarogonasSingleIntegrator` (Dimarogonas, Frazzoli & Johansson 2012), knob σ,
+    :class:`DimarogonasSingleIntegrator` (Dimarogonas, Frazzoli & Johansson 2012 [DFJ12]_), knob σ,
     option ``a``; single integrators only.
 ``zoh-exp``
-    :class:`ExponentialThresholdZOH` (Zhu, Jiang & Feng 2014; Liu & Hill 2012), knob
+    :class:`ExponentialThresholdZOH` (Zhu, Jiang & Feng 2014 [ZJF14]_; Liu & Hill 2012 [LH12]_), knob
     ``c₀ = η`` (the run's ``eta``), options ``alpha``, ``rel``.
 ``dynamic``
-    :class:`DynamicThreshold` (Girard 2015; Yi, Liu, Dimarogonas & Johansson 2019), knobs σ,
+    :class:`DynamicThreshold` (Girard 2015 [G15]_; Yi, Liu, Dimarogonas & Johansson 2019 [YLDJ19]_),
+    knobs σ,
     ``theta``, ``lam``, ``xi0``.
 
 Every rule takes ``models=1`` to propagate the held values with ``G = e^{Ah}`` as the paper
