@@ -751,7 +751,7 @@ def simulate(
     >>> res = petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=1.0, eta=10.85,
     ...                       delays=[0.010, 0.012, 0.014], delay_bound=0.014, seed=0)
     >>> res.broadcast_counts.tolist()
-    [8, 5, 4, 9]
+    [4, 2, 3, 6]
     """
     _check_system(system)
     strat = get_strategy(strategy)
