@@ -115,7 +115,11 @@ outputs: ## print the files the notebooks write, one a line
 NBVAL := --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg --nbval-kernel-name $(KERNEL)
 
 .PHONY: test
-test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included); changes no file
+DOCTESTS := petlab/graph.py petlab/system.py petlab/consensus.py petlab/design.py petlab/config.py \
+            petlab/strategies.py petlab/results.py petlab/simulate.py petlab/bounds.py petlab/sweep.py
+
+test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
+	PETLAB_SAVE=0 $(PY) -m pytest -q -p no:cacheprovider --doctest-modules $(DOCTESTS)
 	PETLAB_SAVE=0 $(PY) -m pytest -q $(NBVAL) tests $(NOTEBOOKS)
 
 .PHONY: test-fast
