@@ -161,8 +161,13 @@ ATLAS_INPUTS := petlab/atlas.py petlab/bounds.py petlab/design.py petlab/graph.p
 .PHONY: atlas
 atlas: $(ATLAS_CSV) ## the certificate atlas of eq:eta / eq:etadel over systems and graphs (issue 15)
 
+# Computed tables are committed with the SHA-256 of their inputs (inputs.sha256): a file time newer than the
+# table (a fresh clone, a touch) with the same contents only touches the table; changed contents recompute it.
+cached = @if sha256sum $(2) | cmp -s - $(1); then touch $@; echo "$@: inputs unchanged ($(1))"; \
+	else $(3) && sha256sum $(2) > $(1); fi
+
 $(ATLAS_CSV): $(ATLAS_INPUTS) | $(STAMP)
-	$(PY) -m petlab.atlas
+	$(call cached,data/atlas/inputs.sha256,$(ATLAS_INPUTS),$(PY) -m petlab.atlas)
 
 # -- rule comparison (issue 16): every rule's Pareto front, data/comparison/ (a few minutes; resumable) --------------
 COMPARE_INPUTS := petlab/compare.py petlab/literature.py petlab/strategies.py petlab/simulate.py petlab/kernel.py petlab/_jit.py \
@@ -171,7 +176,7 @@ COMPARE_INPUTS := petlab/compare.py petlab/literature.py petlab/strategies.py pe
 compare: data/comparison/levels.csv ## sweep every triggering rule's knobs on four systems; writes data/comparison/
 
 data/comparison/levels.csv: $(COMPARE_INPUTS) | $(STAMP)
-	$(PY) -m petlab.compare --workers 1
+	$(call cached,data/comparison/inputs.sha256,$(COMPARE_INPUTS),$(PY) -m petlab.compare --workers 1)
 
 # -- documentation site (docs/) ------------------------------------------------------------------
 # A fresh Sphinx environment every time (-E), so every warning of every page is seen; -W -n makes

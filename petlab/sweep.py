@@ -698,6 +698,10 @@ class _FolderLock:
     def __exit__(self, *exc):
         import fcntl
 
+        try:
+            self.path.unlink()  # a finished sweep leaves no lock file behind
+        except FileNotFoundError:
+            pass
         fcntl.flock(self.fh, fcntl.LOCK_UN)
         self.fh.close()
         return False
