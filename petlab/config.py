@@ -89,6 +89,11 @@ class Config:
         ``[run] seed`` of the delay draws and losses.
     strategy : str
         ``[run] strategy``, a name of ``petlab.STRATEGY_NAMES`` (with options: ``"name:key=value,…"``).
+    allow_unstable : bool
+        ``[run] allow_unstable``: simulate even when periodic sampling at this h diverges
+        (the sampled-loop pre-flight of :mod:`petlab.preflight` is skipped).
+    memory_limit : float or None
+        ``[run] memory_limit`` in bytes for what a run records (None: a fraction of the available memory).
     faults : Faults
         ``[faults]``.
     source : str or None

@@ -341,7 +341,9 @@ def test_cli_out_is_an_existing_file(tmp_path):
     assert f.read_text() == "keep me\n"
 
 
-def test_cli_unknown_strategy_is_an_argparse_error(tmp_path):
+def test_cli_unknown_strategy_is_one_error_line(tmp_path):
+    """--strategy takes names with options ("dynamic:theta=2"), so it is checked by get_strategy, not argparse."""
     r = _cli("simulate", "--config", str(PAPER_EXAMPLE), "--strategy", "nope", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith("petlab simulate: error: argument --strategy: invalid choice")
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("petlab: error: unknown run.strategy 'nope'; allowed: 'theorem2'")
