@@ -316,9 +316,10 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print) -> dict:
         sysN = petlab.MultiAgentSystem((PAPER_A, PAPER_B), g, P=system.P, alpha=system.alpha)
         setup = time.perf_counter() - t0
         xN = np.random.default_rng(N).uniform(-10, 10, size=(N, 2))
-        kw3 = dict(kw, horizon=steps3 * h, strategy="theorem3-state")
+        steps_N = steps3 if N <= 10000 else steps3 // 10  # the largest N: fewer steps (the per-step figure counts)
+        kw3 = dict(kw, horizon=steps_N * h, strategy="theorem3-state")
         run = lambda: petlab.simulate_batch(sysN, xN, seeds=0, record="summary", **kw3)  # noqa: E731
-        run()  # set-up caches (c2d, λ̄) outside the timing
+        petlab.simulate_batch(sysN, xN, seeds=0, record="summary", **dict(kw3, horizon=10 * h))  # warm caches
         t3, ts3, e3 = _median_time(run, repeats)
         tracemalloc.start()
         run()

@@ -636,8 +636,7 @@ def simulate_batch(
     if strat.continuous:
         raise PetlabValueError("simulate_batch runs sampled, event-triggered rules; use simulate() for 'continuous'")
     N, n = system.N, system.n
-    x0a = np.asarray(x0, dtype=float) if not isinstance(x0, np.ndarray) else x0
-    x0s = as_matrix("x0", x0a, shape=(None, N, n)) if np.ndim(x0a) == 3 else as_matrix("x0", x0a, shape=(N, n))[None]
+    x0s = as_matrix("x0", x0, shape=(None, N, n)) if np.ndim(x0) == 3 else as_matrix("x0", x0, shape=(N, n))[None]
     seeds_arr = np.atleast_1d(np.asarray(seeds))
     if seeds_arr.ndim != 1 or len(seeds_arr) == 0:
         raise PetlabValueError("seeds must be an int or a non-empty sequence of ints")

@@ -227,7 +227,7 @@ def _valid_calls(system, paper_config):
 
 
 #: Callables of modules being rewritten: walked, expected to fail until they meet the rule.
-PENDING = {"simulate"}
+PENDING: set = set()
 
 
 def _cases():
