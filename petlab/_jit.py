@@ -186,25 +186,31 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     bk_send[r, bq, l] = -1
                     if s > last_send[r, l]:
                         P = Mpow[mu - s]
+                        rc = rcv[l]
                         for a in range(n):
                             acc = 0.0
                             for c in range(n):
                                 acc += P[a, c] * bk_val[r, bq, l, c]
+                            aggbuf[r, rc, a] += w[l] * (acc - yn[r, l, a])  # the receiver's Σ_j a_ij y_ji
                             yn[r, l, a] = acc
                         last_send[r, l] = s
                 inflight[r] -= bk_len[r, bq]
                 bk_len[r, bq] = 0
             # -- 2. vectors and trigger ---------------------------------------------------
             for i in range(N):
-                for a in range(n):
-                    agg[a] = 0.0
-                for k in range(in_ptr[i], in_ptr[i + 1]):
-                    l = in_lnk[k]
+                # Σ_j a_ij y_ji: formed while the models were propagated (step 5 of the previous instant)
+                # and kept current through the arrivals; at μ = 0 from the initial models
+                if mu == 0:
                     for a in range(n):
-                        agg[a] += w[l] * yn[r, l, a]
+                        agg[a] = 0.0
+                    for k in range(in_ptr[i], in_ptr[i + 1]):
+                        l = in_lnk[k]
+                        for a in range(n):
+                            agg[a] += w[l] * yn[r, l, a]
+                    for a in range(n):
+                        aggbuf[r, i, a] = agg[a]
                 for a in range(n):
-                    aggbuf[r, i, a] = agg[a]
-                    V[1, a] = deg[i] * x[r, i, a] - agg[a]  # z_i
+                    V[1, a] = deg[i] * x[r, i, a] - aggbuf[r, i, a]  # z_i
                     zbuf[r, i, a] = V[1, a]
                 if mu == 0:
                     for a in range(n):
@@ -389,15 +395,24 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     for c in range(n):
                         acc += Mm[a, c] * ysprev[r, i, c]
                     ys[r, i, a] = acc
-        if not model_identity:
-            for l in range(E2):
+        # propagate the neighbour models, receiver by receiver, forming Σ_j a_ij y_ji for the next instant
+        for i in range(N):
+            for a in range(n):
+                agg[a] = 0.0
+            for k in range(in_ptr[i], in_ptr[i + 1]):
+                l = in_lnk[k]
+                if not model_identity:
+                    for a in range(n):
+                        tmp[a] = yn[r, l, a]
+                    for a in range(n):
+                        acc = 0.0
+                        for c in range(n):
+                            acc += Mm[a, c] * tmp[c]
+                        yn[r, l, a] = acc
                 for a in range(n):
-                    tmp[a] = yn[r, l, a]
-                for a in range(n):
-                    acc = 0.0
-                    for c in range(n):
-                        acc += Mm[a, c] * tmp[c]
-                    yn[r, l, a] = acc
+                    agg[a] += w[l] * yn[r, l, a]
+            for a in range(n):
+                aggbuf[r, i, a] = agg[a]
         mu += 1
         phase = 0
         if bad >= 0:

@@ -69,7 +69,8 @@ def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        list(pool.map(lambda part: fn(part, *args), np.array_split(runs, workers)))
+        parts = [np.ascontiguousarray(runs[k::workers]) for k in range(workers)]  # interleaved: balanced work
+        list(pool.map(lambda part: fn(part, *args), parts))
 
 
 def diameter(x: np.ndarray) -> float:

@@ -242,14 +242,30 @@ _TRIGGER_VECTORS = ("e", "z", "z_breve", "e_breve")
 _INTERNAL_VECTORS = ("z", "e_post")
 
 
+def _per_context(method, ctxs: list, depends_on_x0: bool) -> list:
+    """``method(ctx)`` for every run, asked once per distinct (η, σ, b[, x0]): runs that differ only in
+    their seed share their declarations."""
+    seen: dict = {}
+    out = []
+    for c in ctxs:
+        key = (c.eta, c.sigma, c.b, c.x0.tobytes() if depends_on_x0 else None)
+        if key not in seen:
+            seen[key] = method(c)
+        out.append(seen[key])
+    return out
+
+
 def _rules(strat: Strategy, ctxs: list, n: int, N: int):
     """The kernel arrays of a rule's δ_i, threshold and internal variable for every run."""
+    dep = strat.depends_on_x0
     if strat.always:
         d = _terms_arrays([[]] * len(ctxs), n, N, "delta_terms", _TRIGGER_VECTORS)
     else:
-        d = _terms_arrays([list(strat.delta_terms(c)) for c in ctxs], n, N, "delta_terms", _TRIGGER_VECTORS)
-    t = _terms_arrays([list(strat.threshold_terms(c)) for c in ctxs], n, N, "threshold_terms", _TRIGGER_VECTORS)
-    internals = [strat.internal(c) for c in ctxs]
+        d = _terms_arrays(_per_context(lambda c: list(strat.delta_terms(c)), ctxs, dep), n, N, "delta_terms",
+                          _TRIGGER_VECTORS)
+    t = _terms_arrays(_per_context(lambda c: list(strat.threshold_terms(c)), ctxs, dep), n, N, "threshold_terms",
+                      _TRIGGER_VECTORS)
+    internals = _per_context(strat.internal, ctxs, dep)
     if internals[0] is None:
         f = _terms_arrays([[]] * len(ctxs), n, N, "internal forcing", _INTERNAL_VECTORS)
         decay = np.zeros(len(ctxs))
@@ -324,7 +340,7 @@ class _Run:
             Z=z((M, S1, N, n)), TRIG=z((M, S1, N), dtype=np.uint8), SUPP=z((M, S1, N), dtype=np.uint8),
             YS=z((M, S1 if record_models else 0, N, n)), YN=z((M, S1 if record_models else 0, E2, n)),
         )
-        self.ev = z((M, max(64, 4 * N), 2), dtype=np.int64)
+        self.ev = z((M, 64 + 16 * N, 2), dtype=np.int64)  # grown on demand (the kernel stops when full)
         self.ev_len = z(M, dtype=np.int64)
         self.msg = z((M, max(64, 4 * E2) if full else 0, 4), dtype=np.int64)
         self.msg_len = z(M, dtype=np.int64)
