@@ -69,8 +69,9 @@ def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        parts = [np.ascontiguousarray(runs[k::workers]) for k in range(workers)]  # interleaved: balanced work
-        list(pool.map(lambda part: fn(part, *args), parts))
+        # contiguous blocks of runs: the per-run rows of the state arrays of two threads stay apart in
+        # memory (interleaved runs share cache lines, and the threads then slow each other down)
+        list(pool.map(lambda part: fn(part, *args), np.array_split(runs, workers)))
 
 
 def diameter(x: np.ndarray) -> float:
