@@ -6,7 +6,6 @@ The build writes only into the untracked ``build/docs``; screenshots go to ``bui
 
 from __future__ import annotations
 
-import contextlib
 import shutil
 import subprocess
 import sys
@@ -21,35 +20,7 @@ sys.path.insert(0, str(ROOT / "docs"))
 
 from check_links import broken_links  # noqa: E402
 
-try:  # the shared harness of the browser tests
-    from browser_harness import SCREENSHOTS, launch_browser, new_page, require_chromium
-except ImportError:  # pragma: no cover - until the harness is merged: the same API, minimal
-    SCREENSHOTS = ROOT / "build" / "screenshots"
-    CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-    def require_chromium():
-        if CHROMIUM is None:
-            pytest.skip("browser tests skipped: no chromium on PATH (apt-get install -y chromium)")
-        pytest.importorskip("playwright.sync_api", reason="browser tests skipped: playwright is not installed")
-
-    @contextlib.contextmanager
-    def launch_browser():
-        from playwright.sync_api import sync_playwright
-
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                         args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"])
-            try:
-                yield browser
-            finally:
-                browser.close()
-
-    def new_page(browser, width: int = 1400, height: int = 1000):
-        page = browser.new_page(viewport={"width": width, "height": height})
-        page.console_errors = []
-        page.on("console", lambda msg: msg.type == "error" and page.console_errors.append(f"console: {msg.text}"))
-        page.on("pageerror", lambda err: page.console_errors.append(f"page error: {err}"))
-        return page
+from browser_harness import SCREENSHOTS, launch_browser, new_page, require_chromium  # noqa: E402  (the shared harness)
 
 
 def _build_site() -> subprocess.CompletedProcess:
