@@ -56,7 +56,7 @@ def pair_max(x):
 def diameter(x):
     """Exact max_{i,j}‖x_i − x_j‖: farthest-point lower bound, then pairs among candidates."""
     N, n = x.shape
-    if N <= EXACT_DISAGREEMENT_N:
+    if N <= EXACT_DISAGREEMENT_N:  # all pairs (allocation-free); above, the farthest-point bound prunes most
         return pair_max(x)
     cen = np.zeros(n)
     for i in range(N):
@@ -124,6 +124,13 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
     models = YS.shape[1] > 0
     log_msgs = msg.shape[1] > 0
     has_internal = f_kind.shape[0] > 0
+    lnk_identity = True  # links already in receiver order and unweighted (the common case): skip the lookups
+    unit_w = True
+    for k in range(in_lnk.shape[0]):
+        if in_lnk[k] != k:
+            lnk_identity = False
+        if w[k] != 1.0:
+            unit_w = False
     need_zc = False  # skip the discretisation errors a rule does not use
     need_ec = False
     for t in range(d_kind.shape[0]):
@@ -400,7 +407,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             for a in range(n):
                 agg[a] = 0.0
             for k in range(in_ptr[i], in_ptr[i + 1]):
-                l = in_lnk[k]
+                l = k if lnk_identity else in_lnk[k]
                 if not model_identity:
                     for a in range(n):
                         tmp[a] = yn[r, l, a]
@@ -409,8 +416,12 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                         for c in range(n):
                             acc += Mm[a, c] * tmp[c]
                         yn[r, l, a] = acc
-                for a in range(n):
-                    agg[a] += w[l] * yn[r, l, a]
+                if unit_w:
+                    for a in range(n):
+                        agg[a] += yn[r, l, a]
+                else:
+                    for a in range(n):
+                        agg[a] += w[l] * yn[r, l, a]
             for a in range(n):
                 aggbuf[r, i, a] = agg[a]
         mu += 1

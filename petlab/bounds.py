@@ -227,15 +227,28 @@ def lambda_bar(system: MultiAgentSystem) -> float:
     float
         λ̄.
     """
-    if system.N <= 1000:
-        rho = float(np.max(np.abs(np.linalg.eigvalsh(system.graph.adjacency))))
-    else:
-        from scipy.sparse.linalg import eigsh
+    return _spectral_radius(system.graph) ** 2 * float(np.linalg.eigvalsh(system.PBBP)[-1])
 
-        v0 = np.ones(system.N)  # the Perron vector is positive: a deterministic, good start
-        rho = float(eigsh(system.graph.adjacency_sparse.astype(float), k=1, which="LA", v0=v0,
-                          return_eigenvectors=False)[0])
-    return rho**2 * float(np.linalg.eigvalsh(system.PBBP)[-1])
+
+_RHO_CACHE: dict = {}
+
+
+def _spectral_radius(graph) -> float:
+    """ρ(𝒜), dense up to 1000 agents, ``eigsh`` above; cached by the adjacency's contents."""
+    import hashlib
+
+    A = graph.adjacency_sparse
+    key = hashlib.sha256(b"".join(np.ascontiguousarray(v).tobytes() for v in (A.indptr, A.indices, A.data))).hexdigest()
+    if key not in _RHO_CACHE:
+        if graph.N <= 1000:
+            rho = float(np.max(np.abs(np.linalg.eigvalsh(graph.adjacency))))
+        else:
+            from scipy.sparse.linalg import eigsh
+
+            v0 = np.ones(graph.N)  # the Perron vector is positive: a deterministic, good start
+            rho = float(eigsh(A.astype(float), k=1, which="LA", v0=v0, return_eigenvectors=False)[0])
+        _RHO_CACHE[key] = rho
+    return _RHO_CACHE[key]
 
 
 def V_M(system: MultiAgentSystem, x0, eta: float) -> float:

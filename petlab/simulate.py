@@ -63,6 +63,8 @@ __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
 DEFAULT_SIGMA = 0.5
 #: Default b of eq:kekz / eq:deltadel (the paper does not print one; b > 0).
 DEFAULT_B = 1.0
+#: Draws made ahead per agent of the system (at least :data:`petlab.links.BLOCK`).
+BLOCK_PER_AGENT = 4
 #: Above this many runs the kernel spreads runs over numba's threads.
 PARALLEL_MIN_RUNS = 4
 
@@ -394,8 +396,9 @@ class _Run:
         outdeg = np.diff(self.links.out_ptr)[fired]
         need_d = len(fired) if self.same else int(outdeg.sum())
         need_l = int(outdeg.sum()) if s.q > 0 else 0
+        block = max(BLOCK, BLOCK_PER_AGENT * self.N)  # draws made ahead: a few instants of every agent's broadcasts
         if s.block is not None:
-            new_d = s.delays_ahead(max(BLOCK, need_d)) if self.dlen[r] - self.dpos[r] < need_d else None
+            new_d = s.delays_ahead(max(block, need_d)) if self.dlen[r] - self.dpos[r] < need_d else None
         else:
             faults, run = self.run.faults, self.run
             parts = [s.delays_for(i, self.links.receivers(i), mu, run.p_bound, faults.allow_delay_above_bound,
@@ -406,7 +409,7 @@ class _Run:
         if new_d is not None:
             self.dbuf, self.dpos, self.dlen = self._append(self.dbuf, self.dpos, self.dlen, r, new_d)
         if need_l and self.llen[r] - self.lpos[r] < need_l:
-            new_l = s.losses_ahead(max(BLOCK, need_l))
+            new_l = s.losses_ahead(max(block, need_l))
             self.lbuf, self.lpos, self.llen = self._append(self.lbuf, self.lpos, self.llen, r, new_l)
 
     @staticmethod

@@ -297,6 +297,7 @@ def test_resuming_after_every_draw_changes_nothing(paper_system, monkeypatch, ru
     from conftest import PAPER_X0
 
     monkeypatch.setattr(sys.modules["petlab.simulate"], "BLOCK", 1)
+    monkeypatch.setattr(sys.modules["petlab.simulate"], "BLOCK_PER_AGENT", 0)
     kw = dict(sampling_period=0.002, horizon=0.3, strategy=_rule(rule), eta=10.85, sigma=0.05 if rule == "dynamic" else 0.5,
               delay_bound=0.014, delays=petlab.RandomDelay([0.0, 0.010, 0.014], mode="per-neighbour"))
     faults = {"loss_probability": 0.2}
