@@ -74,7 +74,8 @@ def test_the_patterns_catch_machine_paths(text, what):
 
 
 @pytest.mark.parametrize("text", [
-    '"image/png": "iVBORw0KGgo/tmp/data/xAAAb+/home/abc/AAA"',  # base64 may contain anything
+    '"image/png": "iVBORw0KGgo/' + 'tmp/data/xAAAb+/' + 'home/abc/AAA"',  # base64 may contain anything
+    # (written in pieces so that this file holds no path-like text itself)
     "https://files.pythonhosted.org/packages/ab/cd/petlab/data/x.whl",
     "see `data/paper_example.toml` and notebooks/05_paper_example.ipynb",
 ])
