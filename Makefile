@@ -13,6 +13,10 @@ LOCK        := environment.lock
 PAPER       := data/paper_example.toml
 NOTEBOOKS   := $(sort $(wildcard notebooks/[0-9][0-9]_*.ipynb))
 RUNS        := build/notebooks
+# Independent notebooks run side by side on the machine's cores (the rules order the ones that share a
+# file); `make -j1 figures` runs one at a time.
+JOBS        ?= $(shell nproc 2>/dev/null || echo 2)
+MAKEFLAGS   += --jobs=$(JOBS)
 # Headless, reproducible runs: no display, no user config, fixed hash seed.
 export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
