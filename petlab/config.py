@@ -37,6 +37,7 @@ from .preflight import (
     MAX_STEPS,
     check_count,
     parse_memory_limit,
+    require_stable_sampled_loop,
 )
 from .simulate import DEFAULT_B, DEFAULT_SIGMA, Faults, SimulationResult, simulate
 from .strategies import get_strategy
@@ -499,10 +500,10 @@ def run_config(cfg: Config, *, record: str = "full", decimate: int | None = None
                progress: bool = False, **overrides) -> SimulationResult:
     """Simulate a configuration with :func:`petlab.simulate`.
 
-    Before simulating, the counts of sampling periods are checked (finite, not absurd), and
-    :func:`petlab.simulate` checks the periodic sampled loop at ``cfg.sampling_period``
-    (:func:`petlab.preflight.require_stable_sampled_loop`; skipped with ``[run] allow_unstable``) and
-    the memory the recorded run needs against ``[run] memory_limit`` (:func:`petlab.preflight.check_memory`).
+    Before simulating, the counts of sampling periods are checked (finite, not absurd) and the
+    periodic sampled loop at ``cfg.sampling_period`` (:func:`petlab.preflight.require_stable_sampled_loop`,
+    its refusal prefixed with the config file; skipped with ``[run] allow_unstable``); :func:`petlab.simulate`
+    checks the memory the recorded run needs against ``[run] memory_limit`` (:func:`petlab.preflight.check_memory`).
 
     Parameters
     ----------
@@ -536,15 +537,15 @@ def run_config(cfg: Config, *, record: str = "full", decimate: int | None = None
     if overrides:
         cfg = cfg.replace(**overrides)
     _check_counts(cfg)
-    try:
-        system = cfg.system()
-        return simulate(
-            system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
-            eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
-            seed=cfg.seed, faults=cfg.faults, record=record, decimate=decimate, record_models=record_models,
-            allow_unstable=cfg.allow_unstable, memory_limit=cfg.memory_limit, progress=progress,
-        )
-    except PetlabValueError as exc:
-        if cfg.source and "sampling_period =" in str(exc) and "periodic sampling diverges" in str(exc):
-            raise PetlabValueError(f"{cfg.source}: {exc}") from None
-        raise
+    system = cfg.system()
+    if not cfg.allow_unstable and not get_strategy(cfg.strategy).continuous:
+        try:  # the sampled-loop pre-flight here, so that its refusal names the config file
+            require_stable_sampled_loop(system, cfg.sampling_period)
+        except PetlabValueError as exc:
+            raise PetlabValueError(f"{cfg.source}: {exc}" if cfg.source else str(exc)) from None
+    return simulate(
+        system, cfg.x0, sampling_period=cfg.sampling_period, horizon=cfg.horizon, strategy=cfg.strategy,
+        eta=cfg.eta, sigma=cfg.sigma, b=cfg.b, delay_bound=cfg.delay_bound, delays=cfg.delay_model(),
+        seed=cfg.seed, faults=cfg.faults, record=record, decimate=decimate, record_models=record_models,
+        allow_unstable=True, memory_limit=cfg.memory_limit, progress=progress,  # the loop was checked above
+    )
