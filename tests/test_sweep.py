@@ -365,27 +365,29 @@ def test_a_stale_or_foreign_run_file_is_run_again(tmp_path):
 
 
 def test_killed_cli_sweep_leaves_complete_files_and_resumes(tmp_path):
-    grid_file = write_grid(tmp_path, f'[base]\nconfig = "{PAPER_EXAMPLE}"\n[base.run]\nhorizon = 2.0\n'
-                                     "[grid]\ndelay_bound = [0.004, 0.008, 0.014]\nseed = [0, 1]\n")
+    # six batches (one per delay bound) of long runs, so that the kill lands while batches remain
+    grid_file = write_grid(tmp_path, f'[base]\nconfig = "{PAPER_EXAMPLE}"\n[base.run]\nhorizon = 100.0\n'
+                                     "[grid]\ndelay_bound = [0.004, 0.006, 0.008, 0.010, 0.012, 0.014]\n"
+                                     "seed = [0, 1]\n")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "petlab", "sweep", "--grid", str(grid_file), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 40
         while len(list((out / "runs").glob("*.json"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.05)
+            time.sleep(0.01)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
     done = list((out / "runs").glob("*.json"))
-    assert 2 <= len(done) < 6, "the sweep was not interrupted in the middle"
+    assert 2 <= len(done) < 12, "the sweep was not interrupted in the middle"
     for p in done:  # every result file is complete JSON (atomic rename)
         assert json.loads(p.read_text())["row"]["status"] == "ok"
     assert not (out / "sweep.csv").exists()
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert f"6 runs ({len(done)} reused, {6 - len(done)} computed" in r.stdout
-    assert len(sweep.read_table(out)) == 6
+    assert f"12 runs ({len(done)} reused, {12 - len(done)} computed" in r.stdout
+    assert len(sweep.read_table(out)) == 12
 
 
 # -- command line -------------------------------------------------------------------------------
