@@ -14,28 +14,34 @@ from .kernel import DONE, EXACT_DISAGREEMENT_N, NEED_DRAWS, NEED_SPACE, NONFINIT
 njit = nb.njit(cache=True, nogil=True, error_model="numpy")
 
 @njit
-def eval_terms(kind, vec, mat, coef, r, i, V, xi_i):
+def eval_terms(kind, vec, mat, coef, i, V, xi_i):
+    """Σ_t coef[t, i] · term_t (the terms of one rule at agent i); coef is the run's (T, N) slice."""
     total = 0.0
     n = V.shape[1]
     for t in range(kind.shape[0]):
         k = kind[t]
         if k == 2:
-            total += coef[r, t, i]
+            total += coef[t, i]
             continue
         if k == 3:
-            total += coef[r, t, i] * xi_i
+            total += coef[t, i] * xi_i
             continue
         v = vec[t]
-        s = 0.0
-        for a in range(n):
-            acc = 0.0
-            for c in range(n):
-                acc += mat[t, a, c] * V[v, c]
-            s += V[v, a] * acc
-        if k == 0:
-            total += coef[r, t, i] * s
+        if n == 2:  # the common planar case, unrolled (same order of operations as the loop below)
+            v0 = V[v, 0]
+            v1 = V[v, 1]
+            s = v0 * (mat[t, 0, 0] * v0 + mat[t, 0, 1] * v1) + v1 * (mat[t, 1, 0] * v0 + mat[t, 1, 1] * v1)
         else:
-            total += coef[r, t, i] * math.sqrt(max(s, 0.0))
+            s = 0.0
+            for a in range(n):
+                acc = 0.0
+                for c in range(n):
+                    acc += mat[t, a, c] * V[v, c]
+                s += V[v, a] * acc
+        if k == 0:
+            total += coef[t, i] * s
+        else:
+            total += coef[t, i] * math.sqrt(max(s, 0.0))
     return total
 
 @njit
@@ -106,13 +112,54 @@ def diameter(x):
     return math.sqrt(best)
 
 @njit
+def powers(Mm, count):
+    """``T[k] = M^k`` for k < count (the table of model propagators, eq:yij_prop)."""
+    n = Mm.shape[0]
+    T = np.empty((count, n, n))
+    for a in range(n):
+        for c in range(n):
+            T[0, a, c] = 1.0 if a == c else 0.0
+    for k in range(1, count):
+        for a in range(n):
+            for c in range(n):
+                acc = 0.0
+                for b in range(n):
+                    acc += T[k - 1, a, b] * Mm[b, c]
+                T[k, a, c] = acc
+    return T
+
+
+@njit
+def power_times(T, k, src, out, scratch):
+    """``out = M^k src`` from the table ``T[j] = M^j`` (k beyond the table: in table-sized strides)."""
+    n = src.shape[0]
+    for a in range(n):
+        scratch[a] = src[a]
+    last = T.shape[0] - 1
+    while k > last:
+        for a in range(n):
+            acc = 0.0
+            for c in range(n):
+                acc += T[last, a, c] * scratch[c]
+            out[a] = acc
+        for a in range(n):
+            scratch[a] = out[a]
+        k -= last
+    for a in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += T[k, a, c] * scratch[c]
+        out[a] = acc
+
+
+@njit
 def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv,
             d_kind, d_vec, d_mat, d_coef, t_kind, t_vec, t_mat, t_coef, f_kind, f_vec, f_mat, f_coef,
             xi_decay, always, same_delay, loss_q, p_bound, tail_start, dis_every,
             bo_agent, bo_mu0, bo_mu1,
             dbuf, dpos, dlen, lbuf, lpos, llen,
-            x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_send, bk_val, inflight, xi,
+            x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_slot, bk_sent, bk_val, inflight, xi,
             fire, mus, phases, status, info,
             count, last_ev, min_gap, n_lost, n_above, n_supp, dfinal, dmax, dtail,
             rec_every, X, VV, DIS, Pq, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len):
@@ -124,11 +171,8 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
     models = YS.shape[1] > 0
     log_msgs = msg.shape[1] > 0
     has_internal = f_kind.shape[0] > 0
-    lnk_identity = True  # links already in receiver order and unweighted (the common case): skip the lookups
-    unit_w = True
-    for k in range(in_lnk.shape[0]):
-        if in_lnk[k] != k:
-            lnk_identity = False
+    unit_w = True  # an unweighted graph (the common case): skip the weight lookups
+    for k in range(w.shape[0]):
         if w[k] != 1.0:
             unit_w = False
     need_zc = False  # skip the discretisation errors a rule does not use
@@ -141,10 +185,18 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
         if t_kind[t] < 2:
             need_zc = need_zc or t_vec[t] == 2
             need_ec = need_ec or t_vec[t] == 3
+    two = n == 2  # the planar case: matrices in registers, loops unrolled (same order of operations)
+    g00 = g01 = g10 = g11 = m00 = m01 = m10 = m11 = 0.0
+    if two:
+        g00, g01, g10, g11 = G[0, 0], G[0, 1], G[1, 0], G[1, 1]
+        m00, m01, m10, m11 = Mm[0, 0], Mm[0, 1], Mm[1, 0], Mm[1, 1]
     V = np.zeros((5, n))  # e, z, z_breve, e_breve, e_post
     agg = np.empty(n)
     tmp = np.empty(n)
     ubuf = np.empty(m)
+    old = np.empty(n)
+    new = np.empty(n)
+    scr = np.empty(n)
     mu = mus[r]
     phase = phases[r]
     while True:
@@ -189,17 +241,22 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                 bq = mu % QB
                 for k in range(bk_len[r, bq]):
                     l = bk_link[r, bq, k]
-                    s = bk_send[r, bq, l]
-                    bk_send[r, bq, l] = -1
+                    s = bk_sent[r, bq, k]
+                    bk_slot[r, bq, l] = -1
                     if s > last_send[r, l]:
-                        P = Mpow[mu - s]
                         rc = rcv[l]
-                        for a in range(n):
-                            acc = 0.0
-                            for c in range(n):
-                                acc += P[a, c] * bk_val[r, bq, l, c]
-                            aggbuf[r, rc, a] += w[l] * (acc - yn[r, l, a])  # the receiver's Σ_j a_ij y_ji
-                            yn[r, l, a] = acc
+                        wl = 1.0 if unit_w else w[l]
+                        if model_identity:
+                            for a in range(n):
+                                aggbuf[r, rc, a] += wl * (bk_val[r, bq, k, a] - yn[r, l, a])
+                                yn[r, l, a] = bk_val[r, bq, k, a]
+                        else:
+                            # y_ji is kept as sent, x_j(t_s), and propagated on use: M^{μ−s} x_j(t_s)
+                            power_times(Mpow, mu - last_send[r, l], yn[r, l], old, scr)
+                            power_times(Mpow, mu - s, bk_val[r, bq, k], new, scr)
+                            for a in range(n):
+                                aggbuf[r, rc, a] += wl * (new[a] - old[a])  # the receiver's Σ_j a_ij y_ji
+                                yn[r, l, a] = bk_val[r, bq, k, a]
                         last_send[r, l] = s
                 inflight[r] -= bk_len[r, bq]
                 bk_len[r, bq] = 0
@@ -216,37 +273,70 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                             agg[a] += w[l] * yn[r, l, a]
                     for a in range(n):
                         aggbuf[r, i, a] = agg[a]
-                for a in range(n):
-                    V[1, a] = deg[i] * x[r, i, a] - aggbuf[r, i, a]  # z_i
-                    zbuf[r, i, a] = V[1, a]
-                if mu == 0:
-                    for a in range(n):
-                        V[0, a] = 0.0
-                        V[2, a] = 0.0
-                        V[3, a] = 0.0
-                else:
-                    for a in range(n):
-                        V[0, a] = ys[r, i, a] - x[r, i, a]  # e_ii before reset
-                        xc = xprev[r, i, a] - x[r, i, a]  # x̆_i(t_μ⁻)
-                        yc = 0.0
-                        ysc = 0.0
+                if two:
+                    x0 = x[r, i, 0]
+                    x1 = x[r, i, 1]
+                    di = deg[i]
+                    V[1, 0] = di * x0 - aggbuf[r, i, 0]
+                    V[1, 1] = di * x1 - aggbuf[r, i, 1]
+                    if has_internal:
+                        zbuf[r, i, 0] = V[1, 0]
+                        zbuf[r, i, 1] = V[1, 1]
+                    if mu == 0:
+                        V[0, 0] = V[0, 1] = V[2, 0] = V[2, 1] = V[3, 0] = V[3, 1] = 0.0
+                    else:
+                        V[0, 0] = ys[r, i, 0] - x0
+                        V[0, 1] = ys[r, i, 1] - x1
+                        xc0 = xprev[r, i, 0] - x0
+                        xc1 = xprev[r, i, 1] - x1
+                        yc0 = yc1 = ysc0 = ysc1 = 0.0
                         if not model_identity:
                             if need_zc:
-                                yc = aggprev[r, i, a]
-                                for c in range(n):
-                                    yc -= Mm[a, c] * aggprev[r, i, c]
+                                p0 = aggprev[r, i, 0]
+                                p1 = aggprev[r, i, 1]
+                                yc0 = p0 - m00 * p0 - m01 * p1
+                                yc1 = p1 - m10 * p0 - m11 * p1
                             if need_ec:
-                                ysc = ysprev[r, i, a]
-                                for c in range(n):
-                                    ysc -= Mm[a, c] * ysprev[r, i, c]
-                        V[2, a] = deg[i] * xc - yc  # z̆_i(t_μ⁻)
-                        V[3, a] = ysc - xc  # ĕ_i(t_μ⁻)
-                thr = eval_terms(t_kind, t_vec, t_mat, t_coef, r, i, V, xi[r, i])
+                                p0 = ysprev[r, i, 0]
+                                p1 = ysprev[r, i, 1]
+                                ysc0 = p0 - m00 * p0 - m01 * p1
+                                ysc1 = p1 - m10 * p0 - m11 * p1
+                        V[2, 0] = di * xc0 - yc0
+                        V[2, 1] = di * xc1 - yc1
+                        V[3, 0] = ysc0 - xc0
+                        V[3, 1] = ysc1 - xc1
+                else:
+                    for a in range(n):
+                        V[1, a] = deg[i] * x[r, i, a] - aggbuf[r, i, a]  # z_i
+                        zbuf[r, i, a] = V[1, a]
+                    if mu == 0:
+                        for a in range(n):
+                            V[0, a] = 0.0
+                            V[2, a] = 0.0
+                            V[3, a] = 0.0
+                    else:
+                        for a in range(n):
+                            V[0, a] = ys[r, i, a] - x[r, i, a]  # e_ii before reset
+                            xc = xprev[r, i, a] - x[r, i, a]  # x̆_i(t_μ⁻)
+                            yc = 0.0
+                            ysc = 0.0
+                            if not model_identity:
+                                if need_zc:
+                                    yc = aggprev[r, i, a]
+                                    for c in range(n):
+                                        yc -= Mm[a, c] * aggprev[r, i, c]
+                                if need_ec:
+                                    ysc = ysprev[r, i, a]
+                                    for c in range(n):
+                                        ysc -= Mm[a, c] * ysprev[r, i, c]
+                            V[2, a] = deg[i] * xc - yc  # z̆_i(t_μ⁻)
+                            V[3, a] = ysc - xc  # ĕ_i(t_μ⁻)
+                thr = eval_terms(t_kind, t_vec, t_mat, t_coef[r], i, V, xi[r, i])
                 if mu == 0:
                     dl = 0.0
                     f = True
                 else:
-                    dl = 0.0 if always else eval_terms(d_kind, d_vec, d_mat, d_coef, r, i, V, xi[r, i])
+                    dl = 0.0 if always else eval_terms(d_kind, d_vec, d_mat, d_coef[r], i, V, xi[r, i])
                     if not (math.isfinite(dl) and math.isfinite(thr)):
                         status[r] = NONFINITE_TRIGGER
                         info[r, 0] = mu
@@ -339,28 +429,39 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     continue
                 if p == 0:
                     rc = rcv[l]
+                    if model_identity:
+                        for a in range(n):
+                            old[a] = yn[r, l, a]
+                    else:
+                        power_times(Mpow, mu - last_send[r, l], yn[r, l], old, scr)
                     for a in range(n):
-                        aggbuf[r, rc, a] += w[l] * (x[r, i, a] - yn[r, l, a])
+                        aggbuf[r, rc, a] += w[l] * (x[r, i, a] - old[a])
                         yn[r, l, a] = x[r, i, a]
                     last_send[r, l] = mu
                 else:
                     # one slot per (arrival step, link): a newer message arriving at the same
                     # step replaces an older one (newest send time wins)
                     bq = (mu + p) % QB
-                    if bk_send[r, bq, l] < 0:
-                        bk_link[r, bq, bk_len[r, bq]] = l
-                        bk_len[r, bq] += 1
+                    q = bk_slot[r, bq, l]
+                    if q < 0:
+                        q = bk_len[r, bq]
+                        bk_link[r, bq, q] = l
+                        bk_slot[r, bq, l] = q
+                        bk_len[r, bq] = q + 1
                         inflight[r] += 1
-                    bk_send[r, bq, l] = mu
+                    bk_sent[r, bq, q] = mu
                     for a in range(n):
-                        bk_val[r, bq, l, a] = x[r, i, a]
+                        bk_val[r, bq, q, a] = x[r, i, a]
         if models:
             for i in range(N):
                 for a in range(n):
                     YS[r, mu, i, a] = ys[r, i, a]
             for l in range(E2):
-                for a in range(n):
-                    YN[r, mu, l, a] = yn[r, l, a]
+                if model_identity:
+                    for a in range(n):
+                        YN[r, mu, l, a] = yn[r, l, a]
+                else:
+                    power_times(Mpow, mu - last_send[r, l], yn[r, l], YN[r, mu, l], scr)
         if mu == steps:
             mus[r] = mu
             phases[r] = 2
@@ -369,6 +470,37 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
         # -- 4. inputs and internal variables; 5. exact step ---------------------------------
         bad = -1
         for i in range(N):
+            if two and not has_internal:
+                x0 = x[r, i, 0]
+                x1 = x[r, i, 1]
+                a0 = aggbuf[r, i, 0]
+                a1 = aggbuf[r, i, 1]
+                aggprev[r, i, 0] = a0
+                aggprev[r, i, 1] = a1
+                t0 = deg[i] * x0 - a0
+                t1 = deg[i] * x1 - a1
+                n0 = 0.0 + g00 * x0 + g01 * x1
+                n1 = 0.0 + g10 * x0 + g11 * x1
+                for b in range(m):
+                    acc = 0.0 + K[b, 0] * t0 + K[b, 1] * t1
+                    if full:
+                        U[r, mu, i, b] = acc
+                    n0 += Gam[0, b] * acc
+                    n1 += Gam[1, b] * acc
+                xprev[r, i, 0] = x0
+                xprev[r, i, 1] = x1
+                x[r, i, 0] = n0
+                x[r, i, 1] = n1
+                if not (math.isfinite(n0) and math.isfinite(n1)) and bad < 0:
+                    bad = i
+                s0 = ys[r, i, 0]
+                s1 = ys[r, i, 1]
+                ysprev[r, i, 0] = s0
+                ysprev[r, i, 1] = s1
+                if not model_identity:
+                    ys[r, i, 0] = 0.0 + m00 * s0 + m01 * s1
+                    ys[r, i, 1] = 0.0 + m10 * s0 + m11 * s1
+                continue
             for a in range(n):
                 aggprev[r, i, a] = aggbuf[r, i, a]
                 tmp[a] = deg[i] * x[r, i, a] - aggbuf[r, i, a]  # z_i with the models after step 3
@@ -376,7 +508,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                 for a in range(n):
                     V[1, a] = zbuf[r, i, a]
                     V[4, a] = ys[r, i, a] - x[r, i, a]
-                xi[r, i] = xi_decay[r] * xi[r, i] + eval_terms(f_kind, f_vec, f_mat, f_coef, r, i, V, xi[r, i])
+                xi[r, i] = xi_decay[r] * xi[r, i] + eval_terms(f_kind, f_vec, f_mat, f_coef[r], i, V, xi[r, i])
             for b in range(m):
                 acc = 0.0
                 for a in range(n):
@@ -402,28 +534,24 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     for c in range(n):
                         acc += Mm[a, c] * ysprev[r, i, c]
                     ys[r, i, a] = acc
-        # propagate the neighbour models, receiver by receiver, forming Σ_j a_ij y_ji for the next instant
-        for i in range(N):
-            for a in range(n):
-                agg[a] = 0.0
-            for k in range(in_ptr[i], in_ptr[i + 1]):
-                l = k if lnk_identity else in_lnk[k]
-                if not model_identity:
-                    for a in range(n):
-                        tmp[a] = yn[r, l, a]
-                    for a in range(n):
-                        acc = 0.0
-                        for c in range(n):
-                            acc += Mm[a, c] * tmp[c]
-                        yn[r, l, a] = acc
-                if unit_w:
-                    for a in range(n):
-                        agg[a] += yn[r, l, a]
-                else:
-                    for a in range(n):
-                        agg[a] += w[l] * yn[r, l, a]
-            for a in range(n):
-                aggbuf[r, i, a] = agg[a]
+        # propagate the neighbours' models: only their sum Σ_j a_ij y_ji is carried from step to step
+        # (y_ji ← M y_ji for every link is linear, so the sum moves by M too); a model itself is
+        # kept as sent and propagated when a message replaces it (eq:yij_prop)
+        if not model_identity:
+            for i in range(N):
+                if two:
+                    a0 = aggbuf[r, i, 0]
+                    a1 = aggbuf[r, i, 1]
+                    aggbuf[r, i, 0] = 0.0 + m00 * a0 + m01 * a1
+                    aggbuf[r, i, 1] = 0.0 + m10 * a0 + m11 * a1
+                    continue
+                for a in range(n):
+                    tmp[a] = aggbuf[r, i, a]
+                for a in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += Mm[a, c] * tmp[c]
+                    aggbuf[r, i, a] = acc
         mu += 1
         phase = 0
         if bad >= 0:

@@ -18,6 +18,18 @@ docstring of :mod:`petlab.simulate`; the kernel follows it step by step:
    the rule's internal variable (if any) is advanced;
 5. exact step ``x ← G x + Γ u`` (G = e^{Ah}), models ``y ← M y`` (eq:models, M = G, or I for ZOH).
 
+How the neighbours' models are stored: agent i only ever uses the sum ``Σ_j a_ij y_ji``, and
+``y_ji ← M y_ji`` is linear, so the kernel carries that sum per agent (one n×n product per agent
+and step, not one per link) and keeps each link's model as it was sent, ``x_j(t_s)`` with its send
+step s; a model's current value ``M^{μ−s} x_j(t_s)`` (from the table ``T[k] = M^k`` of
+:func:`powers`) is formed only when a message replaces it, or when the models are recorded.  In
+exact arithmetic this is the same recursion; in floating point the sum differs from the sum of
+propagated models in the last bits.
+
+For n = 2 (the paper's agents) the per-agent arithmetic is unrolled with the matrices held in
+registers, in the same order of operations as the general loops, so both paths give the same
+bits.
+
 The kernel never allocates per step and never calls Python.  When a run needs draws that its
 buffers do not hold, or its event/message buffers are full, it stops at the start of step 3
 with a status code, and the driver refills (or grows) the buffers and calls it again: a run is
@@ -34,7 +46,7 @@ import threading
 
 import numpy as np
 
-__all__ = ["run", "DONE", "NEED_DRAWS", "NEED_SPACE", "NONFINITE_STATE", "NONFINITE_TRIGGER", "PAUSED"]
+__all__ = ["run", "powers", "allocate_state", "rebucket", "DONE", "NEED_DRAWS", "NEED_SPACE", "NONFINITE_STATE", "NONFINITE_TRIGGER", "PAUSED"]
 
 DONE, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER, PAUSED = 0, 1, 2, 3, 4, 5
 #: Above this many agents the disagreement is evaluated every ``dis_every``-th instant only.
@@ -50,7 +62,7 @@ def compiled() -> dict:
         if not _compiled:
             from . import _jit
 
-            _compiled.update(serial=_jit.run_serial, diameter=_jit.diameter)
+            _compiled.update(serial=_jit.run_serial, diameter=_jit.diameter, powers=_jit.powers)
     return _compiled
 
 
@@ -77,3 +89,76 @@ def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
 def diameter(x: np.ndarray) -> float:
     """``max_{i,j} ‖x_i − x_j‖`` of a point set (N, n), exact (the kernel's own routine)."""
     return float(compiled()["diameter"](np.ascontiguousarray(x, dtype=float)))
+
+
+#: Entries of the table of model propagators ``M^k`` (times n², floats): 256 KiB of table.
+POWER_TABLE_FLOATS = 2**15
+
+
+def powers(Mm: np.ndarray, at_least: int, steps: int) -> np.ndarray:
+    """The table ``T[k] = M^k`` of model propagators (eq:yij_prop), at least ``at_least`` entries.
+
+    It covers the longest delay (the arrival buckets) and, up to :data:`POWER_TABLE_FLOATS`
+    floats, the run's steps; a longer gap between two messages on a link is bridged in
+    table-sized strides.
+    """
+    n = len(Mm)
+    count = max(int(at_least), min(int(steps) + 1, max(64, POWER_TABLE_FLOATS // (n * n))), 2)
+    return compiled()["powers"](np.ascontiguousarray(Mm, dtype=float), count)
+
+
+def allocate_state(x0s: np.ndarray, links, QB: int, xi0: np.ndarray) -> dict:
+    """The kernel's state arrays of M runs (leading axis), at μ = 0 before anything happened.
+
+    ``yn`` is each link's model as sent (the initial exchange: ``x_j(0)``) and ``last_send`` its
+    send step; the arrival buckets ``bk_*`` are QB rings of dense message lists (``bk_slot`` maps
+    a link to its place in a bucket, −1 when it has none).
+    """
+    M, N, n = x0s.shape
+    E2 = links.E2
+    z = np.zeros
+    x = np.array(x0s, dtype=float)
+    return dict(
+        x=x, xprev=z((M, N, n)), ys=x.copy(), ysprev=z((M, N, n)),
+        yn=np.ascontiguousarray(x[:, links.snd]), aggprev=z((M, N, n)), aggbuf=z((M, N, n)), zbuf=z((M, N, n)),
+        last_send=z((M, E2), dtype=np.int64), bk_len=z((M, QB), dtype=np.int64),
+        bk_link=z((M, QB, E2), dtype=np.int64), bk_slot=np.full((M, QB, E2), -1, dtype=np.int64),
+        bk_sent=z((M, QB, E2), dtype=np.int64), bk_val=z((M, QB, E2, n)), inflight=z(M, dtype=np.int64),
+        xi=np.ascontiguousarray(xi0, dtype=float), fire=z((M, N), dtype=np.uint8), mus=z(M, dtype=np.int64),
+        phases=z(M, dtype=np.int64), status=z(M, dtype=np.int64), info=z((M, 4), dtype=np.int64),
+        count=z((M, N), dtype=np.int64), last_ev=z((M, N), dtype=np.int64),
+        min_gap=np.full((M, N), np.iinfo(np.int64).max, dtype=np.int64), n_lost=z(M, dtype=np.int64),
+        n_above=z(M, dtype=np.int64), n_supp=z(M, dtype=np.int64), dfinal=z(M), dmax=z(M), dtail=z(M),
+    )
+
+
+#: The state arrays in the kernel's argument order (after the draw buffers).
+STATE_ORDER = ("x", "xprev", "ys", "ysprev", "yn", "aggprev", "aggbuf", "zbuf", "last_send", "bk_len", "bk_link",
+               "bk_slot", "bk_sent", "bk_val", "inflight", "xi", "fire", "mus", "phases", "status", "info", "count",
+               "last_ev", "min_gap", "n_lost", "n_above", "n_supp", "dfinal", "dmax", "dtail")
+
+
+def rebucket(st: dict, QB: int) -> None:
+    """Grow the ring of arrival buckets to ``QB`` (a delay model gave a delay longer than any seen).
+
+    Called between kernel calls, where a run is stopped at the start of its broadcasts (phase 1):
+    its queued arrivals all lie in ``(μ, μ + old QB)``, so each old bucket moves to one new bucket.
+    """
+    M, oldQB = st["bk_len"].shape
+    E2, n = st["bk_val"].shape[2:]
+    old = {k: st[k] for k in ("bk_len", "bk_link", "bk_sent", "bk_val")}
+    new = dict(bk_len=np.zeros((M, QB), dtype=np.int64), bk_link=np.zeros((M, QB, E2), dtype=np.int64),
+               bk_slot=np.full((M, QB, E2), -1, dtype=np.int64), bk_sent=np.zeros((M, QB, E2), dtype=np.int64),
+               bk_val=np.zeros((M, QB, E2, n)))
+    for r in range(M):
+        mu = int(st["mus"][r])
+        for b in range(oldQB):
+            nb = (mu + ((b - mu) % oldQB)) % QB
+            k = int(old["bk_len"][r, b])
+            links = old["bk_link"][r, b, :k]
+            new["bk_link"][r, nb, :k] = links
+            new["bk_slot"][r, nb, links] = np.arange(k)
+            new["bk_sent"][r, nb, :k] = old["bk_sent"][r, b, :k]
+            new["bk_val"][r, nb, :k] = old["bk_val"][r, b, :k]
+            new["bk_len"][r, nb] = k
+    st.update(new)

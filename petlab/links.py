@@ -26,7 +26,7 @@ import numpy as np
 from ._validate import PetlabValueError
 from .delays import DelayModel, FixedDelay, NoDelay, RandomDelay, seconds_to_steps
 
-__all__ = ["Links", "DrawStreams", "blackout_arrays", "block_draws_agree"]
+__all__ = ["Links", "DrawStreams", "DrawBuffers", "blackout_arrays", "block_draws_agree"]
 
 #: Draws made ahead per refill of a block-drawn stream.
 BLOCK = 4096
@@ -47,6 +47,14 @@ class Links:
 
     @classmethod
     def of(cls, graph) -> "Links":
+        """The links of ``graph`` (kept on the graph: a Graph is immutable)."""
+        links = graph.__dict__.get("_kernel_links")
+        if links is None:
+            links = graph.__dict__["_kernel_links"] = cls._build(graph)
+        return links
+
+    @classmethod
+    def _build(cls, graph) -> "Links":
         snd, rcv = graph.directed_edges
         snd, rcv = np.asarray(snd, dtype=np.int64), np.asarray(rcv, dtype=np.int64)
         w = np.asarray(graph.edge_weights, dtype=float)
@@ -122,6 +130,68 @@ class DrawStreams:
     def losses_ahead(self, k: int) -> np.ndarray:
         """``k`` uniform loss draws (a message is lost when its draw is below the loss probability)."""
         return self.loss_rng.random(k)
+
+
+class DrawBuffers:
+    """The kernel's per-run buffers of delay and loss draws, filled from each run's :class:`DrawStreams`.
+
+    Row r of ``delays`` / ``losses`` holds run r's draws not yet consumed, from ``pos[r]`` to
+    ``length[r]``; the kernel consumes them in broadcast order and stops (``NEED_DRAWS``) when a
+    broadcast needs more than a row holds.
+    """
+
+    def __init__(self, streams: list, block: int = BLOCK):
+        M = len(streams)
+        self.streams = streams
+        self.block = int(block)
+        self.delays, self.delay_pos, self.delay_len = np.zeros((M, 0), dtype=np.int64), np.zeros(M, np.int64), np.zeros(M, np.int64)
+        self.losses, self.loss_pos, self.loss_len = np.zeros((M, 0)), np.zeros(M, np.int64), np.zeros(M, np.int64)
+        for r, stream in enumerate(streams):  # block-drawn streams start with a block in hand
+            if stream.block is not None:
+                self._append("delay", r, stream.delays_ahead(self.block))
+            if stream.q > 0:
+                self._append("loss", r, stream.losses_ahead(self.block))
+
+    def arrays(self) -> tuple:
+        """``(delays, delay_pos, delay_len, losses, loss_pos, loss_len)`` in the kernel's argument order."""
+        return self.delays, self.delay_pos, self.delay_len, self.losses, self.loss_pos, self.loss_len
+
+    def refill(self, r: int, links: Links, fired: np.ndarray, mu: int, p_bound: int, allow_above: bool,
+               delay_bound: float) -> int:
+        """Top up run r's buffers for the broadcasts of the agents ``fired`` at instant ``mu``.
+
+        Returns the largest delay (steps) among draws asked broadcast by broadcast (0 otherwise), so
+        that the caller can make room for its arrival.
+        """
+        s = self.streams[r]
+        outdeg = np.diff(links.out_ptr)[fired]
+        need_d = len(fired) if s.same else int(outdeg.sum())
+        need_l = int(outdeg.sum()) if s.q > 0 else 0
+        longest = 0
+        if s.block is not None:
+            if self.delay_len[r] - self.delay_pos[r] < need_d:
+                self._append("delay", r, s.delays_ahead(max(self.block, need_d)))
+        else:
+            parts = [s.delays_for(i, links.receivers(i), mu, p_bound, allow_above, delay_bound) for i in fired]
+            new = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+            longest = int(new.max()) if len(new) else 0
+            self._append("delay", r, new)
+        if need_l and self.loss_len[r] - self.loss_pos[r] < need_l:
+            self._append("loss", r, s.losses_ahead(max(self.block, need_l)))
+        return longest
+
+    def _append(self, which: str, r: int, values: np.ndarray):
+        """Drop run r's consumed draws and append ``values`` (other runs' rows are kept)."""
+        name = {"delay": "delays", "loss": "losses"}[which]
+        buf, pos, length = getattr(self, name), getattr(self, which + "_pos"), getattr(self, which + "_len")
+        row = np.concatenate([buf[r, pos[r]:length[r]], values.astype(buf.dtype)])
+        if len(row) > buf.shape[1]:
+            new = np.zeros((buf.shape[0], max(len(row), 2 * buf.shape[1])), dtype=buf.dtype)
+            new[:, : buf.shape[1]] = buf
+            buf = new
+            setattr(self, name, buf)
+        buf[r, : len(row)] = row
+        pos[r], length[r] = 0, len(row)
 
 
 def blackout_arrays(blackouts, h: float, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

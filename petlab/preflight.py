@@ -188,6 +188,14 @@ def sampled_loop(system, h: float) -> SampledLoopReport:
     """
     _check_system(system)
     h = as_scalar("sampling_period", h, low=0, low_open=True)
+    cache = system.__dict__.setdefault("_sampled_loop_reports", {})  # a design is immutable: once per h
+    key = (h, DENSE_SPECTRUM_MAX_N, SPECTRUM_GRID_POINTS)
+    if key not in cache:
+        cache[key] = _sampled_loop(system, h)
+    return cache[key]
+
+
+def _sampled_loop(system, h: float) -> SampledLoopReport:
     method, lambdas = _disagreement_lambdas(system.graph)
     G, c1GF = _loop_matrices(system, h)
     radii = _mode_radii(G, c1GF, lambdas)

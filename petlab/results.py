@@ -25,7 +25,7 @@ import numpy as np
 
 from ._validate import PetlabValueError, as_int
 
-__all__ = ["SimulationResult", "EnsembleResult", "RECORD_MODES", "recording_bytes"]
+__all__ = ["SimulationResult", "EnsembleResult", "RECORD_MODES", "recording_bytes", "Recording"]
 
 RECORD_MODES = ("full", "states", "summary")
 MESSAGE_FIELDS = ("sender", "receiver", "event_step", "delay_steps", "arrival_step")
@@ -49,6 +49,93 @@ def recording_bytes(*, runs: int, steps: int, N: int, n: int, m: int, links: int
     else:
         per_run = 0
     return int(runs * (per_run + events_hint * 16))
+
+
+class Recording:
+    """The arrays a kernel call records into (leading run axis), and the results made from them.
+
+    The event list and the message log start small and are grown by the driver when the kernel
+    stops with ``NEED_SPACE``; the other arrays have their final size from the start (the memory
+    of :func:`recording_bytes`).
+    """
+
+    #: The recorded arrays in the kernel's argument order (after ``rec_every``).
+    ORDER = ("X", "VV", "DIS", "P", "U", "DEL", "THR", "Z", "TRIG", "SUPP", "YS", "YN", "ev", "ev_len", "msg", "msg_len")
+
+    def __init__(self, record: str, M: int, steps: int, N: int, n: int, m: int, E2: int, decimate: int,
+                 record_models: bool, P: np.ndarray):
+        self.record, self.steps = record, steps
+        full = record == "full"
+        self.every = 1 if full else (decimate if record == "states" else 0)
+        R = len(self.recorded_steps()) if self.every else 0
+        S1 = steps + 1 if full else 0
+        S_models = S1 if record_models else 0
+        z = np.zeros
+        self.arrays = dict(
+            X=z((M, R, N, n)), VV=z((M, R)), DIS=z((M, R)), P=np.ascontiguousarray(P, dtype=float),
+            U=z((M, steps if full else 0, N, m)), DEL=z((M, S1, N)), THR=z((M, S1, N)), Z=z((M, S1, N, n)),
+            TRIG=z((M, S1, N), dtype=np.uint8), SUPP=z((M, S1, N), dtype=np.uint8),
+            YS=z((M, S_models, N, n)), YN=z((M, S_models, E2, n)),
+            ev=z((M, 64 + 16 * N, 2), dtype=np.int64), ev_len=z(M, dtype=np.int64),
+            msg=z((M, max(64, 4 * E2) if full else 0, 4), dtype=np.int64), msg_len=z(M, dtype=np.int64),
+        )
+
+    def recorded_steps(self) -> np.ndarray:
+        """The instants kept: every ``every``-th one and the last."""
+        s = np.arange(0, self.steps + 1, self.every)
+        return s if s[-1] == self.steps else np.r_[s, self.steps]
+
+    def kernel_args(self) -> tuple:
+        return (self.every, *(self.arrays[k] for k in self.ORDER))
+
+    def make_room(self, events: int, messages: int) -> None:
+        """Grow the event list / message log so that every run can add ``events`` / ``messages``."""
+        a = self.arrays
+        for buf, length, need in (("ev", "ev_len", events), ("msg", "msg_len", messages)):
+            old = a[buf]
+            if old.shape[1] and np.any(a[length] + need > old.shape[1]):
+                new = np.zeros((old.shape[0], max(2 * old.shape[1], int(a[length].max()) + need, 64)) + old.shape[2:],
+                               dtype=old.dtype)
+                new[:, : old.shape[1]] = old
+                a[buf] = new
+
+    def result(self, st: dict, links, *, h: float, strategy: str, params: dict, system, theorem3: list,
+               wall_s: float) -> "EnsembleResult":
+        """The :class:`EnsembleResult` of M finished runs (kernel state ``st``, recorded arrays)."""
+        a, L = self.arrays, links
+        M = st["x"].shape[0]
+        full = self.record == "full"
+        events = [a["ev"][r, : a["ev_len"][r]].copy() for r in range(M)]
+        for e in events:
+            e[:, 1] += 1
+        mie = np.where(st["count"] > 1, st["min_gap"] * h, np.inf)
+        kept = self.every > 0
+        messages = None
+        if full:
+            messages = []
+            order0 = L.out_lnk  # initial exchange: sender by sender, receivers ascending
+            zeros = np.zeros(L.E2, dtype=int)
+            for r in range(M):
+                g = a["msg"][r, : a["msg_len"][r]]
+                lnk = np.r_[order0, g[:, 1]]
+                m = {"sender": L.snd[lnk] + 1, "receiver": L.rcv[lnk] + 1, "event_step": np.r_[zeros, g[:, 0]],
+                     "delay_steps": np.r_[zeros, g[:, 2]], "arrival_step": np.r_[zeros, g[:, 3]]}
+                messages.append({k: np.asarray(m[k], dtype=int) for k in MESSAGE_FIELDS})
+        models = a["YS"].shape[1] > 0
+        return EnsembleResult(
+            t=self.recorded_steps() * h if kept else np.zeros(0), x=a["X"] if kept else None, events=events,
+            broadcast_counts=st["count"].astype(int), min_inter_event_time=mie,
+            final_disagreement=st["dfinal"].copy(), max_disagreement=st["dmax"].copy(),
+            tail_disagreement=st["dtail"].copy(), messages_lost=st["n_lost"].astype(int),
+            messages_above_bound=st["n_above"].astype(int), triggers_suppressed=st["n_supp"].astype(int),
+            strategy=strategy, params=params, system=system, record=self.record,
+            u=a["U"] if full else None, delta=a["DEL"] if full else None, threshold=a["THR"] if full else None,
+            z=a["Z"] if full else None, triggered=a["TRIG"].astype(bool) if full else None,
+            suppressed=a["SUPP"].astype(bool) if full else None, messages=messages,
+            V=a["VV"] if kept else None, disagreement=a["DIS"] if kept else None,
+            y_self=a["YS"] if models else None, y_neighbors=a["YN"] if models else None,
+            neighbor_links=(L.snd, L.rcv) if models else None, theorem3=theorem3, wall_s=wall_s,
+        )
 
 
 @dataclass

@@ -29,6 +29,10 @@ Order of operations at each sampling instant t_μ (fixed, documented, tested):
 hypothetical continuous model eq:ContModel started from ``y(t_{μ−1})`` (after its own jump
 at t_{μ−1}): ``y(t_μ⁻) = G y(t_{μ−1})``, so ``y̆(t_μ⁻) = (I − G) y(t_{μ−1})``.
 
+How the kernel stores the neighbours' models (their sum per agent is propagated; a link's model
+is kept as sent and propagated when it is replaced) is described in :mod:`petlab.kernel`; it is
+the same recursion.
+
 At t = 0 every agent broadcasts its initial state with zero delay (the initial exchange),
 recorded as each agent's first event; no trigger is evaluated at μ = 0.
 """
@@ -53,8 +57,8 @@ from ._validate import (
     as_scalar,
 )
 from .delays import DelayModel, make_delay_model
-from .links import BLOCK, DrawStreams, Links, blackout_arrays
-from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, SimulationResult, recording_bytes
+from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
+from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, Recording, SimulationResult, recording_bytes
 from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, get_strategy
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
@@ -289,184 +293,51 @@ def _rules(strat: Strategy, ctxs: list, n: int, N: int):
 # the driver
 # ----------------------------------------------------------------------------------------------
 class _Run:
-    """Arrays of M runs of one system in the kernel's layout, and the loop that drives the kernel."""
+    """M runs of one system: the rule as arrays, the kernel's state, draws and recording, and the
+    loop that calls the kernel until every run is done (refilling draws, growing buffers)."""
 
     def __init__(self, system, strat, run: RunParameters, x0s, seeds, etas, sigmas, bs, record, decimate,
                  record_models):
-        N, n, m = system.N, system.n, system.dynamics.m
-        M = len(seeds)
-        h, steps = run.h, run.steps
-        self.system, self.strat, self.run, self.M, self.N, self.n = system, strat, run, M, N, n
-        self.links = L = Links.of(system.graph)
         from .bounds import lambda_bar
         from .system import c2d_zoh
 
+        N, n, M, h = system.N, system.n, len(seeds), run.h
+        self.system, self.strat, self.run, self.M = system, strat, run, M
+        self.links = L = Links.of(system.graph)
         G, Gam = c2d_zoh(system.A, system.B, h)
-        self.G, self.Gam = G, Gam
         Mm = G if strat.propagate_models else np.eye(n)
         lb = lambda_bar(system)
-        self.ctxs = []
-        for r in range(M):
-            self.ctxs.append(RuleContext(system=system, x0=x0s[r], h=h, eta=etas[r], sigma=sigmas[r], b=bs[r],
-                                         delay_bound=run.delay_bound, p=run.p_bound, G=Mm, lambda_bar=lb))
+        self.ctxs = [RuleContext(system=system, x0=x0s[r], h=h, eta=etas[r], sigma=sigmas[r], b=bs[r],
+                                 delay_bound=run.delay_bound, p=run.p_bound, G=Mm, lambda_bar=lb) for r in range(M)]
         d, t, f, decay, xi0 = _rules(strat, self.ctxs, n, N)
-        self.streams = [DrawStreams(run.delays, s, h, run.faults.loss_probability) for s in seeds]
-        self.same = bool(self.streams[0].same)
+        streams = [DrawStreams(run.delays, s, h, run.faults.loss_probability) for s in seeds]
+        self.same = bool(streams[0].same)
+        self.draws = DrawBuffers(streams, max(BLOCK, BLOCK_PER_AGENT * N))
         pmax = max(run.p_bound, _count("largest delay / sampling_period", run.delays.max_seconds, h, "delay")
                    if np.isfinite(run.delays.max_seconds) else 0)
-        self.QB = pmax + 1
-        self.Mpow = self._powers(Mm, self.QB)
-        bo = blackout_arrays(run.faults.blackouts, h, steps)
-        full, self.record = record == "full", record
-        rec_every = 1 if full else (decimate if record == "states" else 0)
-        R = 0 if rec_every == 0 else len(self.recorded_steps(steps, rec_every))
-        S1 = steps + 1 if full else 0
-        E2 = L.E2
-        z = np.zeros
-        self.state = dict(
-            x=np.array(x0s, dtype=float), xprev=z((M, N, n)), ys=np.array(x0s, dtype=float), ysprev=z((M, N, n)),
-            yn=np.ascontiguousarray(np.asarray(x0s, dtype=float)[:, L.snd]), aggprev=z((M, N, n)),
-            aggbuf=z((M, N, n)), zbuf=z((M, N, n)),
-            last_send=z((M, E2), dtype=np.int64), bk_len=z((M, self.QB), dtype=np.int64),
-            bk_link=z((M, self.QB, E2), dtype=np.int64), bk_send=np.full((M, self.QB, E2), -1, dtype=np.int64),
-            bk_val=z((M, self.QB, E2, n)), inflight=z(M, dtype=np.int64), xi=np.ascontiguousarray(xi0),
-            fire=z((M, N), dtype=np.uint8), mus=z(M, dtype=np.int64), phases=z(M, dtype=np.int64),
-            status=z(M, dtype=np.int64), info=z((M, 4), dtype=np.int64),
-            count=z((M, N), dtype=np.int64), last_ev=z((M, N), dtype=np.int64),
-            min_gap=np.full((M, N), np.iinfo(np.int64).max, dtype=np.int64), n_lost=z(M, dtype=np.int64),
-            n_above=z(M, dtype=np.int64), n_supp=z(M, dtype=np.int64), dfinal=z(M), dmax=z(M), dtail=z(M),
-        )
-        self.P = np.ascontiguousarray(system.P, dtype=float)
-        self.rec = dict(
-            X=z((M, R, N, n)), VV=z((M, R)), DIS=z((M, R)), U=z((M, steps if full else 0, N, m)), DEL=z((M, S1, N)), THR=z((M, S1, N)),
-            Z=z((M, S1, N, n)), TRIG=z((M, S1, N), dtype=np.uint8), SUPP=z((M, S1, N), dtype=np.uint8),
-            YS=z((M, S1 if record_models else 0, N, n)), YN=z((M, S1 if record_models else 0, E2, n)),
-        )
-        self.ev = z((M, 64 + 16 * N, 2), dtype=np.int64)  # grown on demand (the kernel stops when full)
-        self.ev_len = z(M, dtype=np.int64)
-        self.msg = z((M, max(64, 4 * E2) if full else 0, 4), dtype=np.int64)
-        self.msg_len = z(M, dtype=np.int64)
-        self.dbuf = z((M, 0), dtype=np.int64)
-        self.dpos, self.dlen = z(M, dtype=np.int64), z(M, dtype=np.int64)
-        self.lbuf = z((M, 0))
-        self.lpos, self.llen = z(M, dtype=np.int64), z(M, dtype=np.int64)
-        self.loss_q = np.full(M, run.faults.loss_probability)
+        self.Mm = np.ascontiguousarray(Mm)
+        self.state = _k.allocate_state(np.asarray(x0s, dtype=float), L, pmax + 1, xi0)
+        self.table = _k.powers(self.Mm, pmax + 1, run.steps)
+        self.rec = Recording(record, M, run.steps, N, n, system.dynamics.m, L.E2, decimate, record_models, system.P)
         self.consts = (np.ascontiguousarray(G), np.ascontiguousarray(Gam), np.ascontiguousarray(system.c1 * system.F),
-                       np.ascontiguousarray(Mm), bool(not strat.propagate_models))
+                       self.Mm)
         self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
         self.terms = (*d, *t, *f, np.ascontiguousarray(decay))
-        for r, stream in enumerate(self.streams):  # block-drawn streams start with a block in hand
-            if stream.block is not None:
-                self.dbuf, self.dpos, self.dlen = self._append(self.dbuf, self.dpos, self.dlen, r,
-                                                               stream.delays_ahead(BLOCK))
-            if stream.q > 0:
-                self.lbuf, self.lpos, self.llen = self._append(self.lbuf, self.lpos, self.llen, r,
-                                                               stream.losses_ahead(BLOCK))
-        self.rec_every = rec_every
+        self.loss_q = np.full(M, run.faults.loss_probability)
         self.dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
-        self.tail_start = steps - max(1, (steps + 1) // 10) + 1
-        self.bo = bo
+        self.tail_start = run.steps - max(1, (run.steps + 1) // 10) + 1
+        self.bo = blackout_arrays(run.faults.blackouts, h, run.steps)
 
-    @staticmethod
-    def recorded_steps(steps: int, every: int) -> np.ndarray:
-        s = np.arange(0, steps + 1, every)
-        return s if s[-1] == steps else np.r_[s, steps]
-
-    @staticmethod
-    def _powers(Mm, count):
-        P = np.empty((count, len(Mm), len(Mm)))
-        P[0] = np.eye(len(Mm))
-        for k in range(1, count):
-            P[k] = P[k - 1] @ Mm
-        return P
-
-    # -- buffers -------------------------------------------------------------------------------
-    def _grow(self, name, length_name, need_rows):
-        buf = getattr(self, name)
-        used = int(getattr(self, length_name).max())
-        new = np.zeros((buf.shape[0], max(2 * buf.shape[1], used + need_rows, 64)) + buf.shape[2:], dtype=buf.dtype)
-        new[:, : buf.shape[1]] = buf
-        setattr(self, name, new)
-
-    def _refill(self, r: int):
-        """Top up run r's delay and loss buffers for the broadcasts pending at its current instant."""
-        s = self.streams[r]
-        mu = int(self.state["mus"][r])
-        fired = np.flatnonzero(self.state["fire"][r])
-        outdeg = np.diff(self.links.out_ptr)[fired]
-        need_d = len(fired) if self.same else int(outdeg.sum())
-        need_l = int(outdeg.sum()) if s.q > 0 else 0
-        block = max(BLOCK, BLOCK_PER_AGENT * self.N)  # draws made ahead: a few instants of every agent's broadcasts
-        if s.block is not None:
-            new_d = s.delays_ahead(max(block, need_d)) if self.dlen[r] - self.dpos[r] < need_d else None
-        else:
-            faults, run = self.run.faults, self.run
-            parts = [s.delays_for(i, self.links.receivers(i), mu, run.p_bound, faults.allow_delay_above_bound,
-                                  run.delay_bound) for i in fired]
-            new_d = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-            if len(new_d) and new_d.max() >= self.QB:
-                self._rebucket(int(new_d.max()) + 1)
-        if new_d is not None:
-            self.dbuf, self.dpos, self.dlen = self._append(self.dbuf, self.dpos, self.dlen, r, new_d)
-        if need_l and self.llen[r] - self.lpos[r] < need_l:
-            new_l = s.losses_ahead(max(block, need_l))
-            self.lbuf, self.lpos, self.llen = self._append(self.lbuf, self.lpos, self.llen, r, new_l)
-
-    @staticmethod
-    def _append(buf, pos, length, r, values):
-        """Drop run r's consumed draws and append ``values`` (other runs' buffers are kept)."""
-        keep = buf[r, pos[r]:length[r]]
-        row = np.concatenate([keep, values.astype(buf.dtype)])
-        if len(row) > buf.shape[1]:
-            new = np.zeros((buf.shape[0], max(len(row), 2 * buf.shape[1])), dtype=buf.dtype)
-            new[:, : buf.shape[1]] = buf
-            buf = new
-        buf[r, : len(row)] = row
-        pos[r], length[r] = 0, len(row)
-        return buf, pos, length
-
-    def _rebucket(self, QB: int):
-        """More arrival buckets (a delay model produced a delay longer than any seen)."""
-        st = self.state
-        M, E2, n = self.M, self.links.E2, self.n
-        old_len, old_link, old_send, old_val = st["bk_len"], st["bk_link"], st["bk_send"], st["bk_val"]
-        oldQB = old_len.shape[1]
-        bk_len = np.zeros((M, QB), dtype=np.int64)
-        bk_link = np.zeros((M, QB, E2), dtype=np.int64)
-        bk_send = np.full((M, QB, E2), -1, dtype=np.int64)
-        bk_val = np.zeros((M, QB, E2, n))
-        for r in range(M):
-            mu = int(st["mus"][r])
-            for b in range(oldQB):
-                arr = mu + ((b - mu) % oldQB)  # in phase 1 every queued arrival lies in (μ, μ + QB)
-                nb = arr % QB
-                for l in old_link[r, b, : old_len[r, b]]:
-                    bk_link[r, nb, bk_len[r, nb]] = l
-                    bk_len[r, nb] += 1
-                    bk_send[r, nb, l], bk_val[r, nb, l] = old_send[r, b, l], old_val[r, b, l]
-        st.update(bk_len=bk_len, bk_link=bk_link, bk_send=bk_send, bk_val=bk_val)
-        self.QB = QB
-        self.Mpow = self._powers(self.consts[3], QB)
-
-    # -- the loop --------------------------------------------------------------------------------
     def _args(self, mu_stop):
-        st, rc = self.state, self.rec
+        st = self.state
         return (
-            self.run.steps, mu_stop, *self.consts[:4], self.Mpow, self.consts[4], *self.topo, *self.terms,
-            bool(self.strat.always), bool(self.same), self.loss_q, self.run.p_bound, self.tail_start, self.dis_every,
-            *self.bo, self.dbuf, self.dpos, self.dlen, self.lbuf, self.lpos, self.llen,
-            st["x"], st["xprev"], st["ys"], st["ysprev"], st["yn"], st["aggprev"], st["aggbuf"], st["zbuf"], st["last_send"], st["bk_len"],
-            st["bk_link"], st["bk_send"], st["bk_val"], st["inflight"], st["xi"], st["fire"], st["mus"],
-            st["phases"], st["status"], st["info"], st["count"], st["last_ev"], st["min_gap"], st["n_lost"],
-            st["n_above"], st["n_supp"], st["dfinal"], st["dmax"], st["dtail"], self.rec_every, rc["X"], rc["VV"],
-            rc["DIS"], self.P, rc["U"],
-            rc["DEL"], rc["THR"], rc["Z"], rc["TRIG"], rc["SUPP"], rc["YS"], rc["YN"], self.ev, self.ev_len,
-            self.msg, self.msg_len,
+            self.run.steps, mu_stop, *self.consts, self.table, bool(not self.strat.propagate_models), *self.topo,
+            *self.terms, bool(self.strat.always), self.same, self.loss_q, self.run.p_bound, self.tail_start,
+            self.dis_every, *self.bo, *self.draws.arrays(), *(st[k] for k in _k.STATE_ORDER), *self.rec.kernel_args(),
         )
 
     def go(self, progress: bool = False):
-        st = self.state
-        steps = self.run.steps
+        st, steps = self.state, self.run.steps
         todo = np.arange(self.M)
         bar = None
         if progress:
@@ -486,16 +357,21 @@ class _Run:
             for r in todo[status == _k.NEED_DRAWS]:
                 self._refill(int(r))
             if np.any(status == _k.NEED_SPACE):
-                nf, nl = st["info"][todo, 0].max(), st["info"][todo, 1].max()
-                if np.any(self.ev_len + nf > self.ev.shape[1]):
-                    self._grow("ev", "ev_len", int(nf))
-                if self.msg.shape[1] and np.any(self.msg_len + nl > self.msg.shape[1]):
-                    self._grow("msg", "msg_len", int(nl))
+                self.rec.make_room(int(st["info"][todo, 0].max()), int(st["info"][todo, 1].max()))
             if np.all(status[status != _k.DONE] == _k.PAUSED) and np.any(status == _k.PAUSED):
                 mu_stop = min(mu_stop + chunk, steps + 1)
             todo = todo[status != _k.DONE]
         if bar is not None:
             bar.close()
+
+    def _refill(self, r: int):
+        """Draws for run r's pending broadcasts; more arrival buckets if a delay outgrew them."""
+        st, run = self.state, self.run
+        longest = self.draws.refill(r, self.links, np.flatnonzero(st["fire"][r]), int(st["mus"][r]), run.p_bound,
+                                    run.faults.allow_delay_above_bound, run.delay_bound)
+        if longest >= st["bk_len"].shape[1]:
+            _k.rebucket(st, longest + 1)
+            self.table = _k.powers(self.Mm, longest + 1, run.steps)
 
     def _nonfinite(self, r: int) -> NonFiniteStateError:
         st = self.state
@@ -509,46 +385,9 @@ class _Run:
             f"{self.strat.name!r}; {hint}"
         )
 
-    # -- results ---------------------------------------------------------------------------------
     def collect(self, params: dict, wall_s: float) -> EnsembleResult:
-        st, rc, L, M, N = self.state, self.rec, self.links, self.M, self.N
-        steps, h = self.run.steps, self.run.h
-        full = self.record == "full"
-        events = [self.ev[r, : self.ev_len[r]].copy() for r in range(M)]
-        for e in events:
-            e[:, 1] += 1
-        mie = np.where(st["count"] > 1, st["min_gap"] * h, np.inf)
-        t = self.recorded_steps(steps, self.rec_every) * h if self.rec_every else np.zeros(0)
-        X = rc["X"] if self.rec_every else None
-        V = rc["VV"] if X is not None else None
-        dis = rc["DIS"] if X is not None else None
-        messages = None
-        if full:
-            messages = []
-            order0 = L.out_lnk  # initial exchange: sender by sender, receivers ascending
-            zeros = np.zeros(L.E2, dtype=int)
-            for r in range(M):
-                g = self.msg[r, : self.msg_len[r]]
-                lnk = np.r_[order0, g[:, 1]]
-                messages.append({
-                    "sender": L.snd[lnk] + 1, "receiver": L.rcv[lnk] + 1, "event_step": np.r_[zeros, g[:, 0]],
-                    "delay_steps": np.r_[zeros, g[:, 2]], "arrival_step": np.r_[zeros, g[:, 3]],
-                })
-                messages[-1] = {k: np.asarray(messages[-1][k], dtype=int) for k in MESSAGE_FIELDS}
-        k3 = [c._k3 for c in self.ctxs]
-        models = rc["YS"].shape[1] > 0
-        return EnsembleResult(
-            t=t, x=X, events=events, broadcast_counts=st["count"].astype(int), min_inter_event_time=mie,
-            final_disagreement=st["dfinal"].copy(), max_disagreement=st["dmax"].copy(),
-            tail_disagreement=st["dtail"].copy(), messages_lost=st["n_lost"].astype(int),
-            messages_above_bound=st["n_above"].astype(int), triggers_suppressed=st["n_supp"].astype(int),
-            strategy=self.strat.name, params=params, system=self.system, record=self.record,
-            u=rc["U"] if full else None, delta=rc["DEL"] if full else None, threshold=rc["THR"] if full else None,
-            z=rc["Z"] if full else None, triggered=rc["TRIG"].astype(bool) if full else None,
-            suppressed=rc["SUPP"].astype(bool) if full else None, messages=messages, V=V, disagreement=dis,
-            y_self=rc["YS"] if models else None, y_neighbors=rc["YN"] if models else None,
-            neighbor_links=(L.snd, L.rcv) if models else None, theorem3=k3, wall_s=wall_s,
-        )
+        return self.rec.result(self.state, self.links, h=self.run.h, strategy=self.strat.name, params=params,
+                               system=self.system, theorem3=[c._k3 for c in self.ctxs], wall_s=wall_s)
 
 
 def _divergence_hint(system, run: RunParameters) -> str:

@@ -322,3 +322,32 @@ def test_an_internal_variable_without_forcing_still_decays(paper_system):
               delays=[0.010, 0.012, 0.014])
     res = petlab.simulate(paper_system, PAPER_X0, seed=1, **kw)
     _assert_matches(res, reference_simulate(paper_system, PAPER_X0, seed=1, **kw))
+
+
+def test_models_older_than_the_power_table_are_bridged(paper_system, monkeypatch):
+    """Each link's model is kept as sent and propagated on use from the table T[k] = M^k; with the
+    table cut to its minimum (64 entries) most gaps between two messages on a link are longer than
+    the table, and the run must still equal the oracle, with recorded models that follow
+    y_ji(t_μ) = G y_ji(t_{μ−1}) between arrivals (eq:models)."""
+    import petlab.kernel as kernel
+    from conftest import PAPER_X0
+
+    monkeypatch.setattr(kernel, "POWER_TABLE_FLOATS", 1)
+    kw = dict(sampling_period=0.002, horizon=2.0, strategy="theorem3-state", eta=10.85, delay_bound=0.014,
+              delays=[0.010, 0.012, 0.014])
+    res = petlab.simulate(paper_system, PAPER_X0, seed=0, record_models=True, **kw)
+    _assert_matches(res, reference_simulate(paper_system, PAPER_X0, seed=0, **kw))
+    gaps = [np.diff(res.events[res.events[:, 1] == i + 1, 0]) for i in range(paper_system.N)]
+    assert max(g.max() for g in gaps if len(g)) > 64, "the case must have gaps longer than the table"
+    G = petlab.c2d_zoh(paper_system.A, paper_system.B, 0.002)[0]
+    Y = res.y_neighbors
+    snd, rcv = res.neighbor_links
+    m = res.messages
+    arrived = np.zeros(Y.shape[:2], dtype=bool)
+    for s, r_, a in zip(m["sender"] - 1, m["receiver"] - 1, m["arrival_step"]):
+        if 0 < a < len(Y):
+            arrived[a, np.flatnonzero((snd == s) & (rcv == r_))[0]] = True
+    step = np.einsum("ab,tlb->tla", G, Y[:-1])
+    quiet = ~arrived[1:]
+    assert quiet.sum() > 0.9 * quiet.size
+    assert _rel(Y[1:][quiet], step[quiet]) < RTOL
