@@ -9,7 +9,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .kernel import DONE, EXACT_DISAGREEMENT_N, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER, PAUSED
+from .kernel import DONE, EXACT_DISAGREEMENT_N, REFRESH_EVERY, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER, PAUSED
 
 njit = nb.njit(cache=True, nogil=True, error_model="numpy")
 
@@ -185,6 +185,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
         if t_kind[t] < 2:
             need_zc = need_zc or t_vec[t] == 2
             need_ec = need_ec or t_vec[t] == 3
+    refresh_every = REFRESH_EVERY
     two = n == 2  # the planar case: matrices in registers, loops unrolled (same order of operations)
     g00 = g01 = g10 = g11 = m00 = m01 = m10 = m11 = 0.0
     if two:
@@ -536,8 +537,26 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                     ys[r, i, a] = acc
         # propagate the neighbours' models: only their sum Σ_j a_ij y_ji is carried from step to step
         # (y_ji ← M y_ji for every link is linear, so the sum moves by M too); a model itself is
-        # kept as sent and propagated when a message replaces it (eq:yij_prop)
-        if not model_identity:
+        # kept as sent and propagated when a message replaces it (eq:yij_prop).  Every
+        # REFRESH_EVERY-th instant (and at every instant when M = I) the sums are formed afresh from
+        # the models, so that rounding cannot accumulate in them over a long run
+        if model_identity or (mu + 1) % refresh_every == 0:
+            for i in range(N):
+                for a in range(n):
+                    agg[a] = 0.0
+                for k in range(in_ptr[i], in_ptr[i + 1]):
+                    l = in_lnk[k]
+                    wl = 1.0 if unit_w else w[l]
+                    if model_identity:
+                        for a in range(n):
+                            agg[a] += wl * yn[r, l, a]
+                    else:
+                        power_times(Mpow, mu + 1 - last_send[r, l], yn[r, l], new, scr)
+                        for a in range(n):
+                            agg[a] += wl * new[a]
+                for a in range(n):
+                    aggbuf[r, i, a] = agg[a]
+        else:
             for i in range(N):
                 if two:
                     a0 = aggbuf[r, i, 0]

@@ -22,9 +22,11 @@ How the neighbours' models are stored: agent i only ever uses the sum ``Σ_j a_i
 ``y_ji ← M y_ji`` is linear, so the kernel carries that sum per agent (one n×n product per agent
 and step, not one per link) and keeps each link's model as it was sent, ``x_j(t_s)`` with its send
 step s; a model's current value ``M^{μ−s} x_j(t_s)`` (from the table ``T[k] = M^k`` of
-:func:`powers`) is formed only when a message replaces it, or when the models are recorded.  In
-exact arithmetic this is the same recursion; in floating point the sum differs from the sum of
-propagated models in the last bits.
+:func:`powers`) is formed only when a message replaces it, when the models are recorded, and every
+:data:`REFRESH_EVERY`-th instant, when the sums are formed afresh from the models (so that
+rounding does not accumulate in them).  With M = I (zero-order hold) the sums are formed afresh
+at every instant, as cheap as carrying them.  In exact arithmetic this is the same recursion; in
+floating point the sums differ from sums of step-by-step propagated models in the last bits.
 
 For n = 2 (the paper's agents) the per-agent arithmetic is unrolled with the matrices held in
 registers, in the same order of operations as the general loops, so both paths give the same
@@ -51,6 +53,8 @@ __all__ = ["run", "powers", "allocate_state", "rebucket", "DONE", "NEED_DRAWS", 
 DONE, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER, PAUSED = 0, 1, 2, 3, 4, 5
 #: Above this many agents the disagreement is evaluated every ``dis_every``-th instant only.
 EXACT_DISAGREEMENT_N = 64
+#: Every this many instants the kernel forms the sums Σ_j a_ij y_ji afresh from the models.
+REFRESH_EVERY = 64
 
 _compiled: dict = {}
 _lock = threading.Lock()

@@ -206,14 +206,17 @@ def test_paper_example_known_counts(paper_config):
 
 def test_nonfinite_state_raises():
     """ẋ = 5x from 1e307 with the agents in consensus: x(t_μ) = 1e307 e^{0.01 μ} exceeds the largest double
-    at μ = 289, and sums like deg_i x_i (eq:zidelay) overflow from μ ≈ 220 on; the error names step and time."""
+    at μ = 289; before that, the trigger's quadratic forms of z_i (eq:zidelay: a difference of numbers
+    near 1e307, whose rounding is near 1e291) overflow once z_i is not exactly 0 (at the latest when
+    sums like deg_i x_i overflow, μ ≈ 220).  Either way the error names the step and its time."""
     system = petlab.MultiAgentSystem((np.array([[5.0]]), np.array([[1.0]])), petlab.path_graph(4), alpha=0.1)
     x0 = np.full((4, 1), 1e307)
     with pytest.raises(petlab.NonFiniteStateError, match=r"at step (\d+) \(t = ([0-9.]+) s\)") as info:
         petlab.simulate(system, x0, sampling_period=0.002, horizon=1.0, eta=1.0, strategy="theorem2",
                         allow_unstable=True)
     step = int(str(info.value).split("at step ")[1].split()[0])
-    assert 215 <= step <= 289
+    assert 1 <= step <= 289
+    assert ("state became non-finite" in str(info.value)) == (step > 220)
     assert f"t = {step * 0.002:.6g} s" in str(info.value)
 
 
