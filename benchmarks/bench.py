@@ -16,7 +16,12 @@ Measured in one process on this machine (ratios are taken within the run), media
    arithmetic lower bound per step (flops and bytes a step must touch) at this machine's measured
    GEMM rate and copy bandwidth;
 5. start-up: a fresh ``python -c "import petlab"``, ``python -m petlab --help``, and the kernel's
-   compile time in a fresh process with an empty numba cache and with the cache filled.
+   compile time in a fresh process with an empty numba cache and with the cache filled;
+6. memory of long runs with ``record="summary"``: the peak resident memory of a fresh process
+   running the paper's example for 10⁴ … 1.5·10⁶ steps (its consensus trajectory grows like
+   e^{0.125 t} and leaves the doubles after 1.55·10⁶ steps) and, for 10⁷ steps, the same graph,
+   delays and rule with A shifted to Re λ(A) = 0 (A − 0.125 I, designed afresh), whose trajectory
+   stays bounded.
 
 Writes ``data/bench/bench.json`` (atomically) and prints a table.  ``--quick`` runs tiny sizes
 (a smoke test; it writes to ``--out`` and never to data/ unless asked).
@@ -250,6 +255,44 @@ def _compile_times(repeats):
     return first, statistics.median(cached)
 
 
+_LONG_RUN = """
+import json, sys, time
+import numpy as np
+import petlab
+
+
+def hwm_mib():  # VmHWM: this process's peak resident memory (ru_maxrss would carry the parent's across exec)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+
+
+which, steps = sys.argv[1], int(sys.argv[2])
+cfg = petlab.load_paper_example()
+system = cfg.system()
+if which == "neutral":
+    system = petlab.MultiAgentSystem((system.A - 0.125 * np.eye(2), system.B), system.graph)
+kw = dict(sampling_period=cfg.sampling_period, strategy=cfg.strategy, eta=cfg.eta, sigma=cfg.sigma, b=cfg.b,
+          delay_bound=cfg.delay_bound, delays=cfg.delay_model(), seed=int(cfg.seed), record="summary")
+petlab.simulate(system, cfg.x0, horizon=10 * cfg.sampling_period, **kw)
+before = hwm_mib()
+t = time.perf_counter()
+res = petlab.simulate(system, cfg.x0, horizon=steps * cfg.sampling_period, **kw)
+wall = time.perf_counter() - t
+peak = hwm_mib()
+print(json.dumps({"steps": int(res.params["steps"]), "rss_before_mib": before, "peak_rss_mib": peak,
+                  "events": int(len(res.events)), "final_disagreement": float(res.final_disagreement),
+                  "wall_s": wall}))
+"""
+
+
+def _long_run_memory(which: str, steps: int) -> dict:
+    """Peak resident memory of a fresh process running one summary-recorded run (``_LONG_RUN``)."""
+    out = subprocess.run([sys.executable, "-c", _LONG_RUN, which, str(steps)], check=True, capture_output=True,
+                         text=True, cwd=ROOT).stdout
+    return json.loads(out)
+
+
 def run_bench(*, quick=False, repeats=3, out=None, log=print) -> dict:
     """Run the cases; return the dict written to ``bench.json``."""
     from reference import reference_simulate
@@ -349,6 +392,20 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print) -> dict:
     res["compile_s"], res["compile_cached_s"] = _compile_times(1 if quick else repeats)
     log(f"case 5 start-up: import {res['import_s']:.2f} s, --help {res['cli_help_s']:.2f} s, kernel compile "
         f"{res['compile_s']:.1f} s (empty cache) / {res['compile_cached_s']:.2f} s (cached)")
+
+    # -- case 6 ---------------------------------------------------------------------------------
+    paper_steps = (1000, 10000) if quick else (10_000, 100_000, 1_000_000, 1_500_000)
+    neutral_steps = (1000, 10000) if quick else (10_000, 1_000_000, 10_000_000)
+    res["summary_memory"] = {
+        "record": "summary",
+        "paper_example": [_long_run_memory("paper", k) for k in paper_steps],
+        "neutral_variant": [_long_run_memory("neutral", k) for k in neutral_steps],
+        "what": "peak RSS (VmHWM) of a fresh process before and after one simulate(record='summary') call",
+    }
+    for name in ("paper_example", "neutral_variant"):
+        for row in res["summary_memory"][name]:
+            log(f"case 6 {name}: {row['steps']:9d} steps, peak RSS {row['peak_rss_mib']:.0f} MiB "
+                f"(after warm-up {row['rss_before_mib']:.0f} MiB), {row['events']} events, {row['wall_s']:.1f} s")
     if out is not None:
         from petlab.io import write_bytes_atomic
 
@@ -381,6 +438,12 @@ def format_table(res: dict) -> str:
         )
     lines.append(f"case 5: import {res['import_s']:.3f} s, --help {res['cli_help_s']:.3f} s, compile "
                  f"{res['compile_s']:.2f} s (empty cache) / {res['compile_cached_s']:.3f} s (cached)")
+    if "summary_memory" in res:
+        lines.append("case 6: record='summary', peak RSS of a fresh process")
+        for name in ("paper_example", "neutral_variant"):
+            for r in res["summary_memory"][name]:
+                lines.append(f"  {name:16s} {r['steps']:9d} steps  {r['peak_rss_mib']:7.1f} MiB "
+                             f"(after warm-up {r['rss_before_mib']:.1f})  {r['events']:6d} events  {r['wall_s']:6.2f} s")
     return "\n".join(lines)
 
 
