@@ -60,7 +60,9 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     held = name in ("zoh", "zoh-theorem2") or (user is not None and not user.propagate_models)
     Mm = np.eye(n) if held else G
     nbrs = {i: [j - 1 for j in system.graph.neighbors(i + 1)] for i in range(N)}
-    Ni = {i: len(nbrs[i]) for i in range(N)}
+    Ni = {i: len(nbrs[i]) for i in range(N)}  # |𝒩_i| (the paper's N_i in eq:kekz: a count, not a weight)
+    adj = system.graph.adjacency  # a_ij: z_i, z̆_i and u_i are weighted sums over the neighbours
+    a = {(i, j): float(adj[i, j]) for i in range(N) for j in nbrs[i]}
     lb = lambda_bar(system)
     p_bound = int(np.ceil(delay_bound / h - 1e-9))
     k3 = None
@@ -105,7 +107,7 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                 for j in nbrs[i]:
                     msgs.append((i + 1, j + 1, 0, 0, 0))
             for i in range(N):
-                z = sum(x[i] - y[(i, j)] for j in nbrs[i])
+                z = sum(a[(i, j)] * (x[i] - y[(i, j)]) for j in nbrs[i])
                 if rule is None:
                     THR[0, i] = sigma * c1 * q(z) + eta
                 else:
@@ -129,9 +131,9 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                 zc = np.zeros(n)
                 xc = xprev[i] - x[i]
                 for j in nbrs[i]:
-                    z += x[i] - y[(i, j)]
+                    z += a[(i, j)] * (x[i] - y[(i, j)])
                     yc_j = yprev[(i, j)] - Mm @ yprev[(i, j)]
-                    zc += xc - yc_j
+                    zc += a[(i, j)] * (xc - yc_j)
                 e = y[(i, i)] - x[i]
                 ec = (yprev[(i, i)] - Mm @ yprev[(i, i)]) - xc
                 thr = sigma * c1 * q(z) + eta
@@ -188,7 +190,7 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
         yprev = {k: v.copy() for k, v in y.items()}
         newx = {}
         for i in range(N):
-            z = sum(x[i] - y[(i, j)] for j in nbrs[i])
+            z = sum(a[(i, j)] * (x[i] - y[(i, j)]) for j in nbrs[i])
             u = c1 * F @ z
             newx[i] = G @ x[i] + Gam @ u
         x = newx

@@ -3,7 +3,8 @@
 Contract: same triggers and messages as tests/reference.py, states, δ_i and thresholds to 1e-10
 relative, for every built-in rule, a user's rule defined in this file (static relative threshold),
 a user's dynamic rule with an internal variable, both delay modes, losses, blackouts, delays above
-the bound, block-drawn and asked-per-broadcast delay models, M = 1 and M > 1.
+the bound, block-drawn and asked-per-broadcast delay models, weighted graphs, n = 2 (the kernel's
+unrolled path) and n = 3 (its general loops), M = 1 and M > 1.
 """
 
 import numpy as np
@@ -354,3 +355,27 @@ def test_models_older_than_the_power_table_are_bridged(paper_system, monkeypatch
     quiet = ~arrived[1:]
     assert quiet.sum() > 0.9 * quiet.size
     assert _rel(Y[1:][quiet], step[quiet]) < RTOL
+
+
+@pytest.fixture(scope="module")
+def weighted_system():
+    g = petlab.Graph.from_edges([[1, 2], [2, 3], [3, 4], [4, 5], [5, 1], [1, 3]], weights=[0.5, 2.0, 1.0, 3.0, 0.25, 1.5])
+    A = np.array([[0.2, -0.8], [0.26, 0.05]])
+    B = np.array([[0.7], [-1.1]])
+    x0 = np.random.default_rng(3).uniform(-2, 2, size=(5, 2))
+    return petlab.MultiAgentSystem((A, B), g), x0
+
+
+@pytest.mark.parametrize("mode", ["same", "per-neighbour"])
+@pytest.mark.parametrize("rule", ["theorem2", "theorem3-state", "periodic", "zoh", "relative", "dynamic"])
+def test_weighted_graphs_match_the_oracle(weighted_system, mode, rule):
+    """Weights a_ij ≠ 1 enter z_i, z̆_i and u_i (eq:zidelay, eq:newinputs) through the kernel's
+    weighted path; the oracle forms the same weighted sums its own way."""
+    system, x0 = weighted_system
+    sigma = 0.05 if rule in ("relative", "dynamic") else 0.5
+    kw = dict(sampling_period=0.002, horizon=0.5, strategy=_rule(rule), eta=0.5, sigma=sigma, delay_bound=0.010,
+              delays=petlab.RandomDelay([0.004, 0.006, 0.010], mode=mode))
+    res = petlab.simulate(system, x0, seed=5, **kw)
+    if rule != "periodic":
+        assert 0 < res.triggered[1:].sum() < res.triggered[1:].size, "the case must exercise events"
+    _assert_matches(res, reference_simulate(system, x0, seed=5, **kw))
