@@ -195,15 +195,20 @@ def b_e(N_i, N: int, b: float):
         Number of neighbours of agent i (one value, or one per agent).
     N : int
         Number of agents.
-    b : float
-        The free constant ``b > 0`` of the theorems.
+    b : float or array_like
+        The free constant ``b > 0`` of the theorems (or a grid of values, broadcast against ``N_i``).
 
     Returns
     -------
     float or ndarray
-        ``b_e``, with the shape of ``N_i``.
+        ``b_e``, with the broadcast shape of ``N_i`` and ``b``.
     """
-    b = as_scalar("b", b, low=0, low_open=True)
+    if np.ndim(b) == 0:
+        b = as_scalar("b", b, low=0, low_open=True)
+    else:  # a grid of b (eta_slopes): broadcast against N_i
+        b = np.asarray(b, dtype=float)
+        if not np.all(np.isfinite(b) & (b > 0)):
+            raise PetlabValueError("b must be finite and > 0")
     return np.sqrt(np.asarray(N_i, dtype=float) * N * (N - 1) * (b / 2 + 1 / (2 * b)))
 
 
@@ -759,6 +764,34 @@ def _L2_over_lmin(system: MultiAgentSystem) -> float:
     return system.graph.lambda_max**2 / lambda_min_Lhat(system)
 
 
+def _eta_terms(c1, Ni, N, b, be, nE, scale):
+    """The two terms of eq:eta's coefficient (Theorem 2), elementwise over arrays.
+
+    ``2c₁N_i(b(N−1) + N/b)‖E‖² · scale`` and ``c₁(1+2bN_i)(2 + b_e‖E‖)² · scale`` with
+    ``scale = ‖PBBᵀP‖ λ_max(ℒ)²/λ_min(L̂)``; used by :func:`eta_condition_theorem2` (one system)
+    and :func:`eta_slopes` (grids).
+    """
+    return (2 * c1 * Ni * (b * (N - 1) + N / b) * nE**2 * scale,
+            c1 * (1 + 2 * b * Ni) * (2 + be * nE) ** 2 * scale)
+
+
+def _etadel_terms(c1, b, be, q, L2, U, Uh, nGp, nGmIGp1, nGmI, nE, lb):
+    """The three terms of eq:etadel's coefficient (Theorem 3), elementwise over arrays.
+
+    With ``z̄_i²/V_M = L2/(1−b_eΥ)²`` (``L2 = λ_max(ℒ)²/λ_min(L̂)``): ``c₁(1+b)² q L2 (1/(1−b_eΥ) +
+    1/(1−b_eΥ_h))²``, ``lb c₁(1+1/b)(‖G^p‖+1)²Υ² z̄_i²/V_M`` and ``lb c₁(1+b)(1+1/b)(‖(G−I)G^{p−1}‖Υ
+    + ‖G−I‖Υ_h + ‖E‖)² z̄_i²/V_M``; ``inf`` where ``b_eΥ ≥ 1`` or ``b_eΥ_h ≥ 1``.  ``lb`` is 1 as
+    printed or λ̄.  Used by :func:`eta_condition_theorem3` and :func:`eta_slopes`.
+    """
+    ok = (be * U < 1) & (be * Uh < 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zbar2 = np.where(be * U < 1, L2 / (1 - be * U) ** 2, np.inf)
+        first = np.where(ok, c1 * (1 + b) ** 2 * q * L2 * (1 / (1 - be * U) + 1 / (1 - be * Uh)) ** 2, np.inf)
+        second = lb * c1 * (1 + 1 / b) * (nGp + 1) ** 2 * U**2 * zbar2
+        third = lb * c1 * (1 + b) * (1 + 1 / b) * (nGmIGp1 * U + nGmI * Uh + nE) ** 2 * zbar2
+    return first, second, third
+
+
 def eta_condition_theorem2(system: MultiAgentSystem, x0, h: float, b: float) -> EtaCondition:
     """The lower bound on η of Theorem 2 (eq:eta) as a fixed-point condition.
 
@@ -793,11 +826,8 @@ def eta_condition_theorem2(system: MultiAgentSystem, x0, h: float, b: float) -> 
     nE = float(np.linalg.norm(E_matrix(system, h), 2)) if h > 0 else 0.0
     be = b_e(Ni, N, b)
     scale = float(np.linalg.norm(system.PBBP, 2)) * _L2_over_lmin(system)
-    c1 = system.c1
-    terms = {
-        "e (||E||^2)": 2 * c1 * Ni * (b * (N - 1) + N / b) * nE**2 * scale,
-        "z-breve ((2 + b_e||E||)^2)": c1 * (1 + 2 * b * Ni) * (2 + be * nE) ** 2 * scale,
-    }
+    e_term, zc_term = _eta_terms(system.c1, Ni, N, b, be, nE, scale)
+    terms = {"e (||E||^2)": e_term, "z-breve ((2 + b_e||E||)^2)": zc_term}
     return EtaCondition(
         equation="eq:eta", h=h, d=0.0, b=b, coefficients=sum(terms.values()), terms=terms,
         V0=V0(system, x0), beta=system.beta, N=N,
@@ -860,21 +890,15 @@ def eta_condition_theorem3(
     nGp = float(np.linalg.norm(Gp, 2))
     nGmI = float(np.linalg.norm(G - np.eye(n), 2))
     nGmIGp1 = float(np.linalg.norm(GmIGp1, 2))
-    c1 = system.c1
     L2 = _L2_over_lmin(system)
     ok = bool(np.all(be * Ups < 1) and np.all(be * Ups_h < 1))
     lb = lambda_bar(system) if include_lambda_bar else 1.0
-    with np.errstate(divide="ignore"):
-        zbar2 = np.where(be * Ups < 1, L2 / (1 - be * Ups) ** 2, np.inf)  # z̄_i² / V_M
-        first = np.where(
-            ok, c1 * (1 + b) ** 2 * float(np.linalg.norm(system.PBBP, 2)) * L2
-            * (1 / (1 - be * Ups) + 1 / (1 - be * Ups_h)) ** 2, np.inf,
-        )
+    first, second, third = _etadel_terms(system.c1, b, be, float(np.linalg.norm(system.PBBP, 2)), L2, Ups, Ups_h,
+                                         nGp, nGmIGp1, nGmI, nE, lb)
     terms = {
-        "z-breve ((1/(1-b_e U) + 1/(1-b_e U_h))^2)": first,
-        "delta_d ((||G^p||+1)^2 U^2)": lb * c1 * (1 + 1 / b) * (nGp + 1) ** 2 * Ups**2 * zbar2,
-        "delta-breve ((||(G-I)G^(p-1)||U + ||G-I||U_h + ||E||)^2)": lb * c1 * (1 + b) * (1 + 1 / b)
-        * (nGmIGp1 * Ups + nGmI * Ups_h + nE) ** 2 * zbar2,
+        "z-breve ((1/(1-b_e U) + 1/(1-b_e U_h))^2)": first if ok else np.full_like(first, np.inf),
+        "delta_d ((||G^p||+1)^2 U^2)": second,
+        "delta-breve ((||(G-I)G^(p-1)||U + ||G-I||U_h + ||E||)^2)": third,
     }
     return EtaCondition(
         equation="eq:etadel", h=h, d=p * h, b=b, coefficients=sum(terms.values()), terms=terms,
@@ -1212,18 +1236,11 @@ def eta_slopes(norms: SlopeNorms, b, *, c: float, beta: float, N: int, lambda2: 
     k = 2.0 if corrected else 1.0  # the coupling in E and Υ: c (printed) or c₁ = 2c
     c1, Ni = 2 * c, float(max_degree)
     q, L2 = norms.q, lambda_max**2 / (lambda2 * norms.lmin_P)
-    be = np.sqrt(Ni * N * (N - 1) * (b / 2 + 1 / (2 * b)))  # (B,)
+    be = b_e(Ni, N, b)  # (B,)
     nE = (k * c * norms.gamma_BP)[:, None]  # (H, 1)
-    K2 = (2 * c1 * Ni * (b * (N - 1) + N / b) * nE**2 + c1 * (1 + 2 * b * Ni) * (2 + be * nE) ** 2) * q * L2
-    U = (k * c * norms.ups)[..., None]  # (H, Pp, 1)
-    Uh = (k * c * norms.ups_h)[..., None]
-    ok = be * U < 1
+    K2 = sum(_eta_terms(c1, Ni, N, b, be, nE, q * L2))
     lb = rho_adjacency**2 * q if corrected else 1.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        zbar2 = L2 / (1 - be * U) ** 2  # z̄_i²/V_M of Theorem 3
-        first = c1 * (1 + b) ** 2 * q * L2 * (1 / (1 - be * U) + 1 / (1 - be * Uh)) ** 2
-        second = lb * c1 * (1 + 1 / b) * (norms.norm_Gp[..., None] + 1) ** 2 * U**2 * zbar2
-        third = lb * c1 * (1 + b) * (1 + 1 / b) * (norms.norm_GmIGp1[..., None] * U + norms.norm_GmI[:, None, None]
-                                                   * Uh + nE[:, None]) ** 2 * zbar2
-        K3 = np.where(ok, first + second + third, np.inf)
+    K3 = sum(_etadel_terms(c1, b, be, q, L2, (k * c * norms.ups)[..., None], (k * c * norms.ups_h)[..., None],
+                           norms.norm_Gp[..., None], norms.norm_GmIGp1[..., None], norms.norm_GmI[:, None, None],
+                           nE[:, None], lb))
     return K2 * N / beta, K3 * N / beta
