@@ -23,7 +23,7 @@ How the neighbours' models are stored: agent i only ever uses the sum ``Σ_j a_i
 and step, not one per link) and keeps each link's model as it was sent, ``x_j(t_s)`` with its send
 step s; a model's current value ``M^{μ−s} x_j(t_s)`` (from the table ``T[k] = M^k`` of
 :func:`powers`) is formed only when a message replaces it, when the models are recorded, and every
-:data:`REFRESH_EVERY`-th instant, when the sums are formed afresh from the models (so that
+``REFRESH_EVERY``-th instant, when the sums are formed afresh from the models (so that
 rounding does not accumulate in them).  With M = I (zero-order hold) the sums are formed afresh
 at every instant, as cheap as carrying them.  In exact arithmetic this is the same recursion; in
 floating point the sums differ from sums of step-by-step propagated models in the last bits.
@@ -102,7 +102,7 @@ POWER_TABLE_FLOATS = 2**15
 def powers(Mm: np.ndarray, at_least: int, steps: int) -> np.ndarray:
     """The table ``T[k] = M^k`` of model propagators (eq:yij_prop), at least ``at_least`` entries.
 
-    It covers the longest delay (the arrival buckets) and, up to :data:`POWER_TABLE_FLOATS`
+    It covers the longest delay (the arrival buckets) and, up to ``POWER_TABLE_FLOATS``
     floats, the run's steps; a longer gap between two messages on a link is bridged in
     table-sized strides.
     """
