@@ -95,7 +95,7 @@ def diameter(x: np.ndarray) -> float:
     return float(compiled()["diameter"](np.ascontiguousarray(x, dtype=float)))
 
 
-#: Entries of the table of model propagators ``M^k`` (times n², floats): 256 KiB of table.
+#: Floats in the table of model propagators ``M^k`` (n² per entry): 2¹⁵ floats, 256 KiB.
 POWER_TABLE_FLOATS = 2**15
 
 
@@ -145,8 +145,9 @@ STATE_ORDER = ("x", "xprev", "ys", "ysprev", "yn", "aggprev", "aggbuf", "zbuf", 
 def rebucket(st: dict, QB: int) -> None:
     """Grow the ring of arrival buckets to ``QB`` (a delay model gave a delay longer than any seen).
 
-    Called between kernel calls, where a run is stopped at the start of its broadcasts (phase 1):
-    its queued arrivals all lie in ``(μ, μ + old QB)``, so each old bucket moves to one new bucket.
+    Called between kernel calls: a run stopped at instant μ (before its arrivals, or at the start
+    of its broadcasts) has its queued arrivals in ``[μ, μ + old QB)``, so each old bucket moves to
+    one new bucket.
     """
     M, oldQB = st["bk_len"].shape
     E2, n = st["bk_val"].shape[2:]

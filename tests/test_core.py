@@ -153,10 +153,15 @@ def test_faults_and_delays_above_the_bound_match_the_oracle(paper_system):
 
 
 @pytest.mark.parametrize("delays", [None, 0.006, "trace", "long-trace"])
-def test_other_delay_models(paper_system, delays):
+def test_other_delay_models(paper_system, delays, monkeypatch):
     """No delay and a fixed delay (drawn ahead), a trace asked broadcast by broadcast, and a trace whose
     delays exceed every bound seen so far (the arrival buckets grow during the run)."""
+    import petlab.kernel as kernel
     from conftest import PAPER_X0
+
+    grown = []
+    rebucket = kernel.rebucket
+    monkeypatch.setattr(kernel, "rebucket", lambda st, QB: (grown.append(QB), rebucket(st, QB)))
 
     bound = 0.008
     faults = None
@@ -171,6 +176,7 @@ def test_other_delay_models(paper_system, delays):
     ref = reference_simulate(paper_system, PAPER_X0, seed=3, **kw)
     res = petlab.simulate(paper_system, PAPER_X0, seed=3, faults=faults, **kw)
     _assert_matches(res, ref)
+    assert bool(grown) == (faults is not None), grown  # only the long trace outgrows the buckets
 
 
 def test_record_modes_agree(paper_config):
