@@ -371,7 +371,8 @@ class _Run:
                                     run.faults.allow_delay_above_bound, run.delay_bound)
         if longest >= st["bk_len"].shape[1]:
             _k.rebucket(st, longest + 1)
-            self.table = _k.powers(self.Mm, longest + 1, run.steps)
+            if longest >= len(self.table):  # the table of M^k must cover every delay
+                self.table = _k.powers(self.Mm, longest + 1, run.steps)
 
     def _nonfinite(self, r: int) -> NonFiniteStateError:
         st = self.state
