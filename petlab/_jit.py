@@ -579,8 +579,3 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             info[r, 0] = mu
             info[r, 1] = bad
             return
-
-@njit
-def run_serial(runs, *args):
-    for k in range(runs.shape[0]):
-        run_one(runs[k], *args)

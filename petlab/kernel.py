@@ -66,28 +66,35 @@ def compiled() -> dict:
         if not _compiled:
             from . import _jit
 
-            _compiled.update(serial=_jit.run_serial, diameter=_jit.diameter, powers=_jit.powers)
+            _compiled.update(one=_jit.run_one, diameter=_jit.diameter, powers=_jit.powers)
     return _compiled
 
 
 def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
     """Advance the runs ``runs`` (indices into the leading axis of the state arrays in ``args``).
 
-    With ``parallel`` the runs are split over one thread per CPU; the compiled loop releases the
-    GIL (``nogil``) and the threads write disjoint runs of the same arrays.
+    With ``parallel`` the runs are split over one thread per CPU; the compiled step loop releases
+    the GIL (``nogil``) and the threads write disjoint runs of the same arrays.  Runs are called
+    one by one from Python (a compiled loop over runs would cost two more seconds of compilation
+    and saves nothing measurable: a call is microseconds, a run milliseconds).
     """
-    fn = compiled()["serial"]
+    one = compiled()["one"]
     runs = np.ascontiguousarray(runs, dtype=np.int64)
+
+    def serial(part):
+        for r in part:
+            one(r, *args)
+
     workers = min(len(runs), os.cpu_count() or 1) if parallel else 1
     if workers <= 1:
-        fn(runs, *args)
+        serial(runs)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
         # contiguous blocks of runs: the per-run rows of the state arrays of two threads stay apart in
         # memory (interleaved runs share cache lines, and the threads then slow each other down)
-        list(pool.map(lambda part: fn(part, *args), np.array_split(runs, workers)))
+        list(pool.map(serial, np.array_split(runs, workers)))
 
 
 def diameter(x: np.ndarray) -> float:
