@@ -153,6 +153,28 @@ def power_times(T, k, src, out, scratch):
 
 
 @njit
+def form_sums(r, mu, unit_w, model_identity, Mpow, in_ptr, in_lnk, w, yn, last_send, aggbuf, agg, new, scr):
+    """Every agent's ``Σ_j a_ij y_ji`` at instant μ, formed afresh from the models as sent:
+    ``y_ji = M^{μ−s} x_j(t_s)`` (eq:yij_prop; ``y_ji`` itself when M = I)."""
+    N, n = aggbuf.shape[1], aggbuf.shape[2]
+    for i in range(N):
+        for a in range(n):
+            agg[a] = 0.0
+        for k in range(in_ptr[i], in_ptr[i + 1]):
+            l = in_lnk[k]
+            wl = 1.0 if unit_w else w[l]
+            if model_identity:
+                for a in range(n):
+                    agg[a] += wl * yn[r, l, a]
+            else:
+                power_times(Mpow, mu - last_send[r, l], yn[r, l], new, scr)
+                for a in range(n):
+                    agg[a] += wl * new[a]
+        for a in range(n):
+            aggbuf[r, i, a] = agg[a]
+
+
+@njit
 def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv,
             d_kind, d_vec, d_mat, d_coef, t_kind, t_vec, t_mat, t_coef, f_kind, f_vec, f_mat, f_coef,
@@ -200,6 +222,8 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
     scr = np.empty(n)
     mu = mus[r]
     phase = phases[r]
+    if mu == 0 and phase == 0:
+        form_sums(r, 0, unit_w, model_identity, Mpow, in_ptr, in_lnk, w, yn, last_send, aggbuf, agg, new, scr)
     while True:
         if phase == 0:
             if mu >= mu_stop and mu > 0:
@@ -263,17 +287,8 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                 bk_len[r, bq] = 0
             # -- 2. vectors and trigger ---------------------------------------------------
             for i in range(N):
-                # Σ_j a_ij y_ji: formed while the models were propagated (step 5 of the previous instant)
-                # and kept current through the arrivals; at μ = 0 from the initial models
-                if mu == 0:
-                    for a in range(n):
-                        agg[a] = 0.0
-                    for k in range(in_ptr[i], in_ptr[i + 1]):
-                        l = in_lnk[k]
-                        for a in range(n):
-                            agg[a] += w[l] * yn[r, l, a]
-                    for a in range(n):
-                        aggbuf[r, i, a] = agg[a]
+                # Σ_j a_ij y_ji: carried from step 5 of the previous instant and kept current
+                # through the arrivals (formed from the initial models before μ = 0)
                 if two:
                     x0 = x[r, i, 0]
                     x1 = x[r, i, 1]
@@ -541,21 +556,8 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
         # REFRESH_EVERY-th instant (and at every instant when M = I) the sums are formed afresh from
         # the models, so that rounding cannot accumulate in them over a long run
         if model_identity or (mu + 1) % refresh_every == 0:
-            for i in range(N):
-                for a in range(n):
-                    agg[a] = 0.0
-                for k in range(in_ptr[i], in_ptr[i + 1]):
-                    l = in_lnk[k]
-                    wl = 1.0 if unit_w else w[l]
-                    if model_identity:
-                        for a in range(n):
-                            agg[a] += wl * yn[r, l, a]
-                    else:
-                        power_times(Mpow, mu + 1 - last_send[r, l], yn[r, l], new, scr)
-                        for a in range(n):
-                            agg[a] += wl * new[a]
-                for a in range(n):
-                    aggbuf[r, i, a] = agg[a]
+            form_sums(r, mu + 1, unit_w, model_identity, Mpow, in_ptr, in_lnk, w, yn, last_send, aggbuf, agg, new,
+                      scr)
         else:
             for i in range(N):
                 if two:
