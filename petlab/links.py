@@ -148,9 +148,9 @@ class DrawBuffers:
         self.losses, self.loss_pos, self.loss_len = np.zeros((M, 0)), np.zeros(M, np.int64), np.zeros(M, np.int64)
         for r, stream in enumerate(streams):  # block-drawn streams start with a block in hand
             if stream.block is not None:
-                self._append("delay", r, stream.delays_ahead(self.block))
+                self._add_delays(r, stream.delays_ahead(self.block))
             if stream.q > 0:
-                self._append("loss", r, stream.losses_ahead(self.block))
+                self._add_losses(r, stream.losses_ahead(self.block))
 
     def arrays(self) -> tuple:
         """``(delays, delay_pos, delay_len, losses, loss_pos, loss_len)`` in the kernel's argument order."""
@@ -170,28 +170,34 @@ class DrawBuffers:
         longest = 0
         if s.block is not None:
             if self.delay_len[r] - self.delay_pos[r] < need_d:
-                self._append("delay", r, s.delays_ahead(max(self.block, need_d)))
+                self._add_delays(r, s.delays_ahead(max(self.block, need_d)))
         else:
             parts = [s.delays_for(i, links.receivers(i), mu, p_bound, allow_above, delay_bound) for i in fired]
             new = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
             longest = int(new.max()) if len(new) else 0
-            self._append("delay", r, new)
+            self._add_delays(r, new)
         if need_l and self.loss_len[r] - self.loss_pos[r] < need_l:
-            self._append("loss", r, s.losses_ahead(max(self.block, need_l)))
+            self._add_losses(r, s.losses_ahead(max(self.block, need_l)))
         return longest
 
-    def _append(self, which: str, r: int, values: np.ndarray):
-        """Drop run r's consumed draws and append ``values`` (other runs' rows are kept)."""
-        name = {"delay": "delays", "loss": "losses"}[which]
-        buf, pos, length = getattr(self, name), getattr(self, which + "_pos"), getattr(self, which + "_len")
-        row = np.concatenate([buf[r, pos[r]:length[r]], values.astype(buf.dtype)])
-        if len(row) > buf.shape[1]:
-            new = np.zeros((buf.shape[0], max(len(row), 2 * buf.shape[1])), dtype=buf.dtype)
-            new[:, : buf.shape[1]] = buf
-            buf = new
-            setattr(self, name, buf)
-        buf[r, : len(row)] = row
-        pos[r], length[r] = 0, len(row)
+    def _add_delays(self, r: int, values: np.ndarray):
+        self.delays = _append_row(self.delays, self.delay_pos, self.delay_len, r, values)
+
+    def _add_losses(self, r: int, values: np.ndarray):
+        self.losses = _append_row(self.losses, self.loss_pos, self.loss_len, r, values)
+
+
+def _append_row(buf: np.ndarray, pos: np.ndarray, length: np.ndarray, r: int, values: np.ndarray) -> np.ndarray:
+    """Drop row r's consumed draws and append ``values`` (other rows are kept); returns the buffer,
+    grown when the row no longer fits."""
+    row = np.concatenate([buf[r, pos[r]:length[r]], values.astype(buf.dtype)])
+    if len(row) > buf.shape[1]:
+        new = np.zeros((buf.shape[0], max(len(row), 2 * buf.shape[1])), dtype=buf.dtype)
+        new[:, : buf.shape[1]] = buf
+        buf = new
+    buf[r, : len(row)] = row
+    pos[r], length[r] = 0, len(row)
+    return buf
 
 
 def blackout_arrays(blackouts, h: float, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
