@@ -178,7 +178,7 @@ def form_sums(r, mu, unit_w, model_identity, Mpow, in_ptr, in_lnk, w, yn, last_s
 def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv,
             d_kind, d_vec, d_mat, d_coef, t_kind, t_vec, t_mat, t_coef, f_kind, f_vec, f_mat, f_coef,
-            xi_decay, always, same_delay, loss_q, p_bound, tail_start, dis_every,
+            xi_decay, always, dead, same_delay, loss_q, p_bound, tail_start, dis_every,
             bo_agent, bo_mu0, bo_mu1,
             dbuf, dpos, dlen, lbuf, lpos, llen,
             x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_slot, bk_sent, bk_val, inflight, xi,
@@ -360,6 +360,8 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                         mus[r] = mu
                         return
                     f = always or dl > thr
+                    if f and mu - last_ev[r, i] < dead:
+                        f = False  # the rule's dead time: no broadcast within `dead` steps of the last one
                     if f:
                         blocked = False
                         for q in range(bo_agent.shape[0]):

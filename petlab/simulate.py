@@ -18,6 +18,8 @@ Order of operations at each sampling instant t_μ (fixed, documented, tested):
 3. evaluate the trigger of every agent with ``z_i`` (eq:zi / eq:zidelay) from the models
    after step 2, ``e_ii(t_μ)`` before any reset, and the discretisation errors
    ``x̆_i(t_μ⁻) = x_i(t_{μ−1}) − x_i(t_μ)``, ``y̆(t_μ⁻) = y(t_{μ−1}) − y(t_μ⁻)`` (eq:DExiyj);
+   an agent within the rule's dead time (``Strategy.dead_time`` steps after its last broadcast;
+   0 for the paper's rules) does not fire;
 4. for each triggered agent: ``y_ii ← x_i(t_μ)``, send ``x_i(t_μ)`` to every neighbour
    with its delay (a zero delay is applied at once);
 5. compute ``u_i(t_μ) = c₁F Σ_j (x_i(t_μ) − y_ji(t_μ))`` (eq:newinputs) with the models
@@ -59,7 +61,7 @@ from ._validate import (
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
 from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, Recording, SimulationResult, recording_bytes
-from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, get_strategy
+from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, dead_time_of, get_strategy
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
 
@@ -327,12 +329,13 @@ class _Run:
         self.dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
         self.tail_start = run.steps - max(1, (run.steps + 1) // 10) + 1
         self.bo = blackout_arrays(run.faults.blackouts, h, run.steps)
+        self.dead = dead_time_of(strat)
 
     def _args(self, mu_stop):
         st = self.state
         return (
             self.run.steps, mu_stop, *self.consts, self.table, bool(not self.strat.propagate_models), *self.topo,
-            *self.terms, bool(self.strat.always), self.same, self.loss_q, self.run.p_bound, self.tail_start,
+            *self.terms, bool(self.strat.always), self.dead, self.same, self.loss_q, self.run.p_bound, self.tail_start,
             self.dis_every, *self.bo, *self.draws.arrays(), *(st[k] for k in _k.STATE_ORDER), *self.rec.kernel_args(),
         )
 
@@ -521,12 +524,18 @@ def simulate_batch(
         "strategy": strat.name, "sampling_period": run.h, "horizon": run.horizon, "steps": run.steps,
         "eta": etas, "sigma": sigmas, "b": bs, "c": system.c, "c1": system.c1, "delay_bound": run.delay_bound,
         "delay_bound_steps": run.p_bound, "delays": run.delays.describe(), "seed": seeds_list,
-        "faults": dataclasses.asdict(run.faults), "record": record, "decimate": decimate, "runs": M,
+        "faults": dataclasses.asdict(run.faults), **_dead_param(strat), "record": record, "decimate": decimate, "runs": M,
     }
     engine = _Run(system, strat, run, x0s, seeds_list, etas, sigmas, bs, record, decimate, record_models)
     params["disagreement_every"] = engine.dis_every
     engine.go(progress)
     return engine.collect(params, time.perf_counter() - t_start)
+
+
+def _dead_param(strat) -> dict:
+    """``{"dead_time_steps": d}`` for a rule with a dead time (nothing for the paper's rules)."""
+    d = dead_time_of(strat)
+    return {"dead_time_steps": d} if d else {}
 
 
 def simulate(
@@ -617,7 +626,7 @@ def simulate(
                          allow_unstable=allow_unstable, memory_limit=memory_limit, progress=progress)
     res = ens[0]
     extra = {} if record == "full" else {"record": ens.record, "decimate": ens.params["decimate"]}
-    res.params = {k: res.params[k] for k in _SINGLE_RUN_KEYS} | extra
+    res.params = {k: res.params[k] for k in _SINGLE_RUN_KEYS} | _dead_param(strat) | extra
     return res
 
 
@@ -656,7 +665,7 @@ def _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, dela
         "strategy": "continuous", "sampling_period": h, "horizon": run.horizon, "steps": steps, "eta": float(eta),
         "sigma": sigma, "b": b, "c": system.c, "c1": system.c1, "delay_bound": run.delay_bound,
         "delay_bound_steps": run.p_bound, "delays": run.delays.describe(), "seed": seed,
-        "faults": dataclasses.asdict(run.faults),
+        "faults": dataclasses.asdict(run.faults), **_dead_param(strat),
     }
     return SimulationResult(
         t=t, x=res.x, events=np.zeros((0, 2), dtype=int), broadcast_counts=np.zeros(N, dtype=int),

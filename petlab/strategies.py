@@ -55,6 +55,8 @@ from ._validate import PetlabTypeError, PetlabValueError, as_choice
 
 __all__ = [
     "Strategy",
+    "with_dead_time",
+    "dead_time_of",
     "Term",
     "Internal",
     "RuleContext",
@@ -257,6 +259,12 @@ class Strategy:
     depends_on_x0 : bool
         The declared terms depend on the initial state (through ``V(0)``), so runs with
         different initial states need their own coefficients.
+    dead_time : int
+        Sampling periods after a broadcast during which the agent does not broadcast again
+        (0: none, the paper's rules).  With a dead time of at least the longest delay in steps
+        (p = ⌈d/h⌉) an agent never fires while its previous message is in flight, which the
+        certificate with delays (:mod:`petlab.delayed`) needs; set it with
+        ``"name:dead_time=7"`` or :func:`with_dead_time`.  A deviation from the paper.
 
     Examples
     --------
@@ -278,6 +286,7 @@ class Strategy:
     always = False
     continuous = False
     depends_on_x0 = False
+    dead_time = 0
 
     def delta_terms(self, ctx: RuleContext) -> list:
         """The terms of δ_i.
@@ -335,7 +344,59 @@ class Strategy:
         return {"name": self.name}
 
     def __repr__(self) -> str:
-        return f"<strategy {self.name}>"
+        dead = dead_time_of(self)
+        return f"<strategy {self.name}" + (f", dead time {dead} steps>" if dead else ">")
+
+
+def dead_time_of(strategy) -> int:
+    """The rule's dead time in sampling periods (its ``dead_time``), checked: an integer ≥ 0.
+
+    Parameters
+    ----------
+    strategy : Strategy
+        A rule.
+
+    Returns
+    -------
+    int
+    """
+    from ._validate import as_int
+
+    return as_int(f"strategy {strategy.name!r} dead_time", getattr(strategy, "dead_time", 0), low=0)
+
+
+def with_dead_time(strategy, steps: int) -> "Strategy":
+    """A copy of ``strategy`` that does not broadcast within ``steps`` sampling periods of its last broadcast.
+
+    At instant μ agent i fires iff its trigger holds (eq:DecCond / eq:CondDelay) **and**
+    ``μ − μ_last ≥ steps`` (μ_last its last broadcast, the initial exchange at μ = 0 included).
+    A deviation from the paper, which has none: with ``steps ≥ p = ⌈d/h⌉`` no message of an
+    agent is in flight when it broadcasts again (:mod:`petlab.delayed`).
+
+    Parameters
+    ----------
+    strategy : str or Strategy
+        A rule (a name, ``"name:options"``, or an instance).
+    steps : int
+        The dead time, ≥ 0 (0: the rule itself).
+
+    Returns
+    -------
+    Strategy
+
+    Examples
+    --------
+    >>> from petlab.strategies import with_dead_time
+    >>> with_dead_time("theorem2", 7)
+    <strategy theorem2, dead time 7 steps>
+    """
+    import copy
+
+    from ._validate import as_int
+
+    out = copy.copy(get_strategy(strategy))
+    out.dead_time = as_int("steps", steps, low=0)
+    return out
 
 
 class Theorem2(Strategy):
@@ -614,7 +675,14 @@ def get_strategy(strategy, label: str = "strategy") -> Strategy:
     name, options = _parse_spec(strategy)
     registry = _registry()
     factory = registry[as_choice(label, name, tuple(registry))]
+    dead = options.pop("dead_time", None)  # every rule takes it (Strategy.dead_time)
     try:
-        return factory(**options)
+        out = factory(**options)
     except TypeError as exc:
         raise PetlabValueError(f"strategy {name!r} does not take the options {sorted(options)}: {exc}") from None
+    if dead is not None:
+        if dead != int(dead) or dead < 0:
+            raise PetlabValueError(f"{label} option dead_time must be a whole number of sampling periods >= 0; "
+                                   f"got {dead:g} in {strategy!r}")
+        out = with_dead_time(out, int(dead))
+    return out

@@ -41,7 +41,7 @@ def _expm_pair(A, B, h):
 
 
 def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, sigma=0.5, b=1.0,
-                       delay_bound=None, delays=None, seed=0, loss_probability=0.0, blackouts=()):
+                       delay_bound=None, delays=None, seed=0, loss_probability=0.0, blackouts=(), dead_time=0):
     """Return dict with x (steps+1, N, n), triggered (steps+1, N), delta, threshold, messages list."""
     if isinstance(strategy, Strategy) and strategy.name in BUILT_IN and type(strategy).__module__ == "petlab.strategies":
         strategy = strategy.name
@@ -104,6 +104,7 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     msgs = []
     xprev = yprev = None
     z_trig = {}
+    last_broadcast = {i: 0 for i in range(N)}  # the initial exchange is every agent's first broadcast
     for mu in range(steps + 1):
         for i in range(N):
             X[mu, i] = x[i]
@@ -170,10 +171,12 @@ def reference_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
                     dl += c1 * (1 + 1 / b) * lb * dd + c1 * (1 + b) * (1 + 1 / b) * lb * dc
                 DEL[mu, i], THR[mu, i] = dl, thr
                 blocked = any(a - 1 == i and t0 <= mu * h + 1e-12 and mu * h < t1 - 1e-12 for a, t0, t1 in blackouts)
-                if (always or dl > thr) and not blocked:
+                resting = mu - last_broadcast[i] < dead_time  # the rule's dead time (steps)
+                if (always or dl > thr) and not blocked and not resting:
                     fire.append(i)
             for i in fire:
                 TRIG[mu, i] = True
+                last_broadcast[i] = mu
                 y[(i, i)] = x[i].copy()
                 rec = np.array(nbrs[i])
                 p = dmodel.draw_steps(i, rec, mu, delay_rng, h)

@@ -386,3 +386,39 @@ def test_weighted_graphs_match_the_oracle(weighted_system, mode, rule):
     if rule != "periodic":
         assert 0 < res.triggered[1:].sum() < res.triggered[1:].size, "the case must exercise events"
     _assert_matches(res, reference_simulate(system, x0, seed=5, **kw))
+
+
+@pytest.mark.parametrize("mode", ["same", "per-neighbour"])
+def test_a_dead_time_matches_the_oracle(paper_system, mode):
+    """A rule with a dead time of 25 steps (Strategy.dead_time, by ``with_dead_time`` and by
+    ``"name:dead_time=25"``) = the oracle told the dead time by its own argument: events identical, states
+    to 1e-10; no agent broadcasts twice within 25 steps, and without it agents do (the case exercises it)."""
+    from conftest import PAPER_X0
+    from petlab.strategies import with_dead_time
+
+    kw = dict(sampling_period=0.002, horizon=1.0, eta=0.05, sigma=0.002, delay_bound=0.014,
+              delays=petlab.RandomDelay([0.0, 0.004, 0.014], mode=mode))
+    ref = reference_simulate(paper_system, PAPER_X0, seed=4, strategy=RelativeThreshold(), dead_time=25, **kw)
+    res = petlab.simulate(paper_system, PAPER_X0, seed=4, strategy=with_dead_time(RelativeThreshold(), 25), **kw)
+    _assert_matches(res, ref)
+    assert res.params["dead_time_steps"] == 25
+    free = petlab.simulate(paper_system, PAPER_X0, seed=4, strategy=RelativeThreshold(), **kw)
+    gaps = [np.diff(np.flatnonzero(r.triggered[:, i])) for r in (res, free) for i in range(paper_system.N)]
+    N = paper_system.N
+    assert all(g.size >= 5 and g.min() >= 25 for g in gaps[:N])
+    assert min(g.min() for g in gaps[N:]) < 25
+    assert "dead_time_steps" not in free.params
+    kw["eta"] = 1.0
+    spec = reference_simulate(paper_system, PAPER_X0, seed=4, strategy="theorem3-state", dead_time=25, **kw)
+    _assert_matches(petlab.simulate(paper_system, PAPER_X0, seed=4, strategy="theorem3-state:dead_time=25", **kw), spec)
+
+
+def test_a_dead_time_is_checked():
+    from petlab.strategies import get_strategy, with_dead_time
+
+    for bad in ("theorem2:dead_time=1.5", "theorem2:dead_time=-1"):
+        with pytest.raises(petlab.PetlabValueError, match="dead_time must be a whole number"):
+            get_strategy(bad)
+    with pytest.raises(petlab.PetlabValueError, match="steps"):
+        with_dead_time("theorem2", -2)
+    assert get_strategy("theorem2").dead_time == 0 and get_strategy("theorem2:dead_time=3").dead_time == 3
