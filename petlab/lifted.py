@@ -441,6 +441,35 @@ def trigger_forms(loop: LiftedLoop, strategy, *, sigma: float, eta: float, b: fl
     N, n, dim = loop.N, loop.n, loop.dim
     ctx = RuleContext(system=loop.system, x0=np.zeros((N, n)), h=loop.h, eta=eta, sigma=sigma, b=b,
                       delay_bound=delay_bound, p=_delay_steps(delay_bound, loop.h), G=loop.G, lambda_bar=lambda_bar(loop.system))
+    Q, kappa = quadratic_forms(strat, ctx, loop.vectors, N, n, dim)
+    return TriggerForms(strategy=strat.name, Q=Q, kappa=kappa, always=bool(strat.always), sigma=sigma, eta=eta, b=b,
+                        rule=strat, delay_bound=delay_bound)
+
+
+def quadratic_forms(strat, ctx, vectors: dict, N: int, n: int, dim: int) -> tuple:
+    """``(Q, κ)`` of a rule's declared terms over ``vectors`` (matrices times a lifted state).
+
+    The one assembly of a rule's trigger as quadratic forms (:func:`trigger_forms` without delays,
+    :mod:`petlab.delayed` with): ``Q_i = Σ ±c_i E_vᵢᵀ M E_vᵢ`` (δ_i terms +, threshold terms −) and
+    ``κ_i = Σ ∓c_i`` of the ``const`` terms, so that agent i fires iff ``ξᵀQ_iξ > κ_i`` (eq:DecCond,
+    eq:CondDelay).
+
+    Parameters
+    ----------
+    strat : Strategy
+        The rule.
+    ctx : RuleContext
+        Its parameters.
+    vectors : dict of str to (Nn, dim) ndarray
+        ``e``, ``z``, ``z_breve``, ``e_breve`` at t_μ.
+    N, n, dim : int
+        Agents, state dimension, dimension of the lifted state.
+
+    Returns
+    -------
+    Q : (N, dim, dim) ndarray
+    kappa : (N,) ndarray
+    """
     Q = np.zeros((N, dim, dim))
     kappa = np.zeros(N)
     lists = [(-1.0, "threshold_terms", list(strat.threshold_terms(ctx)))]
@@ -461,10 +490,9 @@ def trigger_forms(loop: LiftedLoop, strategy, *, sigma: float, eta: float, b: fl
                 raise PetlabValueError(f"{what} may use the vectors {', '.join(LIFTED_VECTORS)}; got {t.vector!r}")
             M = as_matrix(f"{strat.name} {what} matrix", t.matrix, shape=(n, n))
             Ms = (M + M.T) / 2
-            E = loop.vectors[t.vector]
+            E = vectors[t.vector]
             for i in range(N):
                 Ei = E[i * n:(i + 1) * n]
                 Q[i] += sign * c[i] * (Ei.T @ Ms @ Ei)
     Q = (Q + np.transpose(Q, (0, 2, 1))) / 2
-    return TriggerForms(strategy=strat.name, Q=Q, kappa=kappa, always=bool(strat.always), sigma=sigma, eta=eta, b=b,
-                        rule=strat, delay_bound=delay_bound)
+    return Q, kappa

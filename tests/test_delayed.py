@@ -1,0 +1,106 @@
+"""The lifted loop with messages in flight (petlab.delayed) against the kernel, and its certificates."""
+
+import numpy as np
+import pytest
+
+import petlab
+from petlab.delayed import _network, certify_delayed, delay_set, delayed_loop, problem_size, verify_delayed
+from petlab.lifted import quadratic_forms
+from petlab.strategies import RuleContext, get_strategy
+
+
+@pytest.fixture(scope="module")
+def two(paper_system):
+    return petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(2), P=paper_system.P,
+                                   alpha=paper_system.alpha)
+
+
+def _run(system, rule, p, mode, seed, horizon=1.0, x0=None):
+    rng = np.random.default_rng(seed)
+    x0 = rng.normal(size=(system.N, system.n)) if x0 is None else x0
+    delays = petlab.RandomDelay([0.002 * k for k in range(p + 1)], mode=mode)
+    return petlab.simulate(system, x0, sampling_period=0.002, horizon=horizon, strategy=rule, eta=0.05, sigma=0.05,
+                           delays=delays, delay_bound=0.002 * p, seed=seed, record="full", record_models=True)
+
+
+@pytest.mark.parametrize("which,mode", [("two", "same"), ("paper", "same"), ("paper", "per-neighbour")])
+def test_one_lifted_step_is_one_kernel_step(two, paper_system, which, mode):
+    """ξ_{μ+1} = (I + Δ_t) ξ_μ for the transition the kernel took (arrivals, firing set, delayed channels), at
+    every instant of runs with every delay 0 … p; the kernel's firing decision of every free agent is the sign of
+    the quadratic form with the arrivals of that instant; every transition taken is one of the enumerated ones."""
+    system = two if which == "two" else paper_system
+    p = 3
+    rule = get_strategy(f"relative:models=1,dead_time={p}")
+    loop = delayed_loop(system, 0.002, 0.002 * p, mode=mode)
+    modes, trans = _network(loop)
+    index = {m: k for k, m in enumerate(modes)}
+    known = {(a, tuple(ar), tuple(f), tuple(d)) for a, _, ar, f, d, _ in trans}
+    ctx = RuleContext(system=system, x0=np.zeros((system.N, system.n)), h=0.002, eta=0.05, sigma=0.05, b=1.0,
+                      delay_bound=0.002 * p, p=p, G=loop.base.G, lambda_bar=petlab.lambda_bar(system))
+    seen_sets, seen_arrivals, checked = set(), set(), 0
+    for seed in range(3):
+        res = _run(system, rule, p, mode, seed)
+        tr = loop.trace(res)
+        xi = tr["xi"]
+        scale = np.abs(xi).max()
+        for k in range(len(xi) - 1):
+            arr, fired, dly = tr["arrived"][k], tr["fired"][k], tr["delayed"][k]
+            M = np.eye(loop.dim) + loop.step_delta(arr, fired, dly)
+            assert np.abs(M @ xi[k] - xi[k + 1]).max() < 1e-10 * scale, k
+            m = tr["modes"][k]
+            assert (index[m], tuple(arr), tuple(fired), tuple(dly)) in known
+            Q, kap = quadratic_forms(rule, ctx, loop.vectors(arr), system.N, system.n, loop.dim)
+            for i in range(system.N):
+                if m[i][0] >= loop.dead_time:
+                    assert (xi[k] @ Q[i] @ xi[k] > kap[i]) == fired[i]
+                else:
+                    assert not fired[i]
+            seen_sets.add(tuple(fired))
+            seen_arrivals.add(tuple(arr))
+            checked += 1
+    # two agents start mirrored about their mean and stay so (both fire together); four agents do not
+    assert checked > 1000 and len(seen_sets) >= (2 if which == "two" else 4) and len(seen_arrivals) >= 2
+
+
+def test_problem_sizes(two, paper_system):
+    """The counts the module notes state: N = 2 with p = 7 is 196 storages and 576 LMIs; the paper's example 38 416
+    and 331 776 (each agent: 14 modes and 24 transitions)."""
+    assert problem_size(two, 0.014, sampling_period=0.002)["modes"] == 196
+    assert problem_size(two, 0.014, sampling_period=0.002)["lmis"] == 576
+    big = problem_size(paper_system, 0.014, sampling_period=0.002)
+    assert (big["modes"], big["lmis"], big["largest_lmi"]) == (14 ** 4, 24 ** 4, 22)
+
+
+def test_delay_sets():
+    assert delay_set(0.014, 0.002) == petlab.delayed.DelaySet(0, 7, "same")
+    assert delay_set((0.004, 0.0141), 0.002).p_max == 8
+    assert delay_set(petlab.RandomDelay([0.010, 0.014], mode="per-neighbour"), 0.002) == \
+        petlab.delayed.DelaySet(5, 7, "per-neighbour")
+    with pytest.raises(petlab.PetlabValueError, match="delays=None"):
+        delay_set(0.0, 0.002)
+
+
+def test_a_certificate_with_delays_is_verified_and_the_verifier_refuses_a_broken_one(two):
+    cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
+                           eta=1.0, rate=0.1)
+    assert cert.status == "certified", cert.message
+    assert verify_delayed(cert).ok and cert.margins["lmi"] >= 1e-9
+    assert cert.modes == 16 and cert.lmis == 81
+    # one storage changed: the re-check refuses
+    import copy
+
+    broken = copy.copy(cert)
+    broken.P = [P.copy() for P in cert.P]
+    broken.P[3] = broken.P[3] * 0.5
+    assert not verify_delayed(broken).ok
+    # a multiplier's sign flipped
+    bad = copy.copy(cert)
+    bad.multipliers = cert.multipliers.copy()
+    r, i = np.argwhere(cert.multipliers > 0)[0]
+    bad.multipliers[r, i] = -cert.multipliers[r, i]
+    assert not verify_delayed(bad).ok
+
+
+def test_a_rule_without_the_dead_time_is_refused(two):
+    with pytest.raises(petlab.PetlabValueError, match=r"dead time of 0 steps.*needs at least 2.*with_dead_time"):
+        certify_delayed(two, "theorem3-state", sampling_period=0.002, delays=0.004, sigma=0.5, eta=1.0)
