@@ -12,7 +12,7 @@ import math
 from .certificates import RULES
 from .claims import claim_group
 
-__all__ = ["RATIO_TOL", "certificate_holds", "certificate_claims"]
+__all__ = ["RATIO_TOL", "certificate_holds", "certificate_claims", "delayed_claims"]
 
 #: Attack ratio above which a certificate counts as broken (rounding of the simulation).
 RATIO_TOL = 1e-9
@@ -99,6 +99,51 @@ def certificate_claims(table) -> list[tuple[str, ...]]:
     return out
 
 
+_DELAYED_TEXT = {"none": "without delays", "theorem3": "with every delay sequence in [0, 0.014] s (p = 0…7)",
+                 "paper": "with every delay sequence in {0.010, 0.012, 0.014} s (p = 5…7)"}
+
+
+def delayed_claims(table) -> list[tuple[str, ...]]:
+    """The report's rows on certificates with delays (two agents of the paper's example, ``certificates_delays.csv``).
+
+    Status ``certified`` when the row is certified with every margin at least the required one and
+    the attack's largest ratios ≤ 1 + :data:`RATIO_TOL`, ``not certified`` otherwise.
+
+    Parameters
+    ----------
+    table : DataFrame
+        ``certificates_delays.csv``.
+
+    Returns
+    -------
+    list of tuple
+        ``(key, claim, where, paper_value, reproduced_value, status, explanation)``.
+    """
+    out = []
+    for _, r in table.iterrows():
+        if r["delays"] == "none":
+            continue
+        ok = certificate_holds(r)
+        claim = (f"a certificate of practical consensus exists for two agents of the paper's example (A, B, P on a path "
+                 f"of 2), rule {r['rule']} with a dead time of {int(r['dead_time'])} steps, {_DELAYED_TEXT.get(r['delays'], r['delays'])}")
+        if ok:
+            value = (f"σ = {_g(r['sigma'])}, η = {_g(r['eta'])}: rate {_g(r['rate'])} 1/s ({r['rate_source']}), ultimate "
+                     f"max‖x_i − x_j‖ ≤ {_g(r['ultimate_disagreement'])} (between samples) for every delay sequence; "
+                     f"{int(r['modes'])} storages, {int(r['lmis'])} LMIs, LMI margin {_g(r['margin_lmi'])}; attack: "
+                     f"largest V/envelope {_g(r['attack_max_ratio'])} over {int(r['attack_runs'])} runs")
+        else:
+            value = f"{r['status']}: {r['message']}"
+        expl = ("petlab.delayed: the lifted loop with one discrepancy per message in flight, one storage per mode (clocks, "
+                "messages in flight), one LMI per transition (arrivals, firing set, delays), re-checked in floating point "
+                "and attacked by simulation (longest, shortest, alternating and random delays); the dead time (no "
+                "broadcast within p steps of the last) is a deviation from the paper's rules, the same in the kernel; "
+                "read from data/certificates/certificates_delays.csv (make certify)")
+        out.append((f"certificate_two_agents_{r['rule']}_{r['delays']}", claim, _WHERE[r["rule"]],
+                    "Theorem 3 (eq:CondDelay, eq:etadel) covers delays ≤ d, but eq:etadel has no solution for this A",
+                    value, "certified" if ok else "not certified", expl))
+    return out
+
+
 @claim_group("certificates", statuses=("certified", "not certified"))
 def _certificate_report_rows(ctx):
     """The report's rows on certificates (none until ``make certify`` has written the table)."""
@@ -110,4 +155,8 @@ def _certificate_report_rows(ctx):
         return None
     import pandas as pd
 
-    return certificate_claims(pd.read_csv(path))
+    rows = certificate_claims(pd.read_csv(path))
+    delayed = path.parent / "certificates_delays.csv"
+    if delayed.exists():
+        rows += delayed_claims(pd.read_csv(delayed))
+    return rows

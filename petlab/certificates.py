@@ -43,7 +43,8 @@ from ._validate import PetlabValueError
 
 __all__ = [
     "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SEEDS", "ETA_SAFETY", "CERTIFICATE_COLUMNS", "rule_strategy",
-    "certificate_row", "certificate_table", "tradeoff_tables", "cost_of_guarantee", "write_certificates", "read_certificates",
+    "certificate_row", "certificate_table", "tradeoff_tables", "delayed_table", "two_agent_system", "DELAY_SETTINGS",
+    "DELAYED_COLUMNS", "cost_of_guarantee", "write_certificates", "read_certificates",
     "main",
 ]
 
@@ -74,7 +75,16 @@ TRADEOFF_COLUMNS = (
     "delayed_final_median", "delayed_mean_median", "solve_s",
 )
 #: The tables of a certificates folder.
-TABLE_NAMES = ("certificates", "tradeoff_points", "tradeoff")
+TABLE_NAMES = ("certificates", "tradeoff_points", "tradeoff", "certificates_delays")
+#: The delay settings of ``certificates_delays.csv``: label → delays argument of :func:`petlab.certify`
+#: (seconds): every delay in [0, d] (Theorem 3's setting) and the paper's set {0.010, 0.012, 0.014} s.
+DELAY_SETTINGS = {"theorem3": 0.014, "paper": (0.010, 0.014)}
+DELAYED_COLUMNS = (
+    "system", "rule", "strategy", "delays", "p_min", "p_max", "delay_mode", "dead_time", "sigma", "eta", "status",
+    "rate", "rate_source", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement", "margin_lmi",
+    "margin_P", "margin_bound", "margin_required", "modes", "lmis", "attack_runs", "attack_steps", "attack_max_ratio",
+    "attack_max_pair_ratio", "attack_held", "solves", "solve_s", "attack_s", "message",
+)
 
 
 def rule_strategy(rule: str, eta: float) -> str:
@@ -102,6 +112,130 @@ def rule_strategy(rule: str, eta: float) -> str:
 def _delays_argument(cfg, delays: str):
     """None (the delay-free loop) or the example's delay model (``[delays]`` of the config)."""
     return None if delays == "none" else cfg.delay_model()
+
+
+def _with_dead_time(spec: str, cfg, delays: str) -> str:
+    """The rule with a dead time of p = ⌈d/h⌉ steps when the setting has delays (:mod:`petlab.delayed` needs it)."""
+    if delays == "none":
+        return spec
+    from .delays import seconds_to_steps
+
+    p = int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period))
+    return f"{spec}{',' if ':' in spec else ':'}dead_time={p}"
+
+
+def two_agent_system(cfg=None):
+    """Two agents of the paper's example (its A, B, P and α on a path of 2): where the certificate with delays is reachable.
+
+    Parameters
+    ----------
+    cfg : Config, optional
+        Default :func:`petlab.load_paper_example`.
+
+    Returns
+    -------
+    MultiAgentSystem
+    """
+    from .config import load_paper_example
+    from .consensus import MultiAgentSystem
+    from .graph import path_graph
+
+    cfg = load_paper_example() if cfg is None else cfg
+    s = cfg.system()
+    return MultiAgentSystem((s.A, s.B), path_graph(2), P=s.P, alpha=s.alpha)
+
+
+def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 4, attack_seeds: int = 3,
+                  log=None):
+    """The rows of ``certificates_delays.csv``: two agents of the paper's example, without and with delays.
+
+    For each rule (η of the example; its σ, or half the σ_max without delays when the example's σ
+    has no certificate) the certificate without delays (its rate searched), then
+    with each delay setting of :data:`DELAY_SETTINGS` (:func:`petlab.delayed.certify_delayed`, the
+    rule with a dead time of p_max steps) at the rate found without delays, else a tenth of it, else
+    :data:`petlab.certify.RATE_FLOOR` (a full rate search costs ten solves of a minute or more each);
+    each certificate is attacked (:func:`petlab.delayed.attack_delayed`: worst directions, longest,
+    shortest, alternating and random delay sequences).
+
+    Parameters
+    ----------
+    cfg : Config, optional
+    rules : sequence of str
+    settings : dict, optional
+        Default :data:`DELAY_SETTINGS`.
+    attack_starts, attack_seeds : int
+        Initial directions and random delay sequences of each attack.
+    log : callable, optional
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`DELAYED_COLUMNS`.
+    """
+    import pandas as pd
+
+    from .certify import RATE_FLOOR, attack_certificate, certify, max_sigma
+    from .config import load_paper_example
+    from .delayed import attack_delayed, certify_delayed
+
+    cfg = load_paper_example() if cfg is None else cfg
+    two = two_agent_system(cfg)
+    settings = DELAY_SETTINGS if settings is None else settings
+    h = cfg.sampling_period
+    rows = []
+
+    def row(cert, rep, rule, dl, rate_source, ta):
+        m = cert.margins or {}
+        ib = cert.intersample_bound
+        ds = getattr(cert, "delays", None)
+        return {"system": "two agents (path of 2)", "rule": rule, "strategy": cert.strategy
+                if ds is None else f"{cert.strategy}:dead_time={cert.dead_time}", "delays": dl,
+                "p_min": 0 if ds is None else ds.p_min, "p_max": 0 if ds is None else ds.p_max,
+                "delay_mode": "" if ds is None else ds.mode, "dead_time": getattr(cert, "dead_time", 0),
+                "sigma": cert.sigma, "eta": cert.eta, "status": cert.status, "rate": _nan(cert.rate),
+                "rate_source": rate_source, "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
+                "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
+                "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
+                "margin_required": _nan(m.get("required")), "modes": getattr(cert, "modes", 1),
+                "lmis": getattr(cert, "lmis", 0) or (len(cert.multipliers) if cert.multipliers is not None else 0),
+                "attack_runs": 0 if rep is None else rep.runs, "attack_steps": 0 if rep is None else rep.steps,
+                "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
+                "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
+                "attack_held": False if rep is None else bool(rep.held), "solves": cert.solves,
+                "solve_s": cert.solve_s, "attack_s": ta, "message": cert.message}
+
+    from .delayed import delay_set
+
+    for rule in rules:
+        spec = rule_strategy(rule, cfg.eta)
+        common = dict(sampling_period=h, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
+        sigma = cfg.sigma
+        base = certify(two, spec, sigma=sigma, **common)
+        if not base.certified:  # the example's σ is beyond what holds: half the σ_max without delays
+            srch = max_sigma(two, spec, sigma_hi=SIGMA_HI, tol=1e-2, **common)
+            if srch.sigma_max is not None:
+                sigma = float(f"{srch.sigma_max / 2:.3g}")
+                base = certify(two, spec, sigma=sigma, **common)
+        t0 = time.perf_counter()
+        rep = attack_certificate(base, runs=8) if base.certified else None
+        rows.append(row(base, rep, rule, "none", "searched", time.perf_counter() - t0))
+        r0 = base.rate if base.certified else RATE_FLOOR
+        for dl, d in settings.items():
+            dead = delay_set(d, h).p_max
+            dspec = f"{spec}{',' if ':' in spec else ':'}dead_time={dead}"
+            cert = certify_delayed(two, dspec, sigma=sigma, delays=d, rates=sorted({r0, r0 / 10, RATE_FLOOR}, reverse=True),
+                                   **common)
+            src = ("the rate certified without delays" if cert.rate == r0 else
+                   "a tenth of the rate certified without delays" if cert.rate == r0 / 10 else "RATE_FLOOR")
+            t0 = time.perf_counter()
+            rep = attack_delayed(cert, starts=attack_starts, seeds=attack_seeds) if cert.certified else None
+            rows.append(row(cert, rep, rule, dl, src, time.perf_counter() - t0))
+            if log is not None:
+                r = rows[-1]
+                log(f"two agents {rule:15s} delays={dl:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
+                    f"max|xi-xj| {r['ultimate_disagreement']:.4g}, {r['modes']} storages, {r['lmis']} LMIs, attack "
+                    f"ratio {r['attack_max_ratio']:.4g}, {r['solve_s']:.0f} s")
+    return pd.DataFrame(rows, columns=list(DELAYED_COLUMNS))
 
 
 def _nan(v):
@@ -202,7 +336,7 @@ def certificate_table(cfg=None, *, rules=RULES, delays=("none", "paper"), attack
     rows = []
     for dl in delays:
         for rule in rules:
-            spec, eta, sigma = rule_strategy(rule, cfg.eta), cfg.eta, cfg.sigma
+            spec, eta, sigma = _with_dead_time(rule_strategy(rule, cfg.eta), cfg, dl), cfg.eta, cfg.sigma
             try:
                 d_arg = _delays_argument(cfg, dl)
                 cert = certify(system, spec, sigma=sigma, eta=eta, delays=d_arg, **common)
@@ -408,7 +542,13 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
         import pandas as pd
 
         points = best = pd.DataFrame(columns=list(TRADEOFF_COLUMNS))
-    data = {"certificates": _table_bytes(table), "tradeoff_points": _table_bytes(points), "tradeoff": _table_bytes(best)}
+    delayed = delayed_table(cfg, rules=rules, log=log) if "paper" in delays else None
+    if delayed is None:
+        import pandas as pd
+
+        delayed = pd.DataFrame(columns=list(DELAYED_COLUMNS))
+    data = {"certificates": _table_bytes(table), "tradeoff_points": _table_bytes(points), "tradeoff": _table_bytes(best),
+            "certificates_delays": _table_bytes(delayed)}
     for name, b in data.items():
         write_bytes_atomic(out / f"{name}.csv", b)
     meta = {

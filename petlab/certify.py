@@ -51,15 +51,11 @@ Symmetry: when the relabelling i → N+1−i maps the graph and the rule to them
 P is asked to commute with it and one LMI of each mirrored pair of firing sets is solved (exact: the
 average of a solution and its mirror image is a solution); the re-check is always on every set.
 
-What delays need (not done): the lifted state gains, per message in flight, the difference between
-the value it will install and the sender's own model (``y_ji − y_jj`` evolves as ``G(·)`` and jumps by
-``e_j`` when j fires), and the storage must depend on the message ages (a clock per sender, dwell-time
-LMIs) in a way that reaches the model errors of the agents in flight: when every agent has just fired
-no trigger constraint applies, and the never-firing map of the paper's example has spectral radius
-1.00025.  A sender may fire again while its message is in flight (the kernel allows it), so either the
-state holds up to p messages per sender or the rule gets a dead time of p steps, in the kernel and here.
+With delays: :mod:`petlab.delayed` (``certify(..., delays=...)`` calls it) adds one discrepancy per
+channel in flight to the lifted state and a storage per mode (clocks and messages in flight), for rules
+with a dead time of at least the longest delay in steps, the same in the kernel.
 
-Scope: no delays yet (``delays`` other than None/0 is refused with one line); rules with models
+Scope: rules with models
 (``propagate_models``) and quadratic/constant terms (:func:`petlab.lifted.trigger_forms`).
 "Infeasible" means the LMIs have no solution for any rate ≥ :data:`RATE_FLOOR` (this method
 cannot certify the rule; it is not a proof of divergence); "inconclusive" means the solver
@@ -488,6 +484,10 @@ def verify_certificate(cert: Certificate) -> Verification:
     -------
     Verification
     """
+    from .delayed import DelayedCertificate, verify_delayed
+
+    if isinstance(cert, DelayedCertificate):
+        return verify_delayed(cert)
     if not isinstance(cert, Certificate):
         raise PetlabTypeError(f"cert must be a petlab.Certificate; got {type(cert).__name__}")
     if cert.P is None or cert.loop is None or cert.forms is None or cert.rate is None:
@@ -554,14 +554,13 @@ def _validated(system, strategy, sampling_period, sigma, eta, b, delays, solver,
     if not isinstance(system, MultiAgentSystem):
         raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
     solver = as_choice("solver", solver, ("CLARABEL", "SCS"))
-    if delays is not None and not (np.ndim(delays) == 0 and isinstance(delays, (int, float)) and delays == 0):
-        raise PetlabValueError(
-            "delays: certificates with communication delays are not implemented yet; this method certifies the "
-            "scheme without delays (delays=None)"
-        )
     loop = lifted_loop(system, sampling_period)
     forms = trigger_forms(loop, strategy, sigma=sigma, eta=eta, b=b, delay_bound=delay_bound)
     return loop, forms, solver
+
+
+def _no_delays(delays) -> bool:
+    return delays is None or (np.ndim(delays) == 0 and isinstance(delays, (int, float)) and delays == 0)
 
 
 def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float = 0.5, eta: float = 0.0,
@@ -590,8 +589,11 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
     delay_bound : float
         d in seconds as the rule's declaration sees it (Theorem 3's rules need d ≥ h); the certified
         loop has no delays unless ``delays`` says so.
-    delays : None
-        Only None (no delays) is covered so far.
+    delays : None, float, (float, float) or DelayModel
+        None: no delays.  Otherwise the delays the certificate covers (every sequence of them,
+        :func:`petlab.delayed.delay_set`; d alone: every delay in [0, d]), and the answer is a
+        :class:`petlab.delayed.DelayedCertificate` of :func:`petlab.delayed.certify_delayed`: the rule
+        needs a dead time of at least the longest delay in steps (``"theorem3-state:dead_time=7"``).
     rate : float, optional
         Fix κ (1/s, λ = 1 − hκ) instead of searching it.
     solver : {"CLARABEL", "SCS"}
@@ -610,6 +612,11 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
     >>> cert.status, cert.lam == 1 - 0.002 * 0.1
     ('certified', True)
     """
+    if not _no_delays(delays):
+        from .delayed import certify_delayed
+
+        return certify_delayed(system, strategy, sampling_period=sampling_period, delays=delays, sigma=sigma, eta=eta,
+                               b=b, delay_bound=delay_bound or None, rate=rate, solver=solver)
     t0 = time.perf_counter()
     loop, forms, solver = _validated(system, strategy, sampling_period, sigma, eta, b, delays, solver, delay_bound)
     if rate is not None:
@@ -870,9 +877,12 @@ def attack_certificate(cert: Certificate, *, runs: int = 48, steps: int | None =
     -------
     AttackReport
     """
+    from .delayed import DelayedCertificate, attack_delayed
     from .simulate import simulate_batch
     from .system import intersample_matrices
 
+    if isinstance(cert, DelayedCertificate):  # the delay sequences are part of the attack (petlab.delayed)
+        return attack_delayed(cert, starts=max(1, runs // 6), steps=steps, sizes=sizes, substeps=substeps)
     if not isinstance(cert, Certificate):
         raise PetlabTypeError(f"cert must be a petlab.Certificate; got {type(cert).__name__}")
     cert._need()

@@ -77,7 +77,7 @@ import numpy as np
 from ._validate import PetlabTypeError, PetlabValueError, as_choice, as_int, as_scalar
 
 __all__ = ["DelaySet", "delay_set", "DelayedLoop", "delayed_loop", "DelayedCertificate", "certify_delayed",
-           "verify_delayed", "attack_delayed", "problem_size", "MAX_LMIS"]
+           "verify_delayed", "attack_delayed", "storage_trace", "problem_size", "MAX_LMIS"]
 
 #: Largest number of LMIs :func:`certify_delayed` builds (beyond: refused, with the count).
 MAX_LMIS = 20000
@@ -896,7 +896,8 @@ def _assemble(prob: _Delayed, base: DelayedCertificate, P, tau, kappa) -> Delaye
 
 def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: float = 0.5, eta: float = 0.0,
                     b: float = 1.0, delay_bound: float | None = None, mode: str | None = None,
-                    rate: float | None = None, solver: str = "CLARABEL", bisection_steps: int = 3) -> DelayedCertificate:
+                    rate: float | None = None, rates=None, solver: str = "CLARABEL",
+                    bisection_steps: int = 3) -> DelayedCertificate:
     """A certificate of practical consensus valid for every delay sequence in a set (module notes).
 
     Parameters
@@ -918,6 +919,9 @@ def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: 
         As :func:`delay_set`.
     rate : float, optional
         Fix κ instead of searching it.
+    rates : sequence of float, optional
+        Rates tried in this order on the one compiled problem (instead of the search); the first
+        certified one is returned, else the outcome at the last.
     solver : {"CLARABEL", "SCS"}
     bisection_steps : int
         Bisection steps of the rate search (in log κ, after growth by 10).
@@ -981,8 +985,17 @@ def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: 
         return cert
 
     if rate is not None:
-        rate = as_scalar("rate", rate, low=0, low_open=True, high=1.0 / h, high_open=True)
-        return finish(rate, prob.solve(rate))
+        rates = [rate]
+    if rates is not None:
+        cert = None
+        for r in rates:
+            r = as_scalar("rate", r, low=0, low_open=True, high=1.0 / h, high_open=True)
+            cert = finish(r, prob.solve(r))
+            if cert.certified:
+                break
+        if cert is None:
+            raise PetlabValueError("rates must hold at least one rate")
+        return cert
     first = prob.solve(RATE_FLOOR)
     if first[0] != "optimal":
         cert = finish(RATE_FLOOR, first)
@@ -1026,3 +1039,135 @@ def _vinf(prob: _Delayed, r, kk: float) -> float:
         sign = np.where(fired, 1.0, -1.0) * free
         need = max(need, float(-(sign * tau[row]) @ kap))
     return need / kk
+
+
+# ------------------------------------------------------------------------------------------------
+# the attack
+# ------------------------------------------------------------------------------------------------
+def storage_trace(cert: DelayedCertificate, result) -> tuple:
+    """``V_{m_μ}(ξ_μ)`` along a simulated run of the certified rule, and the envelope from its first value.
+
+    Parameters
+    ----------
+    cert : DelayedCertificate
+        A certified certificate.
+    result : SimulationResult
+        A run of ``cert.rule`` with delays in ``cert.delays``, ``record="full"``, ``record_models=True``.
+
+    Returns
+    -------
+    mu, V, envelope : (K,) ndarrays
+        Instants 1 … K, the storage and ``λ^{μ−1} V(ξ_1) + (1 − λ^{μ−1}) V_inf``.
+    """
+    cert._need()
+    loop, prob = cert.loop, cert.problem
+    tr = loop.trace(result)
+    index = {m: k for k, m in enumerate(prob.modes)}
+    V = np.empty(len(tr["xi"]))
+    for k, (x, m) in enumerate(zip(tr["xi"], tr["modes"])):
+        if m not in index:
+            raise PetlabValueError(f"instant {k + 1}: the run is in a mode the certificate does not cover ({m}); "
+                                   "was it simulated with the certified rule (its dead time) and delays?")
+        q = index[m]
+        y = prob.T[q].T @ x
+        V[k] = float(y @ cert.P[q] @ y)
+    mu = np.arange(1, len(V) + 1)
+    return mu, V, cert.envelope(V[0], mu - 1)
+
+
+def attack_delayed(cert: DelayedCertificate, *, starts: int = 8, seeds: int = 6, steps: int | None = None,
+                   sizes=(1e-2, 1.0, 1e2), substeps: int = 4):
+    """Try to break a certificate with delays by simulation (the kernel, the certified rule with its dead time).
+
+    Initial disagreements along the eigenvectors of the first storage's disagreement block (both signs,
+    then random directions), scaled to ``V(ξ_1) = size · V_inf``, each run under the delay sequences
+    *longest* (always p_max), *shortest* (always p_min), *alternating* (p_min, p_max, … by instant) and
+    ``seeds`` random ones (uniform over {p_min, …, p_max}, same/per-neighbour as certified).  At every
+    instant ``V_{m_μ}(ξ_μ)`` is compared with the envelope, and every pairwise ``‖x_i − x_j‖²`` with the
+    certified factor times the envelope, at the samples and ``substeps`` points between them.
+
+    Parameters
+    ----------
+    cert : DelayedCertificate
+        A certified certificate.
+    starts : int
+        Initial directions.
+    seeds : int
+        Random delay sequences per initial state.
+    steps : int, optional
+        Sampling periods per run; default ``min(3000, ⌈3/(h·rate)⌉)``.
+    sizes : sequence of float
+        ``V(ξ_1)/V_inf``.
+    substeps : int
+        Points per period of the between-samples check.
+
+    Returns
+    -------
+    petlab.certify.AttackReport
+        ``worst`` names the delay sequence, start, size and instant of the largest ratio.
+    """
+    from .certify import AttackReport
+    from .delays import FixedDelay, RandomDelay, TraceDelay
+    from .simulate import simulate
+    from .system import intersample_matrices
+
+    if not isinstance(cert, DelayedCertificate):
+        raise PetlabTypeError(f"cert must be a DelayedCertificate; got {type(cert).__name__}")
+    cert._need()
+    starts = as_int("starts", starts, low=1)
+    seeds = as_int("seeds", seeds, low=0)
+    substeps = as_int("substeps", substeps, low=1)
+    loop, prob, h = cert.loop, cert.problem, cert.sampling_period
+    ds = cert.delays
+    if steps is None:
+        steps = int(min(3000, math.ceil(3.0 / (h * cert.rate))))
+    steps = as_int("steps", steps, low=2)
+    N, n, nx = loop.N, loop.n, loop.nx
+    Wn = np.kron(loop.base.W, np.eye(n))
+    start_mode = tuple((1, tuple(False for _ in flags)) for (_, flags) in prob.modes[0])
+    P0 = cert.P[prob.modes.index(start_mode)]
+    Pxx = P0[:nx, :nx]
+    w, v = np.linalg.eigh(Pxx)
+    rng = np.random.default_rng(0)
+    dirs = [(f"eig{k}", v[:, k]) for k in range(nx)] + [(f"-eig{k}", -v[:, k]) for k in range(nx)]
+    while len(dirs) < starts:
+        dirs.append(("random", rng.normal(size=nx)))
+    dirs = dirs[:starts]
+    lo, hi = ds.p_min * h, ds.p_max * h
+    models = [("longest", FixedDelay(hi)), ("shortest", FixedDelay(lo)),
+              ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode))]
+    models += [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode))
+               for s in range(seeds)]
+    taus = np.linspace(0.0, h, substeps + 1)[1:-1]
+    flows = [intersample_matrices(loop.system.A, loop.system.B, t) for t in taus]
+    unit = cert.V_inf if cert.V_inf > 0 else 1.0
+    worst = {"ratio": -np.inf}
+    max_pair, runs = 0.0, 0
+    for size in sizes:
+        for kind, d in dirs:
+            xt = d * math.sqrt(size * unit / float(d @ Pxx @ d))
+            x0 = (Wn @ xt).reshape(N, n)
+            for q, (name, model) in enumerate(models):
+                seed = q if name.startswith("random") else 0
+                res = simulate(loop.system, x0, sampling_period=h, horizon=steps * h, strategy=cert.rule,
+                               eta=max(cert.eta, 1e-300), sigma=cert.sigma, b=cert.b, delays=model,
+                               delay_bound=cert.delay_bound, seed=seed, record="full", record_models=True,
+                               allow_unstable=True)
+                runs += 1
+                mu, V, env = storage_trace(cert, res)
+                ratio = V[1:] / env[1:]
+                k = int(np.argmax(ratio))
+                if ratio[k] > worst["ratio"]:
+                    worst = {"ratio": float(ratio[k]), "delays": name, "start": kind, "size": size, "mu": int(k + 2)}
+                xprev, u = res.x[:-1], res.u[:steps]
+                dx = xprev[:, :, None, :] - xprev[:, None, :, :]
+                pair = np.max(np.sum(dx * dx, axis=-1), axis=(-1, -2))
+                max_pair = max(max_pair, float(np.max(pair / (cert.pair_factor * env))))
+                for Phi, Gt in flows:
+                    xs = xprev @ Phi.T + u @ Gt.T
+                    dx = xs[:, :, None, :] - xs[:, None, :, :]
+                    pair = np.max(np.sum(dx * dx, axis=-1), axis=(-1, -2))
+                    max_pair = max(max_pair, float(np.max(pair / (cert.intersample_factor * env))))
+    held = worst["ratio"] <= 1 + 1e-9 and max_pair <= 1 + 1e-9
+    return AttackReport(runs=runs, steps=steps, max_ratio=worst["ratio"], max_pair_ratio=max_pair, worst=worst,
+                        held=bool(held))

@@ -163,9 +163,14 @@ def test_the_attack_breaks_a_forged_envelope(cert):
     assert not rep.held and rep.max_ratio > 1
 
 
-def test_delays_are_refused_with_one_line(two):
-    with pytest.raises(PetlabValueError, match="delays: certificates with communication delays are not implemented"):
-        certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, delays=[0.01])
+def test_delays_go_to_the_delayed_certificate(two):
+    """With delays certify() answers with petlab.delayed (a rule without a dead time is refused with one line)."""
+    from petlab.delayed import DelayedCertificate
+
+    with pytest.raises(PetlabValueError, match=r"dead time of 0 steps.*needs at least 2"):
+        certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, delays=0.004)
+    cert = certify(two, "theorem2:dead_time=2", sampling_period=H, sigma=0.3, eta=1.0, delays=0.004, rate=0.1)
+    assert isinstance(cert, DelayedCertificate) and cert.certified and verify_certificate(cert).ok
     with pytest.raises(petlab.PetlabTypeError, match="system must be"):
         certify("x", sampling_period=H)
 

@@ -104,3 +104,29 @@ def test_a_certificate_with_delays_is_verified_and_the_verifier_refuses_a_broken
 def test_a_rule_without_the_dead_time_is_refused(two):
     with pytest.raises(petlab.PetlabValueError, match=r"dead time of 0 steps.*needs at least 2.*with_dead_time"):
         certify_delayed(two, "theorem3-state", sampling_period=0.002, delays=0.004, sigma=0.5, eta=1.0)
+
+
+def test_the_attack_does_not_break_a_certificate_with_delays(two):
+    """Worst directions of the storage × longest / shortest / alternating / random delays, V and every pair
+    under the envelope; the envelope is also touched (the attack is not vacuous: its largest ratio > 0.5)."""
+    from petlab.delayed import attack_delayed
+
+    cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
+                           eta=1.0, rate=0.1)
+    rep = attack_delayed(cert, starts=2, seeds=2, steps=600, sizes=(1.0, 100.0))
+    assert rep.held, rep.worst
+    assert rep.runs == 2 * 2 * 5 and 0.5 < rep.max_ratio <= 1 + 1e-9 and rep.max_pair_ratio <= 1 + 1e-9
+
+
+def test_the_attack_breaks_a_forged_certificate_with_delays(two):
+    """A rate fifty times the certified one (the envelope decays too fast): the attack finds V above it."""
+    import copy
+
+    from petlab.delayed import attack_delayed
+
+    cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
+                           eta=1.0, rate=0.1)
+    forged = copy.copy(cert)
+    forged.rate, forged.lam, forged.V_inf = cert.rate * 50, 1 - 0.002 * cert.rate * 50, cert.V_inf / 50
+    rep = attack_delayed(forged, starts=2, seeds=1, steps=1500, sizes=(100.0,))
+    assert not rep.held and rep.max_ratio > 1
