@@ -37,7 +37,7 @@ _API_GROUPS: dict[str, dict[str, str]] = {
         "Strategy": "strategies", "Theorem2": "strategies", "Theorem3": "strategies",
         "Theorem3State": "strategies", "Periodic": "strategies", "ZOH": "strategies",
         "Continuous": "strategies", "STRATEGY_NAMES": "strategies", "get_strategy": "strategies",
-        "register_strategy": "strategies",
+        "register_strategy": "strategies", "with_dead_time": "strategies",
     },
     "Simulation and results": {
         "simulate": "simulate", "SimulationResult": "results", "Faults": "simulate",
@@ -60,6 +60,8 @@ _API_GROUPS: dict[str, dict[str, str]] = {
         "certify": "certify", "Certificate": "certify", "verify_certificate": "certify", "Verification": "certify",
         "attack_certificate": "certify", "AttackReport": "certify", "max_sigma": "certify", "SigmaSearch": "certify",
         "lifted_loop": "lifted", "LiftedLoop": "lifted", "trigger_forms": "lifted", "TriggerForms": "lifted",
+        "certify_delayed": "delayed", "DelayedCertificate": "delayed", "delayed_loop": "delayed",
+        "DelayedLoop": "delayed", "attack_delayed": "delayed", "problem_size": "delayed",
     },
     "Configuration": {
         "Config": "config", "load_config": "config", "load_paper_example": "config",

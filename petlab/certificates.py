@@ -283,9 +283,10 @@ def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, sea
     }
 
 
-def _not_covered_row(cfg, rule: str, delays: str, case: str, sigma: float, eta: float, message: str) -> dict:
+def _not_covered_row(cfg, rule: str, delays: str, case: str, sigma: float, eta: float, message: str,
+                     spec: str | None = None) -> dict:
     row = {k: math.nan for k in CERTIFICATE_COLUMNS}
-    row.update(rule=rule, strategy=rule_strategy(rule, eta), delays=delays, case=case, sigma=sigma, eta=eta, b=cfg.b,
+    row.update(rule=rule, strategy=rule_strategy(rule, eta) if spec is None else spec, delays=delays, case=case, sigma=sigma, eta=eta, b=cfg.b,
                sampling_period=cfg.sampling_period, delay_bound=cfg.delay_bound, status="not covered",
                attack_runs=0, attack_steps=0, attack_held=False, solves=0, solve_s=0.0, attack_s=0.0, message=message)
     return row
@@ -348,7 +349,7 @@ def certificate_table(cfg=None, *, rules=RULES, delays=("none", "paper"), attack
                                             search=srch, attack_s=ta))
             except PetlabValueError as exc:  # the method does not cover this setting (e.g. delays): say so
                 for case in ("paper", "sigma_max"):
-                    rows.append(_not_covered_row(cfg, rule, dl, case, sigma, eta, str(exc)))
+                    rows.append(_not_covered_row(cfg, rule, dl, case, sigma, eta, str(exc), spec))
             if log is not None:
                 for r in rows[-2:]:
                     log(f"{r['rule']:15s} delays={r['delays']:5s} {r['case']:9s} σ={r['sigma']:.4g} η={r['eta']:.4g}: "

@@ -684,7 +684,7 @@ class _Delayed:
     def __init__(self, loop: DelayedLoop, rule, ctx, solver: str):
         import cvxpy as cp
 
-        from .certify import SOLVER_MARGIN
+        from ._sdp import SOLVER_MARGIN
         from .lifted import quadratic_forms
 
         self.loop, self.rule, self.solver = loop, rule, solver
@@ -777,7 +777,7 @@ def verify_delayed(cert: DelayedCertificate):
     -------
     petlab.certify.Verification
     """
-    from .certify import VERIFY_RTOL, Verification
+    from ._sdp import VERIFY_RTOL, Verification
 
     if not isinstance(cert, DelayedCertificate):
         raise PetlabTypeError(f"cert must be a DelayedCertificate; got {type(cert).__name__}")
@@ -847,7 +847,7 @@ def _assemble(prob: _Delayed, base: DelayedCertificate, P, tau, kappa) -> Delaye
     """A certificate from the solver's numbers (symmetrised, τ clipped at 0 and zeroed in dead time), verified."""
     from types import SimpleNamespace
 
-    from .certify import C_ROUND_UP, _intersample_factor
+    from ._sdp import C_ROUND_UP, intersample_factor as _intersample_factor
 
     loop, h = prob.loop, prob.loop.h
     P = [(np.asarray(p) + np.asarray(p).T) / 2 for p in P]
@@ -931,7 +931,7 @@ def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: 
     DelayedCertificate
     """
     from .bounds import lambda_bar
-    from .certify import RATE_FLOOR
+    from ._sdp import RATE_FLOOR
     from .consensus import MultiAgentSystem
     from .lifted import _delay_steps, trigger_forms
     from .strategies import RuleContext, dead_time_of, get_strategy
@@ -1106,7 +1106,7 @@ def attack_delayed(cert: DelayedCertificate, *, starts: int = 8, seeds: int = 6,
     petlab.certify.AttackReport
         ``worst`` names the delay sequence, start, size and instant of the largest ratio.
     """
-    from .certify import AttackReport
+    from ._sdp import AttackReport
     from .delays import FixedDelay, RandomDelay, TraceDelay
     from .simulate import simulate
     from .system import intersample_matrices

@@ -80,20 +80,33 @@ def test_the_tradeoff_meets_its_target_with_a_certificate(written):
     assert row["broadcasts_median"] >= 2  # the initial exchange of both agents
 
 
-def test_delays_not_covered_are_rows_that_say_so(two_cfg):
-    from petlab.certify import certify
-
-    try:
-        certify(two_cfg.system(), "theorem2", sampling_period=two_cfg.sampling_period, sigma=0.3, eta=1.0,
-                delays=two_cfg.delay_model())
-    except PetlabValueError:
-        pass
-    else:
-        pytest.skip("the certificate method covers the example's delays: no 'not covered' row to check")
-    t = C.certificate_table(two_cfg, rules=("theorem2",), delays=("paper",), attack_runs=1)
-    assert set(t["status"]) == {"not covered"} and t["message"].str.contains("delay").all()
+def test_the_paper_example_with_its_delays_is_a_row_that_says_why_not():
+    """N = 4 with the paper's delays is beyond the method's reach (petlab.delayed.MAX_LMIS): the row says so, with the
+    count, and never solves anything."""
+    cfg = petlab.load_paper_example()
+    t = C.certificate_table(cfg, rules=("theorem2",), delays=("paper",), attack_runs=1)
+    assert set(t["status"]) == {"not covered"}
+    assert t["message"].str.contains("38416 storages and 104976 LMIs").all()
+    assert set(t["strategy"]) == {"theorem2:dead_time=7"}
     rows = CC.certificate_claims(t)
     assert [r[5] for r in rows] == ["not certified"] and "not computed" in rows[0][4]
+
+
+def test_the_two_agent_table_with_delays(two_cfg):
+    """certificates_delays.csv on a short delay (p = 1): the rule without delays, then with the delays at the rate found
+    without them; re-checked, attacked, and read by the report (status computed)."""
+    t = C.delayed_table(two_cfg, rules=("theorem3-state",), settings={"short": 0.002}, attack_starts=1, attack_seeds=1)
+    assert list(t.columns) == list(C.DELAYED_COLUMNS) and list(t["delays"]) == ["none", "short"]
+    r = t.iloc[1]
+    assert r["status"] == "certified", r["message"]
+    assert (r["p_min"], r["p_max"], r["dead_time"], r["modes"], r["lmis"]) == (0, 1, 1, 4, 36)
+    assert r["strategy"] == "theorem3-state:dead_time=1" and r["rate"] == t.iloc[0]["rate"]
+    assert r["margin_lmi"] >= r["margin_required"] > 0 and r["attack_runs"] > 0 and r["attack_max_ratio"] <= 1 + 1e-9
+    (row,) = CC.delayed_claims(t)
+    assert row[0] == "certificate_two_agents_theorem3-state_short" and row[5] == "certified"
+    broken = t.copy()
+    broken.loc[1, "attack_max_ratio"] = 1.01
+    assert CC.delayed_claims(broken)[0][5] == "not certified"
 
 
 # -- the report's rows: statuses from comparisons -------------------------------------------------------------------
