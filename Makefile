@@ -211,7 +211,7 @@ mutation: $(STAMP) ## mutation score of bounds, strategies, literature, prefligh
 # `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the
 # atlas); notebook 14 draws from the committed tables.
 CERT_CSV    := data/certificates/certificates.csv
-CERT_INPUTS := petlab/certificates.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/strategies.py petlab/literature.py \
+CERT_INPUTS := petlab/certificates.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/_sdp.py petlab/_jit.py petlab/strategies.py petlab/literature.py \
                petlab/simulate.py petlab/kernel.py petlab/compare.py petlab/consensus.py petlab/system.py \
                data/paper_example.toml
 .PHONY: certify

@@ -43,7 +43,7 @@ from ._validate import PetlabValueError
 
 __all__ = [
     "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SEEDS", "ETA_SAFETY", "CERTIFICATE_COLUMNS", "rule_strategy",
-    "certificate_row", "certificate_table", "tradeoff_tables", "delayed_table", "two_agent_system", "DELAY_SETTINGS",
+    "certificate_row", "certificate_table", "tradeoff_tables", "delayed_table", "two_agent_system", "DELAY_SETTINGS", "DELAYED_RULE_SETTINGS",
     "DELAYED_COLUMNS", "cost_of_guarantee", "write_certificates", "read_certificates",
     "main",
 ]
@@ -176,36 +176,17 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
 
     from .certify import RATE_FLOOR, attack_certificate, certify, max_sigma
     from .config import load_paper_example
-    from .delayed import attack_delayed, certify_delayed
 
     cfg = load_paper_example() if cfg is None else cfg
     two = two_agent_system(cfg)
+    chosen = settings is None  # the default settings: each rule with its own (DELAYED_RULE_SETTINGS)
     settings = DELAY_SETTINGS if settings is None else settings
     h = cfg.sampling_period
     rows = []
 
-    def row(cert, rep, rule, dl, rate_source, ta):
-        m = cert.margins or {}
-        ib = cert.intersample_bound
-        ds = getattr(cert, "delays", None)
-        return {"system": "two agents (path of 2)", "rule": rule, "strategy": cert.strategy
-                if ds is None else f"{cert.strategy}:dead_time={cert.dead_time}", "delays": dl,
-                "p_min": 0 if ds is None else ds.p_min, "p_max": 0 if ds is None else ds.p_max,
-                "delay_mode": "" if ds is None else ds.mode, "dead_time": getattr(cert, "dead_time", 0),
-                "sigma": cert.sigma, "eta": cert.eta, "status": cert.status, "rate": _nan(cert.rate),
-                "rate_source": rate_source, "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
-                "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
-                "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
-                "margin_required": _nan(m.get("required")), "modes": getattr(cert, "modes", 1),
-                "lmis": getattr(cert, "lmis", 0) or (len(cert.multipliers) if cert.multipliers is not None else 0),
-                "attack_runs": 0 if rep is None else rep.runs, "attack_steps": 0 if rep is None else rep.steps,
-                "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
-                "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
-                "attack_held": False if rep is None else bool(rep.held), "solves": cert.solves,
-                "solve_s": cert.solve_s, "attack_s": ta, "message": cert.message}
+    from .parallel import map_cases
 
-    from .delayed import delay_set
-
+    cases = []
     for rule in rules:
         spec = rule_strategy(rule, cfg.eta)
         common = dict(sampling_period=h, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
@@ -218,24 +199,66 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
                 base = certify(two, spec, sigma=sigma, **common)
         t0 = time.perf_counter()
         rep = attack_certificate(base, runs=8) if base.certified else None
-        rows.append(row(base, rep, rule, "none", "searched", time.perf_counter() - t0))
+        rows.append(_delayed_row(base, rep, rule, "none", "searched", time.perf_counter() - t0))
         r0 = base.rate if base.certified else RATE_FLOOR
-        for dl, d in settings.items():
-            dead = delay_set(d, h).p_max
-            dspec = f"{spec}{',' if ':' in spec else ':'}dead_time={dead}"
-            cert = certify_delayed(two, dspec, sigma=sigma, delays=d, rates=sorted({r0, r0 / 10, RATE_FLOOR}, reverse=True),
-                                   **common)
-            src = ("the rate certified without delays" if cert.rate == r0 else
-                   "a tenth of the rate certified without delays" if cert.rate == r0 / 10 else "RATE_FLOOR")
-            t0 = time.perf_counter()
-            rep = attack_delayed(cert, starts=attack_starts, seeds=attack_seeds) if cert.certified else None
-            rows.append(row(cert, rep, rule, dl, src, time.perf_counter() - t0))
-            if log is not None:
-                r = rows[-1]
-                log(f"two agents {rule:15s} delays={dl:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
-                    f"max|xi-xj| {r['ultimate_disagreement']:.4g}, {r['modes']} storages, {r['lmis']} LMIs, attack "
-                    f"ratio {r['attack_max_ratio']:.4g}, {r['solve_s']:.0f} s")
+        cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds) for dl, d in settings.items()
+                  if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
+    # the delayed certificates are independent: one per worker process (a solve takes minutes)
+    for r in map_cases(_delayed_case, cases, workers=min(len(cases), 2) or 1):
+        rows.append(r)
+        if log is not None:
+            log(f"two agents {r['rule']:15s} delays={r['delays']:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
+                f"max|xi-xj| {r['ultimate_disagreement']:.4g}, {r['modes']} storages, {r['lmis']} LMIs, attack "
+                f"ratio {r['attack_max_ratio']:.4g}, {r['solve_s']:.0f} s")
+    order = {r: k for k, r in enumerate(rules)}
+    rows.sort(key=lambda r: (order[r["rule"]], r["delays"] != "none"))
     return pd.DataFrame(rows, columns=list(DELAYED_COLUMNS))
+
+
+#: Which delay settings of :data:`DELAY_SETTINGS` each rule is certified with in ``certificates_delays.csv``
+#: (a solve with p = 7 takes minutes on two cores: Theorem 3's rule gets both, the others the paper's set).
+DELAYED_RULE_SETTINGS = {"theorem3-state": ("theorem3", "paper"), "relative": ("paper",), "theorem2": ("paper",)}
+
+
+def _delayed_case(case) -> dict:
+    """One row of ``certificates_delays.csv`` with delays (a worker's job): certify at the rate without delays, a
+    tenth of it, or RATE_FLOOR, then attack."""
+    from .certify import RATE_FLOOR
+    from .delayed import attack_delayed, certify_delayed, delay_set
+
+    cfg, rule, spec, sigma, dl, d, r0, starts, seeds = case
+    h = cfg.sampling_period
+    two = two_agent_system(cfg)
+    dead = delay_set(d, h).p_max
+    dspec = f"{spec}{',' if ':' in spec else ':'}dead_time={dead}"
+    cert = certify_delayed(two, dspec, sampling_period=h, sigma=sigma, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound,
+                           delays=d, rates=sorted({r0, r0 / 10, RATE_FLOOR}, reverse=True))
+    src = ("the rate certified without delays" if cert.rate == r0 else
+           "a tenth of the rate certified without delays" if cert.rate == r0 / 10 else "RATE_FLOOR")
+    t0 = time.perf_counter()
+    rep = attack_delayed(cert, starts=starts, seeds=seeds) if cert.certified else None
+    return _delayed_row(cert, rep, rule, dl, src, time.perf_counter() - t0)
+
+
+def _delayed_row(cert, rep, rule, dl, rate_source, ta) -> dict:
+    m = cert.margins or {}
+    ib = cert.intersample_bound
+    ds = getattr(cert, "delays", None)
+    return {"system": "two agents (path of 2)", "rule": rule, "strategy": cert.strategy
+            if ds is None else f"{cert.strategy}:dead_time={cert.dead_time}", "delays": dl,
+            "p_min": 0 if ds is None else ds.p_min, "p_max": 0 if ds is None else ds.p_max,
+            "delay_mode": "" if ds is None else ds.mode, "dead_time": getattr(cert, "dead_time", 0),
+            "sigma": cert.sigma, "eta": cert.eta, "status": cert.status, "rate": _nan(cert.rate),
+            "rate_source": rate_source, "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
+            "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
+            "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
+            "margin_required": _nan(m.get("required")), "modes": getattr(cert, "modes", 1),
+            "lmis": getattr(cert, "lmis", 0) or (len(cert.multipliers) if cert.multipliers is not None else 0),
+            "attack_runs": 0 if rep is None else rep.runs, "attack_steps": 0 if rep is None else rep.steps,
+            "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
+            "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
+            "attack_held": False if rep is None else bool(rep.held), "solves": cert.solves,
+            "solve_s": cert.solve_s, "attack_s": ta, "message": cert.message}
 
 
 def _nan(v):
