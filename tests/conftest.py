@@ -38,6 +38,15 @@ def paper_system(paper_config):
     return paper_config.system()
 
 
+@pytest.fixture(scope="session")
+def two_agents(paper_system):
+    """Two agents of the paper's example: its A, B, P and α on a path of 2 (where every certificate is cheap)."""
+    import petlab
+
+    return petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(2), P=paper_system.P,
+                                   alpha=paper_system.alpha)
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -10,9 +10,8 @@ from petlab.strategies import RuleContext, get_strategy
 
 
 @pytest.fixture(scope="module")
-def two(paper_system):
-    return petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(2), P=paper_system.P,
-                                   alpha=paper_system.alpha)
+def two(two_agents):
+    return two_agents
 
 
 def _run(system, rule, p, mode, seed, horizon=1.0, x0=None):

@@ -17,12 +17,6 @@ from petlab.strategies import Strategy, const, internal, norm, quad
 H = 0.002
 
 
-@pytest.fixture(scope="module")
-def two_agents(paper_system):
-    return petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(2), P=paper_system.P,
-                                   alpha=paper_system.alpha)
-
-
 class QuadRule(Strategy):
     """A user's quadratic rule with η: ‖e‖² + ε z̆ᵀz̆ > σ‖z‖² + η (per-agent weights)."""
 
