@@ -678,10 +678,63 @@ class DelayedCertificate:
             raise PetlabValueError(f"the certificate is {self.status!r} ({self.message}); it has no storage function")
 
 
-class _Delayed:
-    """The SDP of one (delayed loop, rule): one P per mode, one LMI per transition, κ a parameter."""
+def _mirror(loop: DelayedLoop, modes, trans, forms):
+    """The relabelling i → N−1−i on the delayed problem, if the graph and the rule are invariant under it.
 
-    def __init__(self, loop: DelayedLoop, rule, ctx, solver: str):
+    Returns ``(mode_map, trans_map, S)``: the index of each mode's and each transition's mirror image
+    and, per mode m, ``S_m = T_{π(m)}ᵀ T T_m`` (T the orthogonal involution of ξ that relabels the
+    agents and channels), so that ``P_{π(m)} = S_m P_m S_mᵀ`` and ``τ_{π(t), π(i)} = τ_{t,i}`` map a
+    solution to a solution (averaging over the two gives a symmetric one: the search loses nothing).
+    None when there is no such symmetry, or with per-neighbour delays and N > 2 (channel order).
+    """
+    N, n, nx = loop.N, loop.n, loop.nx
+    if loop.delays.mode != "same" and N > 2:
+        return None
+    R = np.eye(N)[::-1]
+    pi = list(range(N))[::-1]
+    Adj = loop.system.graph.adjacency
+    if not np.array_equal(R @ Adj @ R, Adj):
+        return None
+    where = {(j, tuple(sorted(recv))): c for c, (j, recv) in enumerate(loop.channels)}
+    cperm = [where[(pi[j], tuple(sorted(pi[r] for r in recv)))] for (j, recv) in loop.channels]
+    T = np.zeros((loop.dim, loop.dim))
+    T[:nx, :nx] = np.kron(loop.base.W.T @ R @ loop.base.W, np.eye(n))
+    T[nx:nx + N * n, nx:nx + N * n] = np.kron(R, np.eye(n))
+    base = nx + N * n
+    for c, c2 in enumerate(cperm):
+        T[base + c2 * n:base + (c2 + 1) * n, base + c * n:base + (c + 1) * n] = np.eye(n)
+    for key, (Q, kap) in forms.items():
+        key2 = tuple(key[cperm.index(c2)] for c2 in range(loop.C))
+        if key2 not in forms:
+            return None
+        Q2, kap2 = forms[key2]
+        scale = max(1.0, float(np.abs(Q).max()))
+        for i in range(N):
+            if np.abs(T @ Q[i] @ T - Q2[pi[i]]).max() > 1e-12 * scale or kap[i] != kap2[pi[i]]:
+                return None
+    index = {m: k for k, m in enumerate(modes)}
+    mode_map = [index[tuple(m[pi[j]] for j in range(N))] for m in modes]
+    tindex = {(a, b, tuple(ar), tuple(f), tuple(d)): k for k, (a, b, ar, f, d, _) in enumerate(trans)}
+    trans_map = []
+    for a, b, ar, f, d, _ in trans:
+        ar2 = tuple(bool(ar[cperm.index(c2)]) for c2 in range(loop.C))
+        d2 = tuple(bool(d[cperm.index(c2)]) for c2 in range(loop.C))
+        f2 = tuple(bool(f[pi[i]]) for i in range(N))
+        trans_map.append(tindex[(mode_map[a], mode_map[b], ar2, f2, d2)])
+    Ts = [_selection(loop, _inflight(loop, m)) for m in modes]
+    S = [Ts[mode_map[k]].T @ T @ Ts[k] for k in range(len(modes))]
+    return mode_map, trans_map, S
+
+
+class _Delayed:
+    """The SDP of one (delayed loop, rule): one P per mode, one LMI per transition, κ a parameter.
+
+    With the mirror symmetry (:func:`_mirror`: a path, a ring) one storage per pair {m, π(m)} and one LMI
+    per pair {t, π(t)} are solved; :meth:`solve` returns every storage and every row of multipliers, and
+    the re-check (:func:`verify_delayed`) runs on every transition.
+    """
+
+    def __init__(self, loop: DelayedLoop, rule, ctx, solver: str, mirror: bool = True):
         import cvxpy as cp
 
         from ._sdp import SOLVER_MARGIN
@@ -699,21 +752,51 @@ class _Delayed:
         self.forms = forms
         self.always = bool(rule.always)
         self.kappa_i = next(iter(forms.values()))[1]
-        self.P = [cp.Variable((T.shape[1], T.shape[1]), symmetric=True) for T in self.T]
+        self.sym = _mirror(loop, self.modes, self.trans, forms) if mirror else None
+        nm, nt = len(self.modes), len(self.trans)
+        mode_map = self.sym[0] if self.sym else list(range(nm))
+        trans_map = self.sym[1] if self.sym else list(range(nt))
+        self.P = [None] * nm
+        rep_modes = []
+        for k in range(nm):
+            k2 = mode_map[k]
+            if k2 < k:
+                continue
+            size = self.T[k].shape[1]
+            if k2 == k and self.sym:
+                w, v = np.linalg.eigh((self.sym[2][k] + self.sym[2][k].T) / 2)
+                Up, Um = v[:, w > 0], v[:, w < 0]
+                Y = cp.Variable((Up.shape[1], Up.shape[1]), symmetric=True)
+                parts = Up @ Y @ Up.T
+                if Um.shape[1]:
+                    Z = cp.Variable((Um.shape[1], Um.shape[1]), symmetric=True)
+                    parts = parts + Um @ Z @ Um.T
+                self.P[k] = parts
+            else:
+                self.P[k] = cp.Variable((size, size), symmetric=True)
+                if k2 != k:
+                    S = self.sym[2][k]
+                    self.P[k2] = S @ self.P[k] @ S.T
+            rep_modes.append(k)
+        self.rep_rows = [r for r in range(nt) if trans_map[r] >= r]
+        row_of = {r: q for q, r in enumerate(self.rep_rows)}
         self.kappa = cp.Parameter(nonneg=True)
-        self.tau = cp.Variable((len(self.trans), N))
+        self.tau = cp.Variable((len(self.rep_rows), N))
         self.c = cp.Variable(nonneg=True)
         self.t = t = cp.Variable(nonneg=True)
         pairs = [loop.pair_matrix(i, j, 0.0) for i in range(N) for j in range(i + 1, N)]
         cons = [self.tau >= 0]
-        for P, T in zip(self.P, self.T):
-            k = T.shape[1]
-            cons += [P << t * np.eye(k), P >> SOLVER_MARGIN * t * np.eye(k)]
+        for k in rep_modes:
+            P, T = self.P[k], self.T[k]
+            size = T.shape[1]
+            cons += [P << t * np.eye(size), P >> SOLVER_MARGIN * t * np.eye(size)]
             for Cm in pairs:
                 CT = Cm @ T
-                cons.append(P - CT.T @ CT >> SOLVER_MARGIN * t * np.eye(k))
-        self.parts = []
-        for row, (a, b_, arr, fired, dly, free) in enumerate(self.trans):
+                cons.append(P - CT.T @ CT >> SOLVER_MARGIN * t * np.eye(size))
+        fixed = []
+        for row in self.rep_rows:
+            a, b_, arr, fired, dly, free = self.trans[row]
+            q = row_of[row]
             Ta, Tb = self.T[a], self.T[b_]
             J = Tb.T @ Ta
             Dl = Tb.T @ loop.step_delta(arr, fired, dly) @ Ta
@@ -729,17 +812,33 @@ class _Delayed:
             if not self.always:
                 for i in np.flatnonzero(free):
                     sign = 1.0 if fired[i] else -1.0
-                    lhs = lhs + sign * self.tau[row, i] * (Ta.T @ Q[i] @ Ta)
-                    const = const - sign * self.tau[row, i] * kap[i]
+                    lhs = lhs + sign * self.tau[q, i] * (Ta.T @ Q[i] @ Ta)
+                    const = const - sign * self.tau[q, i] * kap[i]
                 cons.append(self.c >= const)
+            fixed += [self.tau[q, i] == 0 for i in range(N) if not free[i]]
             same = a == b_
             margin = SOLVER_MARGIN * (((nD ** 2 + 2 * nD) + (0.0 if same else 1.0)) / h * t + self.kappa * t)
-            cons.append((lhs + lhs.T) / 2 << -margin * np.eye(Ta.shape[1]))
-        fixed = [self.tau[row, i] == 0 for row, tr in enumerate(self.trans) for i in range(N) if not tr[5][i]]
+            cons.append((lhs + lhs.T) / 2 << -margin * np.eye(ka))
         cons += fixed
+        self._trans_map, self._row_of = trans_map, row_of
         objective = self.c if np.any(self.kappa_i > 0) else t * 1e-6
         self.problem = cp.Problem(cp.Minimize(objective), cons)
         self.solves = 0
+
+    def _full(self):
+        """Every storage and every row of multipliers from the solved ones (mirrored: permuted)."""
+        N = self.loop.N
+        P = [np.asarray(p.value) for p in self.P]
+        tq = self.tau.value if self.tau.value is not None else np.zeros((len(self.rep_rows), N))
+        tau = np.zeros((len(self.trans), N))
+        pi = list(range(N))[::-1]
+        for r in range(len(self.trans)):
+            if r in self._row_of:
+                tau[r] = tq[self._row_of[r]]
+            else:
+                src = tq[self._row_of[self._trans_map[r]]]
+                tau[r] = [src[pi[i]] for i in range(N)]
+        return P, tau
 
     def solve(self, kappa: float):
         import cvxpy as cp
@@ -756,8 +855,8 @@ class _Delayed:
         if st == cp.INFEASIBLE:
             return "infeasible", None, None
         if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.P[0].value is not None:
-            tau = self.tau.value if self.tau.value is not None else np.zeros((len(self.trans), self.loop.N))
-            return "optimal", [np.asarray(P.value) for P in self.P], np.asarray(tau)
+            P, tau = self._full()
+            return "optimal", P, tau
         return f"failed: solver status {st}", None, None
 
 

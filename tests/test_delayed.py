@@ -129,3 +129,18 @@ def test_the_attack_breaks_a_forged_certificate_with_delays(two):
     forged.rate, forged.lam, forged.V_inf = cert.rate * 50, 1 - 0.002 * cert.rate * 50, cert.V_inf / 50
     rep = attack_delayed(forged, starts=2, seeds=1, steps=1500, sizes=(100.0,))
     assert not rep.held and rep.max_ratio > 1
+
+
+def test_the_mirror_symmetry_loses_nothing(two, monkeypatch):
+    """With the relabelling 1 ↔ 2 half the storages and LMIs are solved; the certificate (re-checked on every
+    transition) has the same V_inf as the one without the symmetry."""
+    import petlab.delayed as D
+
+    kw = dict(sampling_period=0.002, delays=0.004, sigma=0.5, eta=1.0, rate=0.1)
+    sym = certify_delayed(two, "theorem3-state:dead_time=2", **kw)
+    assert sym.problem.sym is not None and len(sym.problem.rep_rows) < sym.lmis
+    monkeypatch.setattr(D._Delayed.__init__, "__defaults__", (False,))
+    full = certify_delayed(two, "theorem3-state:dead_time=2", **kw)
+    assert full.problem.sym is None and len(full.problem.rep_rows) == full.lmis
+    assert sym.certified and full.certified and verify_delayed(sym).ok
+    assert sym.V_inf == pytest.approx(full.V_inf, rel=1e-4)
