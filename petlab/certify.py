@@ -696,8 +696,9 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
         h > 0.
     eta, b, delay_bound : float
         As in :func:`certify`.
-    delays : None
-        Only None (no delays) is covered so far.
+    delays : None, float, (float, float) or DelayModel
+        As in :func:`certify` (with delays each σ is one solve of :func:`petlab.delayed.certify_delayed`
+        at the floor rate: minutes for two agents and p = 7).
     sigma_hi : float
         Upper end of the search (exclusive), > 0.
     tol : float
@@ -715,6 +716,11 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     evals = []
 
     def test(s):
+        if not _no_delays(delays):  # petlab.delayed, at the floor rate (one compiled problem per σ)
+            cert = certify(system, strategy, sampling_period=sampling_period, sigma=s, eta=eta, b=b,
+                           delay_bound=delay_bound, delays=delays, rate=RATE_FLOOR, solver=solver)
+            evals.append((s, cert.status))
+            return cert
         loop, forms, slv = _validated(system, strategy, sampling_period, s, eta, b, delays, solver, delay_bound)
         prob = _Problem(loop, forms, _sets(loop, forms), slv, mirror=_mirror(loop, forms))
         cert = _finish(prob, RATE_FLOOR, time.perf_counter())

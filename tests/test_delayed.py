@@ -144,3 +144,13 @@ def test_the_mirror_symmetry_loses_nothing(two, monkeypatch):
     assert full.problem.sym is None and len(full.problem.rep_rows) == full.lmis
     assert sym.certified and full.certified and verify_delayed(sym).ok
     assert sym.V_inf == pytest.approx(full.V_inf, rel=1e-4)
+
+
+def test_max_sigma_with_delays(two):
+    """σ_max with delays of 0–1 step: each σ certified by petlab.delayed (not the loop without delays)."""
+    from petlab.delayed import DelayedCertificate
+
+    s = petlab.max_sigma(two, "theorem3-state:dead_time=1", sampling_period=0.002, eta=1.0, delays=0.002,
+                         delay_bound=0.002, tol=0.2)
+    assert s.sigma_max is not None and isinstance(s.certificate, DelayedCertificate) and s.certificate.certified
+    assert s.certificate.delays.p_max == 1 and verify_delayed(s.certificate).ok
