@@ -103,6 +103,15 @@ _DELAYED_TEXT = {"none": "without delays", "theorem3": "with every delay sequenc
                  "paper": "with every delay sequence in {0.010, 0.012, 0.014} s (p = 5…7)"}
 
 
+def _sigma_max_text(r) -> str:
+    smax = r.get("sigma_max_no_delays", math.nan)
+    if smax is None or (isinstance(smax, float) and math.isnan(smax)):
+        return ""
+    held = not math.isnan(r.get("sigma_max_with_delays", math.nan))
+    return (f"; the σ_max without delays ({_g(smax)}) is " + ("certified with these delays too" if held else
+            "not certified with these delays (σ_max with delays not searched further)"))
+
+
 def delayed_claims(table) -> list[tuple[str, ...]]:
     """The report's rows on certificates with delays (two agents of the paper's example, ``certificates_delays.csv``).
 
@@ -130,7 +139,8 @@ def delayed_claims(table) -> list[tuple[str, ...]]:
             value = (f"σ = {_g(r['sigma'])}, η = {_g(r['eta'])}: rate {_g(r['rate'])} 1/s ({r['rate_source']}), ultimate "
                      f"max‖x_i − x_j‖ ≤ {_g(r['ultimate_disagreement'])} (between samples) for every delay sequence; "
                      f"{int(r['modes'])} storages, {int(r['lmis'])} LMIs, LMI margin {_g(r['margin_lmi'])}; attack: "
-                     f"largest V/envelope {_g(r['attack_max_ratio'])} over {int(r['attack_runs'])} runs")
+                     f"largest V/envelope {_g(r['attack_max_ratio'])} over {int(r['attack_runs'])} runs"
+                     + _sigma_max_text(r))
         else:
             value = f"{r['status']}: {r['message']}"
         expl = ("petlab.delayed: the lifted loop with one discrepancy per message in flight, one storage per mode (clocks, "

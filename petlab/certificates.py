@@ -83,7 +83,8 @@ DELAYED_COLUMNS = (
     "system", "rule", "strategy", "delays", "p_min", "p_max", "delay_mode", "dead_time", "sigma", "eta", "status",
     "rate", "rate_source", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement", "margin_lmi",
     "margin_P", "margin_bound", "margin_required", "modes", "lmis", "attack_runs", "attack_steps", "attack_max_ratio",
-    "attack_max_pair_ratio", "attack_held", "solves", "solve_s", "attack_s", "message",
+    "attack_max_pair_ratio", "attack_held", "solves", "solve_s", "attack_s", "sigma_max_no_delays",
+    "sigma_max_with_delays", "message",
 )
 
 
@@ -154,7 +155,9 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
     with each delay setting of :data:`DELAY_SETTINGS` (:func:`petlab.delayed.certify_delayed`, the
     rule with a dead time of p_max steps) at the rate found without delays, else a tenth of it, else
     :data:`petlab.certify.RATE_FLOOR` (a full rate search costs ten solves of a minute or more each);
-    each certificate is attacked (:func:`petlab.delayed.attack_delayed`: worst directions, longest,
+    ``sigma_max_with_delays`` is the σ_max without delays when it is certified with the delays too (one
+    solve at the floor rate; NaN: it is not, and the σ_max with delays is not searched further, each σ
+    costing minutes); each certificate is attacked (:func:`petlab.delayed.attack_delayed`: worst directions, longest,
     shortest, alternating and random delay sequences).
 
     Parameters
@@ -191,18 +194,18 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
         spec = rule_strategy(rule, cfg.eta)
         common = dict(sampling_period=h, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
         sigma = cfg.sigma
+        srch = max_sigma(two, spec, sigma_hi=SIGMA_HI, tol=1e-2, **common)
         base = certify(two, spec, sigma=sigma, **common)
-        if not base.certified:  # the example's σ is beyond what holds: half the σ_max without delays
-            srch = max_sigma(two, spec, sigma_hi=SIGMA_HI, tol=1e-2, **common)
-            if srch.sigma_max is not None:
-                sigma = float(f"{srch.sigma_max / 2:.3g}")
-                base = certify(two, spec, sigma=sigma, **common)
+        if not base.certified and srch.sigma_max is not None:  # the example's σ is beyond what holds: half σ_max
+            sigma = float(f"{srch.sigma_max / 2:.3g}")
+            base = certify(two, spec, sigma=sigma, **common)
         t0 = time.perf_counter()
         rep = attack_certificate(base, runs=8) if base.certified else None
-        rows.append(_delayed_row(base, rep, rule, "none", "searched", time.perf_counter() - t0))
+        rows.append(_delayed_row(base, rep, rule, "none", "searched", time.perf_counter() - t0)
+                    | {"sigma_max_no_delays": _nan(srch.sigma_max)})
         r0 = base.rate if base.certified else RATE_FLOOR
-        cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds) for dl, d in settings.items()
-                  if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
+        cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds, srch.sigma_max)
+                  for dl, d in settings.items() if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
     # the delayed certificates are independent: one per worker process (a solve takes minutes)
     for r in map_cases(_delayed_case, cases, workers=min(len(cases), 2) or 1):
         rows.append(r)
@@ -226,7 +229,7 @@ def _delayed_case(case) -> dict:
     from .certify import RATE_FLOOR
     from .delayed import attack_delayed, certify_delayed, delay_set
 
-    cfg, rule, spec, sigma, dl, d, r0, starts, seeds = case
+    cfg, rule, spec, sigma, dl, d, r0, starts, seeds, smax = case
     h = cfg.sampling_period
     two = two_agent_system(cfg)
     dead = delay_set(d, h).p_max
@@ -237,7 +240,13 @@ def _delayed_case(case) -> dict:
            "a tenth of the rate certified without delays" if cert.rate == r0 / 10 else "RATE_FLOOR")
     t0 = time.perf_counter()
     rep = attack_delayed(cert, starts=starts, seeds=seeds) if cert.certified else None
-    return _delayed_row(cert, rep, rule, dl, src, time.perf_counter() - t0)
+    row = _delayed_row(cert, rep, rule, dl, src, time.perf_counter() - t0)
+    row["sigma_max_no_delays"] = _nan(smax)
+    if smax is not None:  # does the σ_max without delays still hold with them? (one solve at the floor rate)
+        top = certify_delayed(two, dspec, sampling_period=h, sigma=smax, eta=cfg.eta, b=cfg.b,
+                              delay_bound=cfg.delay_bound, delays=d, rate=RATE_FLOOR)
+        row["sigma_max_with_delays"] = smax if top.certified else math.nan
+    return row
 
 
 def _delayed_row(cert, rep, rule, dl, rate_source, ta) -> dict:
@@ -258,7 +267,8 @@ def _delayed_row(cert, rep, rule, dl, rate_source, ta) -> dict:
             "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
             "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
             "attack_held": False if rep is None else bool(rep.held), "solves": cert.solves,
-            "solve_s": cert.solve_s, "attack_s": ta, "message": cert.message}
+            "solve_s": cert.solve_s, "attack_s": ta, "sigma_max_no_delays": math.nan, "sigma_max_with_delays": math.nan,
+            "message": cert.message}
 
 
 def _nan(v):

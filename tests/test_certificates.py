@@ -102,6 +102,8 @@ def test_the_two_agent_table_with_delays(two_cfg):
     assert (r["p_min"], r["p_max"], r["dead_time"], r["modes"], r["lmis"]) == (0, 1, 1, 4, 36)
     assert r["strategy"] == "theorem3-state:dead_time=1" and r["rate"] == t.iloc[0]["rate"]
     assert r["margin_lmi"] >= r["margin_required"] > 0 and r["attack_runs"] > 0 and r["attack_max_ratio"] <= 1 + 1e-9
+    assert r["sigma_max_no_delays"] > 0 and r["sigma_max_with_delays"] in (r["sigma_max_no_delays"],) or \
+        math.isnan(r["sigma_max_with_delays"])
     (row,) = CC.delayed_claims(t)
     assert row[0] == "certificate_two_agents_theorem3-state_short" and row[5] == "certified"
     broken = t.copy()
