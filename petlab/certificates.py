@@ -187,8 +187,6 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
     h = cfg.sampling_period
     rows = []
 
-    from .parallel import map_cases
-
     cases = []
     for rule in rules:
         spec = rule_strategy(rule, cfg.eta)
@@ -206,8 +204,9 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
         r0 = base.rate if base.certified else RATE_FLOOR
         cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds, srch.sigma_max)
                   for dl, d in settings.items() if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
-    # the delayed certificates are independent: one per worker process (a solve takes minutes)
-    for r in map_cases(_delayed_case, cases, workers=min(len(cases), 2) or 1):
+    # the delayed certificates are independent: one per worker process (a solve takes minutes); spawned, not
+    # forked (this process has BLAS and numba threads by now: a forked child can wait forever on their locks)
+    for r in _spawned_map(_delayed_case, cases, workers=2):
         rows.append(r)
         if log is not None:
             log(f"two agents {r['rule']:15s} delays={r['delays']:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
@@ -221,6 +220,18 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
 #: Which delay settings of :data:`DELAY_SETTINGS` each rule is certified with in ``certificates_delays.csv``
 #: (a solve with p = 7 takes minutes on two cores: Theorem 3's rule gets both, the others the paper's set).
 DELAYED_RULE_SETTINGS = {"theorem3-state": ("theorem3", "paper"), "relative": ("paper",), "theorem2": ("paper",)}
+
+
+def _spawned_map(func, cases, workers: int) -> list:
+    """``[func(c) for c in cases]`` in up to ``workers`` spawned processes (in this one for a single case)."""
+    cases = list(cases)
+    if len(cases) <= 1 or workers <= 1:
+        return [func(c) for c in cases]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=mp.get_context("spawn")) as ex:
+        return list(ex.map(func, cases))
 
 
 def _delayed_case(case) -> dict:
