@@ -100,6 +100,13 @@ VERIFY_RTOL = 1e-9
 C_ROUND_UP = 1e-12
 #: Points of the grid of [0, h] on which the bound between samples is evaluated (then bounded in between).
 INTERSAMPLE_POINTS = 65
+#: Options passed to the solver (cvxpy's keyword arguments): Clarabel without its chordal decomposition (the LMIs
+#: are dense: it only costs set-up time), on one thread (two threads lose on the shared two-core machine).
+SOLVER_OPTIONS = {}
+#: The rate search stops when the two inner points of its golden section give V_inf within this relative distance.
+SEARCH_RTOL = 0.01
+#: First rate tried (1/s): the search grows or shrinks it by 10 until it brackets the largest feasible rate.
+RATE_START = 0.1
 
 
 @dataclass(eq=False)
@@ -356,7 +363,9 @@ class _Problem:
         mask = np.ones((len(self._rep), N))
         if free is not None:  # a multiplier left without its sign constraint (the verifier's negative tests)
             mask[free] = 0.0
-        cons = [P << t * I, P >> SOLVER_MARGIN * t * I, cp.multiply(mask, tau) >= 0]
+        # t ≥ trace P ≥ ‖P‖ (a linear constraint instead of an LMI: the margins below only get stricter), and
+        # P ⪰ margin·t·I is implied by any P − C_ijᵀC_ij ⪰ margin·t·I (C_ijᵀC_ij ⪰ 0): one LMI fewer each
+        cons = [cp.trace(P) <= t, cp.multiply(mask, tau) >= 0]
         for _, _, C in pairs:
             cons.append(P - C.T @ C >> SOLVER_MARGIN * t * I)
         for row, k in enumerate(self._rep):
@@ -397,7 +406,7 @@ class _Problem:
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                self.problem.solve(solver=self.solver)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
         except cp.error.SolverError as exc:
             return f"failed: {exc}", None, None
         st = self.problem.status
@@ -634,58 +643,91 @@ def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
     return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves)
 
 
-def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 4) -> Certificate:
-    """The rate: feasibility at the floor, growth by 10 until infeasible, bisection (in log κ) for the
-    largest feasible rate, then (η > 0) a golden-section search (in log κ) for the smallest ``V_inf``."""
-    loop, forms = prob.loop, prob.forms
-    first = prob.solve(RATE_FLOOR)
-    if first[0] == "infeasible":
-        cert = _finish(prob, RATE_FLOOR, t0, first)
-        cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s (no quadratic "
-                        "storage on the lifted state with these multipliers; this method cannot certify the rule, which "
-                        "is not a proof that it diverges)")
-        return cert
-    if first[0] != "optimal":
-        return _finish(prob, RATE_FLOOR, t0, first)
-    results = {RATE_FLOOR: first}
-    lo, hi = RATE_FLOOR, None
-    cap = 0.5 / loop.h
-    k = RATE_FLOOR * 10
-    while hi is None:  # grow until infeasible (or λ = 1/2)
-        r = results[k] = prob.solve(k)
-        if r[0] != "optimal":
-            hi = k
-        elif k >= cap:
-            lo = hi = k
-        else:
-            lo, k = k, min(10 * k, cap)
-    for _ in range(bisection_steps if hi > lo else 0):
-        mid = math.sqrt(lo * hi)
-        r = results[mid] = prob.solve(mid)
-        lo, hi = (mid, hi) if r[0] == "optimal" else (lo, mid)
-    best = lo
-    if np.any(forms.kappa > 0):  # the rate with the smallest V_inf = c/(h κ)
-        def vinf(kk):
-            if kk not in results:
-                results[kk] = prob.solve(kk)
-            return _vinf_of(prob, results[kk], kk)
+def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 8) -> Certificate:
+    """The rate κ: bracket the largest feasible rate, then (η > 0) the smallest ``V_inf`` by a golden section.
 
-        a, bnd = math.log(RATE_FLOOR), math.log(lo)
+    Feasibility is monotone in κ (κP enters with P ≻ 0, so a solution at κ is one at every smaller rate).
+    From :data:`RATE_START` the rate is multiplied by 10 while feasible (up to λ = 1/2) or divided by
+    10 until feasible; infeasible at :data:`RATE_FLOOR` is the answer "infeasible".  With η > 0,
+    ``V_inf = c/(hκ)`` falls like 1/κ where c hardly moves and rises where c grows near the largest rate:
+    a golden-section search in log κ on the bracket (infeasible rates count as +∞) stops when its two
+    inner points agree within :data:`SEARCH_RTOL` (or after ``golden_steps``); if the best point is the
+    bracket's low end the decade below is searched the same way.  Without η (V_inf = 0) the largest
+    feasible rate is bisected (``bisection_steps``, in log κ).  The certificate is the best rate solved.
+    """
+    loop, forms = prob.loop, prob.forms
+    results = {}
+
+    def at(kk):
+        if kk not in results:
+            results[kk] = prob.solve(kk)
+        return results[kk]
+
+    cap = 0.5 / loop.h
+    k = min(RATE_START, cap)
+    if at(k)[0] == "optimal":
+        lo, hi = k, None
+        while hi is None:  # grow until infeasible (or λ = 1/2)
+            if lo >= cap:
+                hi = lo
+                break
+            k = min(10 * lo, cap)
+            if at(k)[0] == "optimal":
+                lo = k
+            else:
+                hi = k
+    else:
+        hi = k
+        while True:  # shrink until feasible, down to the floor
+            k = max(k / 10, RATE_FLOOR)
+            r = at(k)
+            if r[0] == "optimal":
+                lo = k
+                break
+            if k <= RATE_FLOOR:
+                cert = _finish(prob, RATE_FLOOR, t0, r)
+                if r[0] == "infeasible":
+                    cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
+                                    "(no quadratic storage on the lifted state with these multipliers; this method "
+                                    "cannot certify the rule, which is not a proof that it diverges)")
+                return cert
+            hi = k
+    if not np.any(forms.kappa > 0):  # V_inf = 0: the largest rate
+        for _ in range(bisection_steps if hi > lo else 0):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if at(mid)[0] == "optimal" else (lo, mid)
+        return _finish(prob, lo, t0, results[lo])
+
+    def vinf(x):
+        kk = math.exp(x)
+        return _vinf_of(prob, at(kk), kk)
+
+    def golden(a, b):
         g = (math.sqrt(5) - 1) / 2
-        x1, x2 = bnd - g * (bnd - a), a + g * (bnd - a)
-        f1, f2 = vinf(math.exp(x1)), vinf(math.exp(x2))
+        x1, x2 = b - g * (b - a), a + g * (b - a)
+        f1, f2 = vinf(x1), vinf(x2)
         for _ in range(golden_steps):
+            if math.isfinite(f1) and math.isfinite(f2) and abs(f1 - f2) <= SEARCH_RTOL * min(f1, f2):
+                break
             if f1 < f2:
-                bnd, x2, f2 = x2, x1, f1
-                x1 = bnd - g * (bnd - a)
-                f1 = vinf(math.exp(x1))
+                b, x2, f2 = x2, x1, f1
+                x1 = b - g * (b - a)
+                f1 = vinf(x1)
             else:
                 a, x1, f1 = x1, x2, f2
-                x2 = a + g * (bnd - a)
-                f2 = vinf(math.exp(x2))
+                x2 = a + g * (b - a)
+                f2 = vinf(x2)
+
+    def best():
         cands = {kk: _vinf_of(prob, r, kk) for kk, r in results.items() if r[0] == "optimal"}
-        best = min(cands, key=cands.get)
-    return _finish(prob, best, t0, results[best])
+        return min(cands, key=cands.get)
+
+    if hi > lo:
+        golden(math.log(lo), math.log(hi))
+    if best() == lo and lo > RATE_FLOOR:  # the smallest bound may lie below the bracket
+        golden(math.log(max(lo / 10, RATE_FLOOR)), math.log(lo))
+    kbest = best()
+    return _finish(prob, kbest, t0, results[kbest])
 
 
 def _vinf_of(prob: _Problem, r, kk: float) -> float:
