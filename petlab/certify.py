@@ -80,8 +80,11 @@ from .lifted import LiftedLoop, TriggerForms, lifted_loop, trigger_forms
 
 __all__ = ["Certificate", "Verification", "AttackReport", "SigmaSearch", "certify", "verify_certificate",
            "attack_certificate", "max_sigma", "RATE_FLOOR", "SIGMA_FLOOR", "SOLVER_MARGIN", "VERIFY_RTOL", "STATUSES",
-           "INTERSAMPLE_POINTS", "C_ROUND_UP"]
+           "INTERSAMPLE_POINTS", "C_ROUND_UP", "REGIONS", "VERIFY_ALL_MAX_N", "SEARCH_RTOL", "RATE_START",
+           "SOLVER_OPTIONS"]
 
+#: The choices of ``certify(regions=…)``: one LMI per firing set, or the reduced O(N) LMIs.
+REGIONS = ("all", "per-agent")
 #: The outcomes of :func:`certify`.
 STATUSES = ("certified", "infeasible", "inconclusive")
 #: :func:`max_sigma` gives up (``sigma_max`` None) when no σ down to this fraction of ``sigma_hi`` has a certificate.
@@ -100,6 +103,9 @@ VERIFY_RTOL = 1e-9
 C_ROUND_UP = 1e-12
 #: Points of the grid of [0, h] on which the bound between samples is evaluated (then bounded in between).
 INTERSAMPLE_POINTS = 65
+#: ``regions="per-agent"`` certificates are re-checked on every firing set up to this N (2^N LMIs), beyond it on
+#: their own O(N) LMIs.
+VERIFY_ALL_MAX_N = 12
 #: Options passed to the solver (cvxpy's keyword arguments): Clarabel without its chordal decomposition (the LMIs
 #: are dense: it only costs set-up time), on one thread (two threads lose on the shared two-core machine).
 SOLVER_OPTIONS = {}
@@ -163,6 +169,11 @@ class Certificate:
         The lifted loop certified.
     forms : TriggerForms or None
         The rule's quadratic forms.
+    regions : {"all", "per-agent"}
+        One LMI per firing set, or the reduced O(N) LMIs of :func:`certify` (``multipliers`` then has
+        one row, the same for every firing set, and ``slacks`` holds ``G_1 … G_{N−1}``).
+    slacks : (N − 1, dim, dim) ndarray or None
+        The slack matrices of ``regions="per-agent"`` (``G_N = L_0 − Σ G_i``).
     """
 
     status: str
@@ -190,6 +201,8 @@ class Certificate:
     solver: str = "CLARABEL"
     loop: LiftedLoop | None = field(default=None, repr=False)
     forms: TriggerForms | None = field(default=None, repr=False)
+    regions: str = "all"
+    slacks: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def certified(self) -> bool:
@@ -265,7 +278,7 @@ class Certificate:
         """
         keys = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate", "lam",
                 "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound", "solve_s",
-                "solves", "solver")
+                "solves", "solver", "regions")
         return {k: getattr(self, k) for k in keys} | {"margins": dict(self.margins)}
 
     def _need(self):
@@ -418,13 +431,122 @@ class _Problem:
         return f"failed: solver status {st}", None, None
 
 
-def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solves) -> Certificate:
+def _reset_projections(loop: LiftedLoop) -> list:
+    """``Π_i``: the diagonal 0/1 projection of ξ on agent i's model error e_i (what agent i's broadcast resets)."""
+    out = []
+    for i in range(loop.N):
+        d = np.zeros(loop.dim)
+        d[loop.nx + i * loop.n: loop.nx + (i + 1) * loop.n] = 1.0
+        out.append(d)
+    return out
+
+
+def _agent_margin_scale(loop: LiftedLoop) -> float:
+    """``(‖Δ‖² + 2‖Δ‖)/h`` with ‖Δ‖ the largest of ``‖M_S − I‖`` over S = ∅, each single agent and all agents."""
+    N = loop.N
+    sets = [tuple([False] * N), tuple([True] * N)] + [tuple(k == i for k in range(N)) for i in range(N)]
+    nD = max(float(np.linalg.norm(loop.step_delta(S), 2)) for S in sets)
+    return (nD ** 2 + 2 * nD) / loop.h
+
+
+class _AgentProblem:
+    """The reduced SDP of ``regions="per-agent"``: O(N) LMIs instead of one per firing set (see :func:`certify`).
+
+    Multipliers ``τ_i`` independent of the firing set and a storage whose model-error block is block
+    diagonal (``P_{e_i e_j} = 0`` for i ≠ j) make the LMI of the firing set with indicator ``s ∈ {0,1}^N``
+    affine in s: ``L(s) = L_0 + Σ_i s_i L_i`` (:func:`_agent_terms`).  Slack matrices with
+    ``G_1 + … + G_N = L_0``, ``G_i ⪯ −m I`` and ``G_i + L_i ⪯ −m I`` give ``L(s) = Σ_i (G_i + s_i L_i) ⪯ −Nm I``
+    for every s.  V bounds every pair through ``P ⪰ 2 E_xᵀE_x`` (``V ≥ 2‖x̃‖² ≥ ‖x_i − x_j‖²``): one LMI
+    instead of N(N − 1)/2.
+    """
+
+    regions = "per-agent"
+
+    def __init__(self, loop: LiftedLoop, forms: TriggerForms, solver: str):
+        import cvxpy as cp
+
+        self.loop, self.forms, self.solver = loop, forms, solver
+        self.sets = loop.firing_sets() if loop.N <= VERIFY_ALL_MAX_N else None
+        N, n, nx, dim, h = loop.N, loop.n, loop.nx, loop.dim, loop.h
+        Pxx = cp.Variable((nx, nx), symmetric=True)
+        Pxe = cp.Variable((nx, N * n))
+        blocks = [cp.Variable((n, n), symmetric=True) for _ in range(N)]
+        Pee = cp.bmat([[blocks[i] if i == j else np.zeros((n, n)) for j in range(N)] for i in range(N)])
+        self.P = P = cp.bmat([[Pxx, Pxe], [Pxe.T, Pee]])
+        self.kappa = cp.Parameter(nonneg=True)
+        self.tau = tau = cp.Variable(N, nonneg=True)
+        self.c = cp.Variable(nonneg=True)
+        self.t = t = cp.Variable(nonneg=True)
+        I = np.eye(dim)
+        Ex = np.zeros((nx, dim))
+        Ex[:, :nx] = np.eye(nx)
+        m = SOLVER_MARGIN * t * (_agent_margin_scale(loop) + self.kappa)
+        L0, Ls = _agent_terms(loop, forms, P, tau, self.kappa, np.eye(dim))
+        self.G = [cp.Variable((dim, dim), symmetric=True) for _ in range(N - 1)]
+        G = self.G + [L0 - sum(self.G)]
+        cons = [cp.trace(P) <= t, P - 2 * Ex.T @ Ex >> SOLVER_MARGIN * t * I,
+                self.c >= np.abs(forms.kappa) @ tau]
+        for Gi, Li in zip(G, Ls):
+            cons += [(Gi + Gi.T) / 2 << -m * I, (Gi + Li + (Gi + Li).T) / 2 << -m * I]
+        objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.solves = 0
+        self._slacks = {}
+
+    def solve(self, kappa: float):
+        """(status, P, tau) at rate κ (tau one row: the same multipliers for every firing set)."""
+        import cvxpy as cp
+
+        self.kappa.value = float(kappa)
+        self.solves += 1
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+        except cp.error.SolverError as exc:
+            return f"failed: {exc}", None, None
+        st = self.problem.status
+        if st == cp.INFEASIBLE:
+            return "infeasible", None, None
+        if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.P.value is not None:
+            self._slacks[float(kappa)] = np.array([np.asarray(G.value) for G in self.G])
+            return "optimal", np.asarray(self.P.value), np.asarray(self.tau.value).reshape(1, -1)
+        return f"failed: solver status {st}", None, None
+
+    def slacks(self, kappa: float):
+        return self._slacks.get(float(kappa))
+
+
+def _agent_terms(loop: LiftedLoop, forms: TriggerForms, P, tau, kappa, I):
+    """``L_0`` and ``L_i`` of ``L(s) = L_0 + Σ_i s_i L_i`` (divided by h), for cvxpy expressions or numbers.
+
+    ``M_S = (I − Σ_{i∈S} Π_i) M_∅`` (a broadcast zeroes the model error of its sender), so with
+    ``P_{e_i e_j} = 0`` (i ≠ j) ``M_SᵀPM_S = M_∅ᵀ(P − Σ_{i∈S} (Π_iP + PΠ_i − Π_iPΠ_i))M_∅``: with
+    ``Δ = M_∅ − I``, ``L_0 = (ΔᵀPΔ + ΔᵀP + PΔ)/h + κP − Σ_i τ_iQ_i`` and
+    ``L_i = −M_∅ᵀ(Π_iP + PΠ_i − Π_iPΠ_i)M_∅/h + 2τ_iQ_i``.
+    """
+    h, N = loop.h, loop.N
+    D = loop.step_delta(tuple([False] * N))
+    M = np.eye(loop.dim) + D
+    L0 = (D.T @ P @ D + D.T @ P + P @ D) / h + kappa * P
+    Ls = []
+    for i, d in enumerate(_reset_projections(loop)):
+        Pi = np.diag(d)
+        L0 = L0 - tau[i] * forms.Q[i]
+        Ls.append(-(M.T @ (Pi @ P + P @ Pi - Pi @ P @ Pi) @ M) / h + 2 * tau[i] * forms.Q[i])
+    return L0, Ls
+
+
+def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solves, regions="all",
+              slacks=None) -> Certificate:
     """A certificate from the solver's numbers (P symmetrised, τ clipped at 0, c from the multipliers), verified."""
     P = (np.asarray(P) + np.asarray(P).T) / 2
     tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
     h = loop.h
     if forms.always:
         c_scaled = 0.0
+    elif regions == "per-agent":  # the worst firing set of constant multipliers: nobody fires (for κ_i ≥ 0)
+        c_scaled = float(tau[0] @ np.abs(forms.kappa)) * (1 + C_ROUND_UP)
     else:
         signs = np.where(np.array(sets, dtype=bool), 1.0, -1.0)
         # the smallest c the multipliers admit, rounded up by 1e-12 so that c/h ≥ each set's need in floating point
@@ -432,7 +554,8 @@ def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solv
     lam = 1.0 - h * kappa
     cert = Certificate(status="inconclusive", message="", strategy=forms.strategy, sampling_period=h,
                        sigma=forms.sigma, eta=forms.eta, b=forms.b, delay_bound=forms.delay_bound, rate=float(kappa), lam=lam, c=c_scaled * h,
-                       V_inf=(c_scaled * h) / (h * kappa), P=P, multipliers=tau, solver=solver, loop=loop, forms=forms)
+                       V_inf=(c_scaled * h) / (h * kappa), P=P, multipliers=tau, solver=solver, loop=loop, forms=forms,
+                       regions=regions, slacks=slacks)
     ver = verify_certificate(cert)
     cert.margins = dict(ver.margins)
     cert.solve_s, cert.solves = time.perf_counter() - t0, solves
@@ -507,14 +630,20 @@ def verify_certificate(cert: Certificate) -> Verification:
     failures = []
     if P.shape != (dim, dim) or not np.all(np.isfinite(P)) or not np.array_equal(P, P.T):
         return Verification(False, {}, (f"P must be a finite symmetric ({dim}, {dim}) matrix",))
-    if tau is None or tau.shape != (len(sets), loop.N):
-        return Verification(False, {}, (f"the multipliers must have shape ({len(sets)}, {loop.N}): one row per "
-                                        "firing set",))
+    per_agent = cert.regions == "per-agent" and not forms.always
+    rows = 1 if per_agent else len(sets)
+    if tau is None or tau.shape != (rows, loop.N):
+        return Verification(False, {}, (f"the multipliers must have shape ({rows}, {loop.N}): one row per "
+                                        "firing set" + (" (regions='per-agent': one for all)" if per_agent else ""),))
     if np.any(tau < 0) or not np.all(np.isfinite(tau)):
         failures.append(f"a multiplier is negative or not finite (smallest {tau.min():.3g})")
     nP = float(np.linalg.norm(P, 2))
     lmi_margin = np.inf
     c_scaled = cert.c / h
+    if per_agent:
+        if loop.N > VERIFY_ALL_MAX_N:
+            return _verify_per_agent(cert, failures)
+        tau = np.repeat(tau, len(sets), axis=0)  # the same multipliers for every firing set, each LMI re-checked
     for k, S in enumerate(sets):
         D = loop.step_delta(S)
         core = (D.T @ P @ D + D.T @ P + P @ D) / h
@@ -535,6 +664,15 @@ def verify_certificate(cert: Certificate) -> Verification:
             failures.append(f"firing set {_set_name(S)}: largest eigenvalue {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}")
         if c_scaled < need:
             failures.append(f"firing set {_set_name(S)}: c/h = {c_scaled:.6g} < {need:.6g} (the homogenised constant)")
+    pmin, bmin = _storage_checks(loop, P, failures)
+    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": float(bmin), "multipliers": float(tau.min()),
+               "required": VERIFY_RTOL}
+    return Verification(not failures, margins, tuple(failures))
+
+
+def _storage_checks(loop: LiftedLoop, P: np.ndarray, failures: list) -> tuple:
+    """``λ_min(P)/‖P‖`` and the smallest ``λ_min(P − C_ijᵀC_ij)/‖P‖``, each ≥ VERIFY_RTOL or a failure line."""
+    nP = float(np.linalg.norm(P, 2))
     pmin = float(np.linalg.eigvalsh(P)[0]) / nP
     if pmin < VERIFY_RTOL:
         failures.append(f"P is not positive definite with margin (λ_min/‖P‖ = {pmin:.3g})")
@@ -544,7 +682,51 @@ def verify_certificate(cert: Certificate) -> Verification:
     if bmin < VERIFY_RTOL:
         failures.append(f"P − C_ijᵀC_ij is not positive definite with margin ({bmin:.3g}): V does not bound "
                         "the pairwise disagreement")
-    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": float(bmin), "multipliers": float(tau.min()),
+    return pmin, float(bmin)
+
+
+def _verify_per_agent(cert: Certificate, failures: list) -> Verification:
+    """The re-check of a ``regions="per-agent"`` certificate on its own 2N LMIs (N > VERIFY_ALL_MAX_N).
+
+    Checks, in floating point with the certificate's numbers: ``P_{e_ie_j} = 0`` exactly for i ≠ j (what
+    makes the LMI affine in the firing set), ``λ_max(G_i) ≤ −VERIFY_RTOL·scale`` and
+    ``λ_max(G_i + L_i) ≤ −VERIFY_RTOL·scale`` for every i with ``G_N = L_0 − Σ_{i<N} G_i`` and ``L_0``, ``L_i``
+    of :func:`_agent_terms` (scale: the norms of the terms of ``L_0 + L_i`` plus ``‖G_i‖``), and
+    ``c/h ≥ Σ_i τ_i|κ_i|`` (the worst firing set).  Then every firing set's LMI is a sum of N of them.
+    """
+    loop, forms, P, kappa = cert.loop, cert.forms, cert.P, cert.rate
+    N, n, nx, h = loop.N, loop.n, loop.nx, loop.h
+    tau = cert.multipliers[0]
+    for i in range(N):
+        for j in range(N):
+            if i != j and np.any(P[nx + i * n: nx + (i + 1) * n, nx + j * n: nx + (j + 1) * n] != 0):
+                failures.append(f"P couples the model errors of agents {i + 1} and {j + 1}: the per-agent LMIs do "
+                                "not cover every firing set")
+                break
+    G = cert.slacks
+    if G is None or np.shape(G) != (N - 1, loop.dim, loop.dim) or not np.all(np.isfinite(G)):
+        failures.append(f"the slack matrices must be a finite ({N - 1}, {loop.dim}, {loop.dim}) array")
+        return Verification(False, {}, tuple(failures))
+    L0, Ls = _agent_terms(loop, forms, P, tau, kappa, np.eye(loop.dim))
+    G = list(G) + [L0 - np.sum(G, axis=0)]
+    nP = float(np.linalg.norm(P, 2))
+    D = loop.step_delta(tuple([False] * N))
+    base = float(np.linalg.norm((D.T @ P @ D + D.T @ P + P @ D) / h, 2)) + kappa * nP
+    nQ = [float(np.linalg.norm(Q, 2)) for Q in forms.Q]
+    lmi_margin = np.inf
+    for i in range(N):
+        scale = base + float(np.linalg.norm(Ls[i], 2)) + float(np.linalg.norm(G[i], 2)) + sum(
+            t * q for t, q in zip(tau, nQ))
+        for what, X in (("G", G[i]), ("G + L", G[i] + Ls[i])):
+            top = float(np.linalg.eigvalsh((X + X.T) / 2)[-1])
+            lmi_margin = min(lmi_margin, -top / scale)
+            if -top / scale < VERIFY_RTOL:
+                failures.append(f"agent {i + 1}: largest eigenvalue of {what} {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}")
+    need = float(tau @ np.abs(forms.kappa))
+    if cert.c / h < need:
+        failures.append(f"c/h = {cert.c / h:.6g} < {need:.6g} (the homogenised constant of the worst firing set)")
+    pmin, bmin = _storage_checks(loop, P, failures)
+    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": bmin, "multipliers": float(tau.min()),
                "required": VERIFY_RTOL}
     return Verification(not failures, margins, tuple(failures))
 
@@ -575,7 +757,7 @@ def _validated(system, strategy, sampling_period, sigma, eta, b, delays, solver,
 
 def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float = 0.5, eta: float = 0.0,
             b: float = 1.0, delay_bound: float = 0.0, delays=None, rate: float | None = None,
-            solver: str = "CLARABEL") -> Certificate:
+            solver: str = "CLARABEL", regions: str = "all") -> Certificate:
     """Search, solve and verify a certificate of practical consensus for ``strategy`` (S-procedure LMIs).
 
     The LMIs of the module notes, one per firing set, on the exact sampled loop of
@@ -605,6 +787,21 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         Fix κ (1/s, λ = 1 − hκ) instead of searching it.
     solver : {"CLARABEL", "SCS"}
         The SDP solver (named; its status is checked).
+    regions : {"all", "per-agent"}
+        ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per agent
+        and firing set.  ``"per-agent"``: the reduced O(N) LMIs of :class:`_AgentProblem` (a sufficient
+        condition for all 2^N LMIs, so never less conservative): multipliers independent of the firing set
+        (``τ_{S,i} = τ_i``), a storage whose model-error block is block diagonal, and slack matrices.
+        Soundness: with ``s ∈ {0,1}^N`` the indicator of S, ``M_S = (I − Σ_{i∈S} Π_i) M_∅`` (Π_i: the
+        projection on e_i, which a broadcast of i zeroes), so ``P_{e_ie_j} = 0`` (i ≠ j) makes ``M_SᵀPM_S``
+        and the whole LMI affine in s, ``L(s) = L_0 + Σ_i s_i L_i`` (the products ``s_i s_j`` only meet
+        ``Π_iPΠ_j = 0``, and ``s_i² = s_i``).  If ``L_0 = Σ_i G_i`` with ``G_i ⪯ −mI`` and
+        ``G_i + L_i ⪯ −mI`` then for every s ``L(s) = Σ_i (G_i + s_i L_i)`` is a sum of N matrices each
+        ⪯ −mI, so every firing set's LMI holds; the constant is the worst case over S,
+        ``c ≥ Σ_i τ_i|κ_i|``.  The floating-point re-check (:func:`verify_certificate`) evaluates the
+        full LMI of every firing set when N ≤ :data:`VERIFY_ALL_MAX_N`, and beyond that the 2N LMIs
+        ``G_i``, ``G_i + L_i`` themselves (with ``G_N = L_0 − Σ_{i<N} G_i`` formed in floating point and
+        L_0, L_i from the loop's maps), each with the margin VERIFY_RTOL.
 
     Returns
     -------
@@ -623,11 +820,18 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
     loop, forms, solver = _validated(system, strategy, sampling_period, sigma, eta, b, delays, solver, delay_bound)
     if rate is not None:
         rate = as_scalar("rate", rate, low=0, low_open=True, high=1.0 / loop.h, high_open=True)
-    sets = _sets(loop, forms)
-    prob = _Problem(loop, forms, sets, solver, mirror=_mirror(loop, forms))
+    regions = as_choice("regions", regions, REGIONS)
+    prob = _make_problem(loop, forms, solver, regions)
     if rate is not None:
         return _finish(prob, rate, t0)
     return _search(prob, t0)
+
+
+def _make_problem(loop: LiftedLoop, forms: TriggerForms, solver: str, regions: str = "all"):
+    """The SDP of ``regions`` (a rule that always broadcasts has one firing set: "all" is already one LMI)."""
+    if regions == "per-agent" and not forms.always:
+        return _AgentProblem(loop, forms, solver)
+    return _Problem(loop, forms, _sets(loop, forms), solver, mirror=_mirror(loop, forms))
 
 
 def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
@@ -640,7 +844,9 @@ def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
         return Certificate(status=st, message=msg, strategy=forms.strategy, sampling_period=loop.h, sigma=forms.sigma,
                            eta=forms.eta, b=forms.b, delay_bound=forms.delay_bound, rate=kappa, solve_s=time.perf_counter() - t0, solves=prob.solves,
                            solver=prob.solver, loop=loop, forms=forms)
-    return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves)
+    regions = getattr(prob, "regions", "all")
+    return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves, regions=regions,
+                     slacks=prob.slacks(kappa) if regions == "per-agent" else None)
 
 
 def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 8) -> Certificate:
@@ -735,6 +941,8 @@ def _vinf_of(prob: _Problem, r, kk: float) -> float:
     if r[0] != "optimal":
         return math.inf
     tau = np.maximum(r[2], 0.0)
+    if getattr(prob, "regions", "all") == "per-agent":
+        return float(tau[0] @ np.abs(prob.forms.kappa)) / kk
     signs = np.where(np.array(prob.sets, dtype=bool), 1.0, -1.0)
     return float(max(0.0, np.max(-(signs * tau) @ prob.forms.kappa))) / kk
 

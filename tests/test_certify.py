@@ -179,3 +179,76 @@ def test_max_sigma_ends_when_no_sigma_is_certified(two):
     assert search.certificate.status == "infeasible"
     assert search.bracket[0] == 0.0 and search.bracket[1] <= SIGMA_FLOOR * 0.9
     assert all(status == "infeasible" for _, status in search.evaluations) and len(search.evaluations) <= 23
+
+
+# ------------------------------------------------------------------------------------------------
+# the rate search and regions="per-agent" (O(N) LMIs)
+# ------------------------------------------------------------------------------------------------
+def test_the_rate_search_finds_the_smallest_bound_nearby(two, cert):
+    # the golden section stops within SEARCH_RTOL: rates 30 % either side do not do better by more than that
+    from petlab.certify import SEARCH_RTOL
+
+    assert cert.solves <= 10
+    for f in (0.7, 1.3):
+        other = certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, rate=f * cert.rate)
+        if other.certified:
+            assert cert.V_inf <= other.V_inf * (1 + 2 * SEARCH_RTOL)
+
+
+@pytest.fixture(scope="module")
+def per_agent(paper_system):
+    # the paper's example is a path of four agents: 16 firing sets, 8 per-agent LMIs
+    return certify(paper_system, "theorem2", sampling_period=H, sigma=0.1, eta=1.0, rate=0.1, regions="per-agent")
+
+
+def test_per_agent_regions_are_rechecked_on_every_firing_set(per_agent):
+    cert = per_agent
+    assert cert.certified, cert.message
+    assert cert.regions == "per-agent" and cert.multipliers.shape == (1, 4) and cert.slacks.shape == (3, 14, 14)
+    # the same multipliers on every firing set, as a regions="all" certificate: every one of the 16 full LMIs holds
+    full = Certificate(**{**cert.__dict__, "regions": "all", "slacks": None,
+                          "multipliers": np.repeat(cert.multipliers, 16, axis=0)})
+    ver = verify_certificate(full)
+    assert ver.ok and ver.margins["lmi"] >= VERIFY_RTOL
+    loop, P = cert.loop, cert.P
+    for S in loop.firing_sets():  # and independently of the verifier: ξᵀ(M_SᵀPM_S − λP)ξ + S-procedure terms ≤ 0
+        M = loop.step_matrix(S)
+        sig = np.where(S, 1.0, -1.0)
+        L = M.T @ P @ M - cert.lam * P + H * np.einsum("i,iab->ab", sig * cert.multipliers[0], cert.forms.Q)
+        assert np.linalg.eigvalsh((L + L.T) / 2)[-1] < 0
+    n, nx = loop.n, loop.nx
+    assert np.all(P[nx:nx + n, nx + n:] == 0)  # the model-error block is block diagonal
+
+
+def test_per_agent_regions_reduced_recheck_and_its_refusals(per_agent, monkeypatch):
+    import importlib
+
+    C = importlib.import_module("petlab.certify")  # the module (petlab.certify is also the function)
+
+    monkeypatch.setattr(C, "VERIFY_ALL_MAX_N", 2)  # as for N > 12: the 2N reduced LMIs themselves
+    cert = per_agent
+    ver = verify_certificate(cert)
+    assert ver.ok and ver.margins["lmi"] >= VERIFY_RTOL
+    P = cert.P.copy()
+    P[8, 10] = P[10, 8] = 1e-3  # couple the model errors of agents 1 and 2: the LMI is no longer affine in S
+    assert any("couples the model errors" in f for f in verify_certificate(Certificate(**{**cert.__dict__,
+                                                                                           "P": P})).failures)
+    G = cert.slacks.copy()
+    G[0] += 1e3 * np.eye(14)  # a slack moved: G_1 ⪯ 0 fails
+    assert any("agent 1" in f for f in verify_certificate(Certificate(**{**cert.__dict__, "slacks": G})).failures)
+    low = Certificate(**{**cert.__dict__, "c": cert.c * 0.5})
+    assert any("worst firing set" in f for f in verify_certificate(low).failures)
+    bad = Certificate(**{**cert.__dict__, "slacks": None})
+    assert not verify_certificate(bad).ok
+
+
+def test_per_agent_regions_attacked(per_agent):
+    rep = attack_certificate(per_agent, runs=4, steps=600, seed=2)
+    assert rep.held and rep.max_ratio <= 1 + 1e-9 and rep.max_pair_ratio <= 1 + 1e-9
+
+
+def test_regions_is_validated(two):
+    with pytest.raises(PetlabValueError, match="regions"):
+        certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, regions="some")
+    periodic = certify(two, "periodic", sampling_period=H, sigma=0.3, eta=1.0, rate=0.5, regions="per-agent")
+    assert periodic.certified and periodic.multipliers.shape == (1, 2)  # one firing set: the full LMI
