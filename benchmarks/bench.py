@@ -23,7 +23,8 @@ Measured in one process on this machine (ratios are taken within the run), media
    delays and rule with A shifted to Re λ(A) = 0 (A − 0.125 I, designed afresh), whose trajectory
    stays bounded;
 7. certificates (:func:`certificate_case`): :func:`petlab.certify` on the paper's example for each rule,
-   without and with its delays, and one feasibility solve on ``path_graph(N)``, N = 4, 6 (2^N LMIs).
+   without and with its delays, and one feasibility solve on ``path_graph(N)``: N = 4, 6 with one LMI per firing
+   set (2^N LMIs), N = 4, 6, 8, 10 with ``regions="per-agent"`` (2N LMIs).
 
 Every timing lasts at least :data:`MIN_TIMING_S` (0.5 s): a shorter call is repeated inside one timing and the
 time divided by the count; bench.json's ``timing`` records the loop count, the spread of the repeats and how
@@ -328,7 +329,8 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     delays (goal ≤ 5 s each) and with its delays (p = 7, goal ≤ 60 s; a row says when the method
     does not cover them); then one feasibility solve (rate fixed at ``RATE_FLOOR``, what
     :func:`petlab.max_sigma` does per σ) of ``theorem2`` on ``path_graph(N)`` with the paper's
-    agents, N = 4 and 6 (2^N LMIs); N = 8, 10 and 20 are recorded as not run (see ``not_run``).
+    agents: ``regions="all"`` for N = 4 and 6 (2^N LMIs), ``regions="per-agent"`` for N = 4, 6, 8, 10 (2N
+    LMIs); what is not run is recorded with the reason (``not_run``).
     """
     from petlab.certificates import RULES, rule_strategy
     from petlab.certify import RATE_FLOOR
@@ -343,7 +345,8 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
             d_arg = None if delays == "none" else cfg.delay_model()
             try:
                 t, ts, cert = _median_time(lambda: petlab.certify(system, spec, sigma=cfg.sigma, eta=cfg.eta,
-                                                                   delays=d_arg, **common), repeats)
+                                                                   delays=d_arg, **common), repeats,
+                                           label=f"case7 {rule} {delays}", loops=1)
                 row = {"rule": rule, "delays": delays, "wall_s": t, "wall_runs_s": ts, "status": cert.status,
                        "solves": cert.solves, "goal_s": 5.0 if delays == "none" else 60.0}
             except petlab.PetlabValueError as exc:
@@ -353,19 +356,28 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
             log(f"case 7 certify {rule} delays={delays}: {row['status']}"
                 + (f" in {row['wall_s']:.2f} s ({row['solves']} solves; goal {row['goal_s']:g} s)"
                    if row["wall_s"] is not None else ""))
-    for N in (4,) if quick else (4, 6):
-        sysN = petlab.MultiAgentSystem((PAPER_A, PAPER_B), petlab.path_graph(N), P=system.P, alpha=system.alpha)
-        t, ts, cert = _median_time(lambda: petlab.certify(sysN, "theorem2", sampling_period=cfg.sampling_period,
-                                                           sigma=0.1, eta=1.0, rate=RATE_FLOOR), repeats)
-        row = {"N": N, "firing_sets": 2 ** N, "dim": (2 * N - 1) * 2, "wall_s": t, "wall_runs_s": ts,
-               "status": cert.status, "feasible": cert.status == "certified", "rule": "theorem2", "sigma": 0.1,
-               "rate": RATE_FLOOR}
-        out["path"].append(row)
-        log(f"case 7 path_graph({N}): {2 ** N} firing sets, dim {row['dim']}: {cert.status} in {t:.2f} s")
-    # N = 8 took more than 9 minutes for one solve on the 2-core machine (256 LMIs of size 30), so N = 8 and 10
-    # are recorded as not run rather than making `make bench` an hour long
-    out["not_run"] = {N: f"2^{N} = {2 ** N} LMIs of size {(2 * N - 1) * 2}: one solve of N = 8 exceeded 9 min; the "
-                         "method enumerates every firing set and offers no reduced set of regions yet" for N in (8, 10, 20)}
+    # path graphs: one solve at the floor rate (what max_sigma does per σ), regions="all" (2^N LMIs, halved by the
+    # mirror symmetry) and regions="per-agent" (2N LMIs of the same size and one normalisation LMI)
+    plan = {"all": (4,) if quick else (4, 6), "per-agent": (4,) if quick else (4, 6, 8, 10)}
+    for regions, Ns in plan.items():
+        for N in Ns:
+            sysN = petlab.MultiAgentSystem((PAPER_A, PAPER_B), petlab.path_graph(N), P=system.P, alpha=system.alpha)
+            t, ts, cert = _median_time(lambda: petlab.certify(sysN, "theorem2", sampling_period=cfg.sampling_period,
+                                                               sigma=0.1, eta=1.0, rate=RATE_FLOOR, regions=regions),
+                                       repeats, label=f"case7 path{N} {regions}", loops=1)
+            row = {"N": N, "regions": regions, "firing_sets": 2 ** N, "dim": (2 * N - 1) * 2, "wall_s": t,
+                   "wall_runs_s": ts, "status": cert.status, "feasible": cert.status == "certified", "rule": "theorem2",
+                   "sigma": 0.1, "eta": 1.0, "rate": RATE_FLOOR, "V_inf": cert.V_inf, "pair_bound": cert.pair_bound,
+                   "margin_lmi": cert.margins.get("lmi")}
+            out["path"].append(row)
+            log(f"case 7 path_graph({N}) regions={regions}: {2 ** N} firing sets, dim {row['dim']}: {cert.status} in "
+                f"{t:.2f} s" + (f", pair bound {cert.pair_bound:.4g}" if cert.certified else ""))
+    # regions="all": one solve of N = 8 took more than 9 minutes (256 LMIs of size 30); regions="per-agent" keeps a
+    # dense storage on the whole lifted state: its 2N LMIs of size 4N − 2 grow like N^6 per solver iteration
+    out["not_run"] = {f"all N={N}": f"2^{N} = {2 ** N} LMIs of size {(2 * N - 1) * 2}: one solve of N = 8 exceeded "
+                                    "9 min" for N in (8, 10, 20)}
+    out["not_run"]["per-agent N=20"] = ("40 LMIs of size 78 with dense slacks: beyond the two-core machine (N = 8 "
+                                        "→ 10 multiplied the time by about 5 per two agents)")
     return out
 
 
@@ -489,6 +501,8 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4,
             for row in res["summary_memory"][name]:
                 log(f"case 6 {name}: {row['steps']:9d} steps, peak RSS {row['peak_rss_mib']:.0f} MiB "
                     f"(after warm-up {row['rss_before_mib']:.0f} MiB), {row['events']} events, {row['wall_s']:.1f} s")
+    if 7 in cases:
+        res["certificate"] = certificate_case(quick=quick, repeats=1, log=log)
     res["timing"] = {"min_timing_s": MIN_TIMING_S, "cases": dict(TIMINGS)}
     if out is not None and os.path.exists(out):
         # how far each median moved since the bench.json this run replaces (the between-runs spread)
@@ -498,8 +512,6 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4,
             before = {}
         res["timing"]["change_vs_previous"] = {k: v["median_s"] / before[k]["median_s"] - 1
                                                for k, v in TIMINGS.items() if k in before and before[k]["median_s"]}
-    if 7 in cases:
-        res["certificate"] = certificate_case(quick=quick, repeats=1, log=log)
     if out is not None:
         from petlab.io import write_bytes_atomic
 
@@ -546,6 +558,18 @@ def format_table(res: dict) -> str:
             for r in res["summary_memory"][name]:
                 lines.append(f"  {name:16s} {r['steps']:9d} steps  {r['peak_rss_mib']:7.1f} MiB "
                              f"(after warm-up {r['rss_before_mib']:.1f})  {r['events']:6d} events  {r['wall_s']:6.2f} s")
+    if "certificate" in res:
+        lines.append("case 7: certificates (petlab.certify)")
+        for r in res["certificate"]["example"]:
+            lines.append(f"  paper example {r['rule']:15s} delays={r['delays']:5s} {r['status']:12s} "
+                         + (f"{r['wall_s']:8.2f} s  {r['solves']:3d} solves  (goal {r['goal_s']:g} s)"
+                            if r.get("wall_s") is not None else ""))
+        for r in res["certificate"]["path"]:
+            bound = f"pair bound {r['pair_bound']:.4g}" if r.get("pair_bound") is not None else ""
+            lines.append(f"  path N = {r['N']:2d} regions={r['regions']:9s} dim {r['dim']:3d} {r['status']:12s} "
+                         f"{r['wall_s']:8.2f} s  sigma {r['sigma']:g}  {bound}")
+        for k, why in res["certificate"].get("not_run", {}).items():
+            lines.append(f"  not run: {k}: {why}")
     return "\n".join(lines)
 
 

@@ -2,7 +2,7 @@
 
 API
 ---
-``certify(system, strategy, *, sampling_period, sigma=0.5, eta=0.0, b=1.0, delay_bound=0.0, delays=None, rate=None, solver="CLARABEL")``
+``certify(system, strategy, *, sampling_period, sigma=0.5, eta=0.0, b=1.0, delay_bound=0.0, delays=None, rate=None, solver="CLARABEL", regions="all")``
     Returns a :class:`Certificate` with ``status`` in {"certified", "infeasible", "inconclusive"} and a
     ``message``; when certified: the storage ``V(ξ) = ξᵀPξ`` on the lifted state of
     :mod:`petlab.lifted`, ``lam`` (λ = 1 − h·rate), ``c`` and ``V_inf = c/(1 − λ)`` with
@@ -20,7 +20,7 @@ API
     from random initial states and along the worst directions of P, at several sizes, checked
     against the envelope at every instant and the pairwise bound between samples;
     ``max_ratio`` (largest V / envelope), ``max_pair_ratio``.
-``max_sigma(system, strategy, *, sampling_period, eta=0.0, b=1.0, delay_bound=0.0, delays=None, sigma_hi=1.0, tol=1e-3)``
+``max_sigma(system, strategy, *, sampling_period, eta=0.0, b=1.0, delay_bound=0.0, delays=None, sigma_hi=1.0, tol=1e-3, regions="all")``
     Returns a :class:`SigmaSearch` (``sigma_max``, ``certificate`` at σ_max, ``bracket``,
     ``evaluations``).
 ``lifted_loop(system, sampling_period)``, ``trigger_forms(loop, strategy, *, sigma, eta, b=1.0, delay_bound=0.0)``
@@ -41,7 +41,8 @@ the homogenised η).  With ``λ = 1 − hκ`` the LMI is divided by h and writte
 so that h = 0.002 is as well conditioned as h = 0.1.  ``P ⪰ C_ijᵀC_ij`` for every pair (C_ij:
 ``x_i − x_j`` at t_{μ−1} from ξ_μ) makes V bound every pairwise disagreement, so that minimising
 ``c`` for a given κ minimises the ultimate bound ``V_inf = c/(1 − λ)``; the rate κ is searched
-(bisection for the largest, then a golden-section search for the smallest ``V_inf``).
+(bracketed by factors of 10 from :data:`RATE_START`, then a golden-section search for the smallest ``V_inf``
+that stops when V_inf moves less than :data:`SEARCH_RTOL`: 6 solves on the paper's example).
 
 Note: without linear terms the homogenised S-procedure splits into the quadratic LMIs (which do
 not involve κ_i) and the constant inequality, so whether a certificate exists does not depend on
@@ -50,6 +51,13 @@ not involve κ_i) and the constant inequality, so whether a certificate exists d
 Symmetry: when the relabelling i → N+1−i maps the graph and the rule to themselves (a path, a ring),
 P is asked to commute with it and one LMI of each mirrored pair of firing sets is solved (exact: the
 average of a solution and its mirror image is a solution); the re-check is always on every set.
+
+Large N: the 2^N LMIs (size (2N − 1)n) cost too much beyond N ≈ 6 on two cores.  ``regions="per-agent"``
+replaces them by 2N LMIs that imply every one of them (multipliers independent of the firing set, a
+storage whose model-error block is block diagonal, slack matrices; the argument is in :func:`certify`),
+``regions="local"`` by the same condition with a banded storage in spanning-tree coordinates and local
+slacks, every LMI of a size independent of N on a path (:class:`_LocalProblem`).  Both are re-checked on
+all 2^N firing sets when N ≤ :data:`VERIFY_ALL_MAX_N` and on their own LMIs beyond.
 
 What delays need (not done): the lifted state gains, per message in flight, the difference between
 the value it will install and the sender's own model (``y_ji − y_jj`` evolves as ``G(·)`` and jumps by
@@ -84,7 +92,12 @@ __all__ = ["Certificate", "Verification", "AttackReport", "SigmaSearch", "certif
            "SOLVER_OPTIONS"]
 
 #: The choices of ``certify(regions=…)``: one LMI per firing set, or the reduced O(N) LMIs.
-REGIONS = ("all", "per-agent")
+REGIONS = ("all", "per-agent", "local")
+#: ``regions="local"``: largest distance (in blocks of the interleaved tree order) between coupled blocks of P̂.
+LOCAL_BANDWIDTH = 2
+#: ``regions="local"`` asks the solver for this margin, relative as :data:`SOLVER_MARGIN` (the change of coordinates
+#: back to ξ scales it by up to ``σ_min(T)²``; the re-check in ξ decides).
+LOCAL_SOLVER_MARGIN = 1e-7
 #: The outcomes of :func:`certify`.
 STATUSES = ("certified", "infeasible", "inconclusive")
 #: :func:`max_sigma` gives up (``sigma_max`` None) when no σ down to this fraction of ``sigma_hi`` has a certificate.
@@ -169,11 +182,12 @@ class Certificate:
         The lifted loop certified.
     forms : TriggerForms or None
         The rule's quadratic forms.
-    regions : {"all", "per-agent"}
+    regions : {"all", "per-agent", "local"}
         One LMI per firing set, or the reduced O(N) LMIs of :func:`certify` (``multipliers`` then has
         one row, the same for every firing set, and ``slacks`` holds ``G_1 … G_{N−1}``).
-    slacks : (N − 1, dim, dim) ndarray or None
-        The slack matrices of ``regions="per-agent"`` (``G_N = L_0 − Σ G_i``).
+    slacks : (N − 1, dim, dim) or (N, dim, dim) ndarray or None
+        The slack matrices of ``regions="per-agent"`` (``G_N = L_0 − Σ G_i``) or ``"local"`` (all N, in ξ;
+        the remainder ``L_0 − Σ G_i`` is an LMI of its own).
     """
 
     status: str
@@ -517,6 +531,185 @@ class _AgentProblem:
         return self._slacks.get(float(kappa))
 
 
+def _tree_coordinates(loop: LiftedLoop) -> tuple:
+    """An invertible T with ``Tξ`` = the differences ``x_parent − x_v`` along a BFS spanning tree (from agent 1) and the
+    model errors, interleaved per agent in BFS order (e_v, then the edge to v's parent), and each new coordinate's
+    block (agent position in that order, 0 … 2N − 2).  On a path the lifted maps are banded in these coordinates."""
+    N, n, nx = loop.N, loop.n, loop.nx
+    Adj = loop.system.graph.adjacency
+    order, parent, queue = [0], {0: None}, [0]
+    while queue:
+        v = queue.pop(0)
+        for w in np.flatnonzero(Adj[v]):
+            if int(w) not in parent:
+                parent[int(w)] = v
+                order.append(int(w))
+                queue.append(int(w))
+    edges = {v: k for k, v in enumerate(order[1:])}
+    Dt = np.zeros((N - 1, N))
+    for v, k in edges.items():
+        Dt[k, parent[v]], Dt[k, v] = 1.0, -1.0
+    Tx = np.kron(Dt @ loop.W, np.eye(n))  # d = (Dᵀ ⊗ I) x = (DᵀW ⊗ I) x̃
+    rows, block = [], []
+    for v in order:
+        for r in range(n):
+            row = np.zeros(loop.dim)
+            row[nx + v * n + r] = 1.0
+            rows.append(row)
+            block.append(len(set(block)) if r == 0 else block[-1])
+        if v in edges:
+            k = edges[v]
+            for r in range(n):
+                rows.append(np.concatenate([Tx[k * n + r], np.zeros(N * n)]))
+                block.append(block[-1] + 1 if r == 0 else block[-1])
+    return np.array(rows), np.array(block)
+
+
+class _LocalProblem:
+    """The reduced SDP of ``regions="local"``: the per-agent LMIs of :class:`_AgentProblem` with local structure.
+
+    In the coordinates of :func:`_tree_coordinates` (``P = TᵀP̂T``) the storage ``P̂`` is banded (blocks at
+    most :data:`LOCAL_BANDWIDTH` apart in the interleaved order, model-error blocks of different agents zero),
+    each ``G_i`` lives on the blocks that ``L_i`` touches, and ``L_0 − Σ G_i`` is a sum of matrices ``H_c`` ⪯ −mI
+    on consecutive windows of blocks as wide as ``L_0``'s band: every LMI is small (size independent of N
+    on a path), and every firing set's LMI is ``Tᵀ(Σ_c H_c + Σ_i (G_i + s_i L_i))T`` ⪯ 0.  V bounds every pair
+    through ``P̂ ⪰ (N − 1) E_dᵀE_d`` (a pair's path in the tree has at most N − 1 edges, so
+    ``‖x_i − x_j‖² ≤ (N − 1) Σ_k ‖d_k‖²``).  The solver sees the maps in the new coordinates with the
+    rounding residue below 1e-13 of their largest entry dropped; the re-check uses the exact maps in ξ.
+    """
+
+    regions = "local"
+
+    def __init__(self, loop: LiftedLoop, forms: TriggerForms, solver: str):
+        import cvxpy as cp
+        import scipy.sparse as sps
+
+        self.loop, self.forms, self.solver = loop, forms, solver
+        self.sets = loop.firing_sets() if loop.N <= VERIFY_ALL_MAX_N else None
+        N, n, dim, h = loop.N, loop.n, loop.dim, loop.h
+        T, block = _tree_coordinates(loop)
+        Ti = np.linalg.inv(T)
+        self.T = T
+
+        def chop(X):
+            X = np.asarray(X, dtype=float)
+            return np.where(np.abs(X) > 1e-13 * max(np.abs(X).max(), 1e-300), X, 0.0)
+
+        D = chop(T @ loop.step_delta(tuple([False] * N)) @ Ti)
+        M = np.eye(dim) + D
+        Q = [chop(Ti.T @ q @ Ti) for q in forms.Q]
+        nb = int(block.max()) + 1
+        onehot = np.zeros((dim, nb))
+        onehot[np.arange(dim), block] = 1.0
+
+        def bpat(X):  # block pattern of a matrix
+            return (onehot.T @ (np.abs(X) > 0) @ onehot) > 0
+
+        e_blocks = [int(block[np.flatnonzero(T[:, loop.nx + i * n])[0]]) for i in range(N)]
+        pos = np.arange(nb)
+        is_e = np.isin(pos, e_blocks)
+        Ppat = (np.abs(pos[:, None] - pos[None, :]) <= LOCAL_BANDWIDTH) & ~(is_e[:, None] & is_e[None, :] &
+                                                                             (pos[:, None] != pos[None, :]))
+        # P̂ from its free entries (the pattern's upper triangle): P̂ = reshape(B p)
+        full = (onehot @ Ppat @ onehot.T) > 0
+        iu = [(a, b) for a in range(dim) for b in range(a, dim) if full[a, b]]
+        r, c, v = [], [], []
+        for k, (a, b) in enumerate(iu):
+            r.append(a * dim + b), c.append(k), v.append(1.0)
+            if a != b:
+                r.append(b * dim + a), c.append(k), v.append(1.0)
+        Bm = sps.csc_matrix((v, (r, c)), shape=(dim * dim, len(iu)))
+        p = cp.Variable(len(iu))
+        Ph = cp.reshape(Bm @ p, (dim, dim), order="C")
+        self._p, self._Bm = p, Bm
+        self.kappa = cp.Parameter(nonneg=True)
+        self.tau = tau = cp.Variable(N, nonneg=True)
+        self.c = cp.Variable(nonneg=True)
+        self.t = t = cp.Variable(nonneg=True)
+        Ds, Ms = sps.csr_matrix(D), sps.csr_matrix(M)
+        m = LOCAL_SOLVER_MARGIN * t * (_agent_margin_scale(loop) + self.kappa)
+        L0 = (Ds.T @ Ph @ Ds + Ds.T @ Ph + Ph @ Ds) / h + self.kappa * Ph
+        L0pat = bpat(np.abs(D).T @ full @ np.abs(D) + full)
+        for i in range(N):
+            L0 = L0 - tau[i] * Q[i]
+            L0pat |= bpat(Q[i])
+        d_rows = np.flatnonzero(~np.isin(block, e_blocks))
+        Ed = np.zeros((len(d_rows), dim))
+        Ed[np.arange(len(d_rows)), d_rows] = 1.0
+        cons = [cp.sum(p[[k for k, (a, b) in enumerate(iu) if a == b]]) <= t, self.c >= np.abs(forms.kappa) @ tau]
+        # the normalisation on its own band (a sum of windowed LMIs would be cheaper; one LMI of size dim is fine)
+        cons.append(Ph - (N - 1) * Ed.T @ Ed >> LOCAL_SOLVER_MARGIN * t * np.eye(dim))
+        scatter = 0
+        self.G, self._J = [], []
+        for i in range(N):
+            Pi = np.zeros(dim)
+            Pi[block == e_blocks[i]] = 1.0
+            Pi = sps.diags(Pi)
+            Y = Pi @ Ph + Ph @ Pi - Pi @ Ph @ Pi
+            Li = -(Ms.T @ Y @ Ms) / h + 2 * tau[i] * Q[i]
+            Ypat = np.zeros((nb, nb), dtype=bool)
+            Ypat[e_blocks[i], :] = Ppat[e_blocks[i], :]
+            Ypat |= Ypat.T
+            Lpat = bpat(np.abs(M).T @ (onehot @ Ypat @ onehot.T) @ np.abs(M)) | bpat(Q[i])
+            Jb = np.flatnonzero(Lpat.any(axis=0))
+            J = np.flatnonzero(np.isin(block, Jb))
+            G = cp.Variable((len(J), len(J)), symmetric=True)
+            E = sps.csc_matrix((np.ones(len(J)), (J, np.arange(len(J)))), shape=(dim, len(J)))
+            LiJ = Li[J, :][:, J]
+            cons += [G << -m * np.eye(len(J)), (G + LiJ + (G + LiJ).T) / 2 << -m * np.eye(len(J))]
+            scatter = scatter + E @ G @ E.T
+            self.G.append(G)
+            self._J.append(J)
+        ii, jj = np.nonzero(L0pat)
+        w = int(np.max(np.abs(ii - jj))) if len(ii) else 0
+        for k in range(max(1, nb - w)):
+            Cb = np.arange(k, min(nb, k + w + 1))
+            C = np.flatnonzero(np.isin(block, Cb))
+            H = cp.Variable((len(C), len(C)), symmetric=True)
+            E = sps.csc_matrix((np.ones(len(C)), (C, np.arange(len(C)))), shape=(dim, len(C)))
+            cons.append(H << -m * np.eye(len(C)))
+            scatter = scatter + E @ H @ E.T
+        cover = (onehot @ (L0pat | (np.abs(pos[:, None] - pos[None, :]) <= w)) @ onehot.T) > 0
+        rows = np.flatnonzero(cover.ravel())
+        Sel = sps.csc_matrix((np.ones(len(rows)), (np.arange(len(rows)), rows)), shape=(len(rows), dim * dim))
+        cons.append(Sel @ cp.vec(L0 - scatter, order="C") == 0)
+        # every entry outside the windows must vanish in L0 by structure (L0's band is w)
+        objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.solves = 0
+        self._slacks = {}
+
+    def solve(self, kappa: float):
+        """(status, P, tau) at rate κ, P in the lifted coordinates ξ (``TᵀP̂T``)."""
+        import cvxpy as cp
+
+        self.kappa.value = float(kappa)
+        self.solves += 1
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+        except cp.error.SolverError as exc:
+            return f"failed: {exc}", None, None
+        st = self.problem.status
+        if st == cp.INFEASIBLE:
+            return "infeasible", None, None
+        if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self._p.value is not None:
+            dim, T = self.loop.dim, self.T
+            Ph = (self._Bm @ self._p.value).reshape(dim, dim)
+            Gs = []
+            for G, J in zip(self.G, self._J):
+                X = np.zeros((dim, dim))
+                X[np.ix_(J, J)] = G.value
+                Gs.append(T.T @ X @ T)
+            self._slacks[float(kappa)] = np.array(Gs)
+            return "optimal", T.T @ Ph @ T, np.asarray(self.tau.value).reshape(1, -1)
+        return f"failed: solver status {st}", None, None
+
+    def slacks(self, kappa: float):
+        return self._slacks.get(float(kappa))
+
+
 def _agent_terms(loop: LiftedLoop, forms: TriggerForms, P, tau, kappa, I):
     """``L_0`` and ``L_i`` of ``L(s) = L_0 + Σ_i s_i L_i`` (divided by h), for cvxpy expressions or numbers.
 
@@ -545,7 +738,7 @@ def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solv
     h = loop.h
     if forms.always:
         c_scaled = 0.0
-    elif regions == "per-agent":  # the worst firing set of constant multipliers: nobody fires (for κ_i ≥ 0)
+    elif regions in ("per-agent", "local"):  # the worst firing set of constant multipliers: nobody fires (for κ_i ≥ 0)
         c_scaled = float(tau[0] @ np.abs(forms.kappa)) * (1 + C_ROUND_UP)
     else:
         signs = np.where(np.array(sets, dtype=bool), 1.0, -1.0)
@@ -630,7 +823,7 @@ def verify_certificate(cert: Certificate) -> Verification:
     failures = []
     if P.shape != (dim, dim) or not np.all(np.isfinite(P)) or not np.array_equal(P, P.T):
         return Verification(False, {}, (f"P must be a finite symmetric ({dim}, {dim}) matrix",))
-    per_agent = cert.regions == "per-agent" and not forms.always
+    per_agent = cert.regions in ("per-agent", "local") and not forms.always
     rows = 1 if per_agent else len(sets)
     if tau is None or tau.shape != (rows, loop.N):
         return Verification(False, {}, (f"the multipliers must have shape ({rows}, {loop.N}): one row per "
@@ -689,10 +882,12 @@ def _verify_per_agent(cert: Certificate, failures: list) -> Verification:
     """The re-check of a ``regions="per-agent"`` certificate on its own 2N LMIs (N > VERIFY_ALL_MAX_N).
 
     Checks, in floating point with the certificate's numbers: ``P_{e_ie_j} = 0`` exactly for i ≠ j (what
-    makes the LMI affine in the firing set), ``λ_max(G_i) ≤ −VERIFY_RTOL·scale`` and
-    ``λ_max(G_i + L_i) ≤ −VERIFY_RTOL·scale`` for every i with ``G_N = L_0 − Σ_{i<N} G_i`` and ``L_0``, ``L_i``
-    of :func:`_agent_terms` (scale: the norms of the terms of ``L_0 + L_i`` plus ``‖G_i‖``), and
-    ``c/h ≥ Σ_i τ_i|κ_i|`` (the worst firing set).  Then every firing set's LMI is a sum of N of them.
+    makes the LMI affine in the firing set); with ``G_N = L_0 − Σ_{i<N} G_i`` ("per-agent") or the remainder
+    ``R = L_0 − Σ_i G_i`` ("local") and ``L_0``, ``L_i`` of :func:`_agent_terms`, every firing set's LMI
+    ``L(s) = [R +] Σ_i (G_i + s_i L_i)`` has ``λ_max ≤ Σ_i max(λ_max(G_i), λ_max(G_i + L_i)) [+ λ_max(R)]``,
+    which must be ≤ −VERIFY_RTOL·scale (scale: the norms of every term; a "local" slack lives on a few
+    blocks, so its own λ_max is 0 and the margin comes from the remainder); and ``c/h ≥ Σ_i τ_i|κ_i|``
+    (the worst firing set).
     """
     loop, forms, P, kappa = cert.loop, cert.forms, cert.P, cert.rate
     N, n, nx, h = loop.N, loop.n, loop.nx, loop.h
@@ -704,24 +899,30 @@ def _verify_per_agent(cert: Certificate, failures: list) -> Verification:
                                 "not cover every firing set")
                 break
     G = cert.slacks
-    if G is None or np.shape(G) != (N - 1, loop.dim, loop.dim) or not np.all(np.isfinite(G)):
-        failures.append(f"the slack matrices must be a finite ({N - 1}, {loop.dim}, {loop.dim}) array")
+    k = N if cert.regions == "local" else N - 1
+    if G is None or np.shape(G) != (k, loop.dim, loop.dim) or not np.all(np.isfinite(G)):
+        failures.append(f"the slack matrices must be a finite ({k}, {loop.dim}, {loop.dim}) array")
         return Verification(False, {}, tuple(failures))
     L0, Ls = _agent_terms(loop, forms, P, tau, kappa, np.eye(loop.dim))
-    G = list(G) + [L0 - np.sum(G, axis=0)]
+    G = list(G) + [L0 - np.sum(G, axis=0)]  # "local": the remainder, an LMI of its own; else G_N
     nP = float(np.linalg.norm(P, 2))
     D = loop.step_delta(tuple([False] * N))
-    base = float(np.linalg.norm((D.T @ P @ D + D.T @ P + P @ D) / h, 2)) + kappa * nP
-    nQ = [float(np.linalg.norm(Q, 2)) for Q in forms.Q]
-    lmi_margin = np.inf
+    scale = float(np.linalg.norm((D.T @ P @ D + D.T @ P + P @ D) / h, 2)) + kappa * nP + sum(
+        t * float(np.linalg.norm(Q, 2)) for t, Q in zip(tau, forms.Q))
+    pieces = []  # L(s) ⪯ (Σ_i max(λ_max(G_i), λ_max(G_i + L_i)) [+ λ_max(remainder)]) I for every firing set s
     for i in range(N):
-        scale = base + float(np.linalg.norm(Ls[i], 2)) + float(np.linalg.norm(G[i], 2)) + sum(
-            t * q for t, q in zip(tau, nQ))
-        for what, X in (("G", G[i]), ("G + L", G[i] + Ls[i])):
-            top = float(np.linalg.eigvalsh((X + X.T) / 2)[-1])
-            lmi_margin = min(lmi_margin, -top / scale)
-            if -top / scale < VERIFY_RTOL:
-                failures.append(f"agent {i + 1}: largest eigenvalue of {what} {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}")
+        scale += float(np.linalg.norm(Ls[i], 2)) + float(np.linalg.norm(G[i], 2))
+        tops = [float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in (G[i], G[i] + Ls[i])]
+        pieces.append((max(tops), f"agent {i + 1} (G_i, G_i + L_i: {tops[0]:.3g}, {tops[1]:.3g})"))
+    if len(G) > N:  # "local": the remainder L_0 − Σ_i G_i
+        scale += float(np.linalg.norm(G[N], 2))
+        pieces.append((float(np.linalg.eigvalsh((G[N] + G[N].T) / 2)[-1]), "the remainder L_0 − Σ G_i"))
+    total = sum(p for p, _ in pieces)
+    lmi_margin = -total / scale
+    if lmi_margin < VERIFY_RTOL:
+        worst = max(pieces)
+        failures.append(f"the per-agent LMIs: their largest eigenvalues sum to {total:.3g} > −{VERIFY_RTOL:g}·"
+                        f"{scale:.3g} (the largest: {worst[1]}, {worst[0]:.3g})")
     need = float(tau @ np.abs(forms.kappa))
     if cert.c / h < need:
         failures.append(f"c/h = {cert.c / h:.6g} < {need:.6g} (the homogenised constant of the worst firing set)")
@@ -787,7 +988,7 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         Fix κ (1/s, λ = 1 − hκ) instead of searching it.
     solver : {"CLARABEL", "SCS"}
         The SDP solver (named; its status is checked).
-    regions : {"all", "per-agent"}
+    regions : {"all", "per-agent", "local"}
         ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per agent
         and firing set.  ``"per-agent"``: the reduced O(N) LMIs of :class:`_AgentProblem` (a sufficient
         condition for all 2^N LMIs, so never less conservative): multipliers independent of the firing set
@@ -801,7 +1002,11 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         ``c ≥ Σ_i τ_i|κ_i|``.  The floating-point re-check (:func:`verify_certificate`) evaluates the
         full LMI of every firing set when N ≤ :data:`VERIFY_ALL_MAX_N`, and beyond that the 2N LMIs
         ``G_i``, ``G_i + L_i`` themselves (with ``G_N = L_0 − Σ_{i<N} G_i`` formed in floating point and
-        L_0, L_i from the loop's maps), each with the margin VERIFY_RTOL.
+        L_0, L_i from the loop's maps), each with the margin VERIFY_RTOL.  ``"local"``: the same condition
+        with more structure (:class:`_LocalProblem`: a banded storage in spanning-tree coordinates, each
+        ``G_i`` on the blocks ``L_i`` touches, the remainder ``L_0 − Σ G_i`` a sum of windowed LMIs), so that
+        every LMI has a size independent of N on a path; re-checked as "per-agent" (the remainder as an LMI
+        of its own).
 
     Returns
     -------
@@ -831,6 +1036,8 @@ def _make_problem(loop: LiftedLoop, forms: TriggerForms, solver: str, regions: s
     """The SDP of ``regions`` (a rule that always broadcasts has one firing set: "all" is already one LMI)."""
     if regions == "per-agent" and not forms.always:
         return _AgentProblem(loop, forms, solver)
+    if regions == "local" and not forms.always:
+        return _LocalProblem(loop, forms, solver)
     return _Problem(loop, forms, _sets(loop, forms), solver, mirror=_mirror(loop, forms))
 
 
@@ -846,15 +1053,16 @@ def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
                            solver=prob.solver, loop=loop, forms=forms)
     regions = getattr(prob, "regions", "all")
     return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves, regions=regions,
-                     slacks=prob.slacks(kappa) if regions == "per-agent" else None)
+                     slacks=prob.slacks(kappa) if regions in ("per-agent", "local") else None)
 
 
 def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 8) -> Certificate:
     """The rate κ: bracket the largest feasible rate, then (η > 0) the smallest ``V_inf`` by a golden section.
 
     Feasibility is monotone in κ (κP enters with P ≻ 0, so a solution at κ is one at every smaller rate).
-    From :data:`RATE_START` the rate is multiplied by 10 while feasible (up to λ = 1/2) or divided by
-    10 until feasible; infeasible at :data:`RATE_FLOOR` is the answer "infeasible".  With η > 0,
+    From :data:`RATE_START` the rate is multiplied by 10 while feasible (up to λ = 1/2); if the start is
+    infeasible, :data:`RATE_FLOOR` is solved next (infeasible there is the answer "infeasible": two solves)
+    and multiplied by 10 while feasible below the start.  With η > 0,
     ``V_inf = c/(hκ)`` falls like 1/κ where c hardly moves and rises where c grows near the largest rate:
     a golden-section search in log κ on the bracket (infeasible rates count as +∞) stops when its two
     inner points agree within :data:`SEARCH_RTOL` (or after ``golden_steps``); if the best point is the
@@ -882,22 +1090,21 @@ def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: i
                 lo = k
             else:
                 hi = k
-    else:
+    else:  # the floor decides whether there is a certificate at all; then grow from it below the start
         hi = k
-        while True:  # shrink until feasible, down to the floor
-            k = max(k / 10, RATE_FLOOR)
-            r = at(k)
-            if r[0] == "optimal":
-                lo = k
-                break
-            if k <= RATE_FLOOR:
-                cert = _finish(prob, RATE_FLOOR, t0, r)
-                if r[0] == "infeasible":
-                    cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
-                                    "(no quadratic storage on the lifted state with these multipliers; this method "
-                                    "cannot certify the rule, which is not a proof that it diverges)")
-                return cert
-            hi = k
+        r = at(RATE_FLOOR)
+        if r[0] != "optimal":
+            cert = _finish(prob, RATE_FLOOR, t0, r)
+            if r[0] == "infeasible":
+                cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
+                                "(no quadratic storage on the lifted state with these multipliers; this method "
+                                "cannot certify the rule, which is not a proof that it diverges)")
+            return cert
+        lo = RATE_FLOOR
+        while 10 * lo < hi and at(10 * lo)[0] == "optimal":
+            lo = 10 * lo
+        if 10 * lo < hi:
+            hi = 10 * lo
     if not np.any(forms.kappa > 0):  # V_inf = 0: the largest rate
         for _ in range(bisection_steps if hi > lo else 0):
             mid = math.sqrt(lo * hi)
@@ -941,7 +1148,7 @@ def _vinf_of(prob: _Problem, r, kk: float) -> float:
     if r[0] != "optimal":
         return math.inf
     tau = np.maximum(r[2], 0.0)
-    if getattr(prob, "regions", "all") == "per-agent":
+    if getattr(prob, "regions", "all") in ("per-agent", "local"):
         return float(tau[0] @ np.abs(prob.forms.kappa)) / kk
     signs = np.where(np.array(prob.sets, dtype=bool), 1.0, -1.0)
     return float(max(0.0, np.max(-(signs * tau) @ prob.forms.kappa))) / kk
@@ -978,7 +1185,7 @@ class SigmaSearch:
 
 def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float = 0.0, b: float = 1.0,
               delay_bound: float = 0.0, delays=None, sigma_hi: float = 1.0, tol: float = 1e-3,
-              solver: str = "CLARABEL") -> SigmaSearch:
+              solver: str = "CLARABEL", regions: str = "all") -> SigmaSearch:
     """The largest σ of the rule's threshold (eq:DecCond) for which :func:`certify` returns a certificate.
 
     Bisection on σ in ``(0, sigma_hi)``: each σ is tested at the rate :data:`RATE_FLOOR` (a
@@ -1003,6 +1210,8 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
         Relative width of the final bracket, ``(hi − lo) ≤ tol · hi``.
     solver : {"CLARABEL", "SCS"}
         The SDP solver.
+    regions : {"all", "per-agent", "local"}
+        As in :func:`certify`.
 
     Returns
     -------
@@ -1011,11 +1220,12 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     t0 = time.perf_counter()
     sigma_hi = as_scalar("sigma_hi", sigma_hi, low=0, low_open=True)
     tol = as_scalar("tol", tol, low=0, high=1, low_open=True, high_open=True)
+    regions = as_choice("regions", regions, REGIONS)
     evals = []
 
     def test(s):
         loop, forms, slv = _validated(system, strategy, sampling_period, s, eta, b, delays, solver, delay_bound)
-        prob = _Problem(loop, forms, _sets(loop, forms), slv, mirror=_mirror(loop, forms))
+        prob = _make_problem(loop, forms, slv, regions)
         cert = _finish(prob, RATE_FLOOR, time.perf_counter())
         evals.append((s, cert.status))
         return cert
@@ -1040,7 +1250,7 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     if lo_cert is None:
         return SigmaSearch(None, low_fail, (0.0, hi), evals, time.perf_counter() - t0)
     final = certify(system, strategy, sampling_period=sampling_period, sigma=lo, eta=eta, b=b,
-                    delay_bound=delay_bound, delays=delays, solver=solver)
+                    delay_bound=delay_bound, delays=delays, solver=solver, regions=regions)
     if not final.certified:  # the full search failed where the floor rate passed: keep the verified floor one
         final = lo_cert
     return SigmaSearch(lo, final, (lo, hi), evals, time.perf_counter() - t0)

@@ -195,16 +195,17 @@ def test_the_rate_search_finds_the_smallest_bound_nearby(two, cert):
             assert cert.V_inf <= other.V_inf * (1 + 2 * SEARCH_RTOL)
 
 
-@pytest.fixture(scope="module")
-def per_agent(paper_system):
+@pytest.fixture(scope="module", params=["per-agent", "local"])
+def per_agent(request, paper_system):
     # the paper's example is a path of four agents: 16 firing sets, 8 per-agent LMIs
-    return certify(paper_system, "theorem2", sampling_period=H, sigma=0.1, eta=1.0, rate=0.1, regions="per-agent")
+    return certify(paper_system, "theorem2", sampling_period=H, sigma=0.1, eta=1.0, rate=0.1, regions=request.param)
 
 
 def test_per_agent_regions_are_rechecked_on_every_firing_set(per_agent):
     cert = per_agent
     assert cert.certified, cert.message
-    assert cert.regions == "per-agent" and cert.multipliers.shape == (1, 4) and cert.slacks.shape == (3, 14, 14)
+    slacks = 3 if cert.regions == "per-agent" else 4  # "local": the remainder L_0 − Σ G_i is an LMI of its own
+    assert cert.multipliers.shape == (1, 4) and cert.slacks.shape == (slacks, 14, 14)
     # the same multipliers on every firing set, as a regions="all" certificate: every one of the 16 full LMIs holds
     full = Certificate(**{**cert.__dict__, "regions": "all", "slacks": None,
                           "multipliers": np.repeat(cert.multipliers, 16, axis=0)})
@@ -233,9 +234,16 @@ def test_per_agent_regions_reduced_recheck_and_its_refusals(per_agent, monkeypat
     P[8, 10] = P[10, 8] = 1e-3  # couple the model errors of agents 1 and 2: the LMI is no longer affine in S
     assert any("couples the model errors" in f for f in verify_certificate(Certificate(**{**cert.__dict__,
                                                                                            "P": P})).failures)
+    bump = np.zeros((14, 14))
+    bump[0, 0] = 1e3  # (a multiple of I moved between two slacks leaves every L(s) as it was: not a forgery)
     G = cert.slacks.copy()
-    G[0] += 1e3 * np.eye(14)  # a slack moved: G_1 ⪯ 0 fails
+    G[0] += bump  # a slack moved along one direction: G_1 ⪯ 0 fails and nothing compensates it
     assert any("agent 1" in f for f in verify_certificate(Certificate(**{**cert.__dict__, "slacks": G})).failures)
+    if cert.regions == "local":
+        G = cert.slacks.copy()
+        G[0] -= bump  # G_1 ⪯ 0 still holds, the remainder L_0 − Σ G_i does not
+        fails = verify_certificate(Certificate(**{**cert.__dict__, "slacks": G})).failures
+        assert any("remainder" in f for f in fails)
     low = Certificate(**{**cert.__dict__, "c": cert.c * 0.5})
     assert any("worst firing set" in f for f in verify_certificate(low).failures)
     bad = Certificate(**{**cert.__dict__, "slacks": None})
