@@ -24,7 +24,7 @@ Measured in one process on this machine (ratios are taken within the run), media
    stays bounded;
 7. certificates (:func:`certificate_case`): :func:`petlab.certify` on the paper's example for each rule,
    without and with its delays, and one feasibility solve on ``path_graph(N)``: N = 4, 6 with one LMI per firing
-   set (2^N LMIs), N = 4, 6, 8, 10 with ``regions="per-agent"`` (2N LMIs).
+   set (2^N LMIs), N = 4, 6, 8, 10 with ``regions="per-agent"`` (2N LMIs), N = 4 … 20 with ``regions="local"``.
 
 Every timing lasts at least :data:`MIN_TIMING_S` (0.5 s): a shorter call is repeated inside one timing and the
 time divided by the count; bench.json's ``timing`` records the loop count, the spread of the repeats and how
@@ -330,7 +330,7 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     does not cover them); then one feasibility solve (rate fixed at ``RATE_FLOOR``, what
     :func:`petlab.max_sigma` does per σ) of ``theorem2`` on ``path_graph(N)`` with the paper's
     agents: ``regions="all"`` for N = 4 and 6 (2^N LMIs), ``regions="per-agent"`` for N = 4, 6, 8, 10 (2N
-    LMIs); what is not run is recorded with the reason (``not_run``).
+    LMIs), ``regions="local"`` for N = 4, 6, 8, 10, 20; what is not run is recorded with the reason (``not_run``).
     """
     from petlab.certificates import RULES, rule_strategy
     from petlab.certify import RATE_FLOOR
@@ -357,8 +357,10 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
                 + (f" in {row['wall_s']:.2f} s ({row['solves']} solves; goal {row['goal_s']:g} s)"
                    if row["wall_s"] is not None else ""))
     # path graphs: one solve at the floor rate (what max_sigma does per σ), regions="all" (2^N LMIs, halved by the
-    # mirror symmetry) and regions="per-agent" (2N LMIs of the same size and one normalisation LMI)
-    plan = {"all": (4,) if quick else (4, 6), "per-agent": (4,) if quick else (4, 6, 8, 10)}
+    # mirror symmetry), regions="per-agent" (2N LMIs of the same size and one normalisation LMI) and regions="local"
+    # (2N + O(N) LMIs of sizes independent of N)
+    plan = {"all": (4,) if quick else (4, 6), "per-agent": (4,) if quick else (4, 6, 8, 10),
+            "local": (4,) if quick else (4, 6, 8, 10, 20)}
     for regions, Ns in plan.items():
         for N in Ns:
             sysN = petlab.MultiAgentSystem((PAPER_A, PAPER_B), petlab.path_graph(N), P=system.P, alpha=system.alpha)
@@ -376,8 +378,8 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     # dense storage on the whole lifted state: its 2N LMIs of size 4N − 2 grow like N^6 per solver iteration
     out["not_run"] = {f"all N={N}": f"2^{N} = {2 ** N} LMIs of size {(2 * N - 1) * 2}: one solve of N = 8 exceeded "
                                     "9 min" for N in (8, 10, 20)}
-    out["not_run"]["per-agent N=20"] = ("40 LMIs of size 78 with dense slacks: beyond the two-core machine (N = 8 "
-                                        "→ 10 multiplied the time by about 5 per two agents)")
+    out["not_run"]["per-agent N=20"] = ("40 LMIs of size 78 with dense slacks: beyond the two-core machine (about 5 "
+                                        "times the time per two more agents); regions='local' answers N = 20")
     return out
 
 

@@ -354,6 +354,11 @@ def _mirror(loop: LiftedLoop, forms: TriggerForms):
     return T
 
 
+@dataclass(frozen=True)
+class _Value:
+    value: object
+
+
 class _Problem:
     """The SDP of one (loop, rule), with the rate κ a cvxpy parameter (compiled once, solved often).
 
@@ -371,47 +376,69 @@ class _Problem:
         self.mirror = mirror if free is None else None
         if self.mirror is not None:
             w, v = np.linalg.eigh(self.mirror)
-            Up, Um = v[:, w > 0], v[:, w < 0]
-            self._Y = cp.Variable((Up.shape[1], Up.shape[1]), symmetric=True)
-            self._Z = cp.Variable((Um.shape[1], Um.shape[1]), symmetric=True)
-            P = Up @ self._Y @ Up.T + Um @ self._Z @ Um.T
+            bases = [v[:, w > 0], v[:, w < 0]]
             self._rep = [k for k, S in enumerate(sets) if tuple(S) <= tuple(reversed(S))]
             pairs = [(i, j, C) for i, j, C in _pair_matrices(loop) if (i, j) <= (N - 1 - j, N - 1 - i)]
         else:
-            P = cp.Variable((dim, dim), symmetric=True)
+            bases = [np.eye(dim)]
             self._rep = list(range(len(sets)))
             pairs = _pair_matrices(loop)
-        self.P = P
+        # P = Σ_k x_k P_k over a basis of the symmetric matrices of the form U Y Uᵀ (U: the bases): every LMI is then
+        # one affine expression of x with numeric coefficients (a few cvxpy atoms each: compiled in a fraction of
+        # the time the matrix expressions take)
+        Pb = []
+        for U in bases:
+            r = U.shape[1]
+            for a_ in range(r):
+                for b_ in range(a_, r):
+                    E = np.outer(U[:, a_], U[:, b_])
+                    Pb.append(E + E.T if a_ != b_ else E)
+        Pb = np.array(Pb)
+        self._Pbasis = Pb
+        x = self._x = cp.Variable(len(Pb))
+        vecP = Pb.reshape(len(Pb), -1).T  # (dim², nvar)
+        Pvec = vecP @ x
         self.kappa = cp.Parameter(nonneg=True)
         self.tau = tau = cp.Variable((len(self._rep), N))
         self.c = cp.Variable(nonneg=True)
-        self.t = t = cp.Variable(nonneg=True)  # t ≥ ‖P‖: the margins scale with the storage
+        self.t = t = cp.Variable(nonneg=True)  # t ≥ trace P ≥ ‖P‖: the margins scale with the storage
         I = np.eye(dim)
+
+        def mat(vec):
+            return cp.reshape(vec, (dim, dim), order="C")
+
         mask = np.ones((len(self._rep), N))
         if free is not None:  # a multiplier left without its sign constraint (the verifier's negative tests)
             mask[free] = 0.0
-        # t ≥ trace P ≥ ‖P‖ (a linear constraint instead of an LMI: the margins below only get stricter), and
-        # P ⪰ margin·t·I is implied by any P − C_ijᵀC_ij ⪰ margin·t·I (C_ijᵀC_ij ⪰ 0): one LMI fewer each
-        cons = [cp.trace(P) <= t, cp.multiply(mask, tau) >= 0]
+        # P ⪰ margin·t·I is implied by any P − C_ijᵀC_ij ⪰ margin·t·I (C_ijᵀC_ij ⪰ 0): no LMI of its own
+        cons = [np.trace(Pb, axis1=1, axis2=2) @ x <= t, cp.multiply(mask, tau) >= 0]
         for _, _, C in pairs:
-            cons.append(P - C.T @ C >> SOLVER_MARGIN * t * I)
+            cons.append(mat(Pvec) - C.T @ C >> SOLVER_MARGIN * t * I)
         for row, k in enumerate(self._rep):
             S = sets[k]
             D = loop.step_delta(S)
             nD = float(np.linalg.norm(D, 2))
-            lhs = (D.T @ P @ D + D.T @ P + P @ D) / h + self.kappa * P
-            const = 0
+            DPD = np.einsum("ai,kab,bj->kij", D, Pb, D)
+            PD = Pb @ D
+            core = (DPD + PD + np.transpose(PD, (0, 2, 1))) / h
+            vec = core.reshape(len(Pb), -1).T @ x + self.kappa * Pvec
             if not forms.always:
-                for i in range(N):
-                    sign = 1.0 if S[i] else -1.0
-                    lhs = lhs + sign * tau[row, i] * forms.Q[i]
-                    const = const - sign * tau[row, i] * forms.kappa[i]
-                cons.append(self.c >= const)
+                sign = np.where(np.array(S, dtype=bool), 1.0, -1.0)
+                Qs = (sign[:, None, None] * forms.Q).reshape(N, -1).T  # (dim², N)
+                vec = vec + Qs @ tau[row]
+                cons.append(self.c >= -(sign * forms.kappa) @ tau[row])
             margin = SOLVER_MARGIN * ((nD ** 2 + 2 * nD) / h * t + self.kappa * t)
+            lhs = mat(vec)
             cons.append((lhs + lhs.T) / 2 << -margin * I)
         objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
         self.problem = cp.Problem(cp.Minimize(objective), cons)
         self.solves = 0
+
+    @property
+    def P(self):
+        """The storage as a value holder (``.value``: ``Σ_k x_k P_k``, None before a solve)."""
+        x = self._x.value
+        return _Value(None if x is None else np.einsum("k,kab->ab", x, self._Pbasis))
 
     def _full_tau(self, tau: np.ndarray) -> np.ndarray:
         """The multipliers of every firing set from those of the constrained ones (mirrored: permuted)."""
