@@ -346,7 +346,7 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
             try:
                 t, ts, cert = _median_time(lambda: petlab.certify(system, spec, sigma=cfg.sigma, eta=cfg.eta,
                                                                    delays=d_arg, **common), repeats,
-                                           label=f"case7 {rule} {delays}", loops=1)
+                                           label=f"case7 {rule} {delays}")
                 row = {"rule": rule, "delays": delays, "wall_s": t, "wall_runs_s": ts, "status": cert.status,
                        "solves": cert.solves, "goal_s": 5.0 if delays == "none" else 60.0}
             except petlab.PetlabValueError as exc:

@@ -396,40 +396,59 @@ class _Problem:
         Pb = np.array(Pb)
         self._Pbasis = Pb
         x = self._x = cp.Variable(len(Pb))
-        vecP = Pb.reshape(len(Pb), -1).T  # (dim², nvar)
-        Pvec = vecP @ x
         self.kappa = cp.Parameter(nonneg=True)
         self.tau = tau = cp.Variable((len(self._rep), N))
         self.c = cp.Variable(nonneg=True)
         self.t = t = cp.Variable(nonneg=True)  # t ≥ trace P ≥ ‖P‖: the margins scale with the storage
         I = np.eye(dim)
 
-        def mat(vec):
-            return cp.reshape(vec, (dim, dim), order="C")
+        def proj(mats, U):  # (K, dim, dim) → the (r², K) coefficients of Uᵀ·U, r = U.shape[1]
+            X = U.T @ mats @ U
+            return X.reshape(len(mats), -1).T
 
+        def lmi(expr_of, U):  # expr_of(U) is the vec of Uᵀ L U; the LMI symmetrised
+            r = U.shape[1]
+            L = cp.reshape(expr_of(U), (r, r), order="C")
+            return (L + L.T) / 2, np.eye(r)
+
+        # a firing set or pair that the mirror maps to itself: its LMI commutes with T (the multipliers of such a
+        # set may be asked to be mirror-symmetric, by the same averaging), so it splits into the two
+        # eigenspaces of T: two LMIs of half the size (exact; the re-check is on the full matrices)
+        own = bases if self.mirror is not None else [np.eye(dim)]
         mask = np.ones((len(self._rep), N))
         if free is not None:  # a multiplier left without its sign constraint (the verifier's negative tests)
             mask[free] = 0.0
         # P ⪰ margin·t·I is implied by any P − C_ijᵀC_ij ⪰ margin·t·I (C_ijᵀC_ij ⪰ 0): no LMI of its own
         cons = [np.trace(Pb, axis1=1, axis2=2) @ x <= t, cp.multiply(mask, tau) >= 0]
-        for _, _, C in pairs:
-            cons.append(mat(Pvec) - C.T @ C >> SOLVER_MARGIN * t * I)
+        for i, j, C in pairs:
+            split = self.mirror is not None and (i, j) == (N - 1 - j, N - 1 - i)
+            for U in (own if split else [np.eye(dim)]):
+                L, Ir = lmi(lambda U: proj(Pb, U) @ x - (U.T @ C.T @ C @ U).ravel(), U)
+                cons.append(L >> SOLVER_MARGIN * t * Ir)
         for row, k in enumerate(self._rep):
             S = sets[k]
+            split = self.mirror is not None and tuple(S) == tuple(reversed(S))
             D = loop.step_delta(S)
             nD = float(np.linalg.norm(D, 2))
-            DPD = np.einsum("ai,kab,bj->kij", D, Pb, D)
+            DPD = D.T @ Pb @ D
             PD = Pb @ D
             core = (DPD + PD + np.transpose(PD, (0, 2, 1))) / h
-            vec = core.reshape(len(Pb), -1).T @ x + self.kappa * Pvec
+            sign = np.where(np.array(S, dtype=bool), 1.0, -1.0)
             if not forms.always:
-                sign = np.where(np.array(S, dtype=bool), 1.0, -1.0)
-                Qs = (sign[:, None, None] * forms.Q).reshape(N, -1).T  # (dim², N)
-                vec = vec + Qs @ tau[row]
                 cons.append(self.c >= -(sign * forms.kappa) @ tau[row])
+                if split:
+                    cons += [tau[row, i] == tau[row, N - 1 - i] for i in range(N // 2)]
             margin = SOLVER_MARGIN * ((nD ** 2 + 2 * nD) / h * t + self.kappa * t)
-            lhs = mat(vec)
-            cons.append((lhs + lhs.T) / 2 << -margin * I)
+
+            def expr_of(U, core=core, sign=sign, row=row):
+                e = proj(core, U) @ x + self.kappa * (proj(Pb, U) @ x)
+                if not forms.always:
+                    e = e + proj(sign[:, None, None] * forms.Q, U) @ tau[row]
+                return e
+
+            for U in (own if split else [np.eye(dim)]):
+                L, Ir = lmi(expr_of, U)
+                cons.append(L << -margin * Ir)
         objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
         self.problem = cp.Problem(cp.Minimize(objective), cons)
         self.solves = 0
