@@ -79,6 +79,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -322,8 +323,14 @@ class Verification:
 # ------------------------------------------------------------------------------------------------
 # the LMIs
 # ------------------------------------------------------------------------------------------------
+_PAIRS = weakref.WeakKeyDictionary()
+
+
 def _pair_matrices(loop: LiftedLoop) -> list:
-    return [(i, j, loop.pair_matrix(i, j, 0.0)) for i in range(loop.N) for j in range(i + 1, loop.N)]
+    """``(i, j, C_ij)`` for every pair (C_ij = :meth:`LiftedLoop.pair_matrix` at τ = 0), once per loop."""
+    if loop not in _PAIRS:
+        _PAIRS[loop] = [(i, j, loop.pair_matrix(i, j, 0.0)) for i in range(loop.N) for j in range(i + 1, loop.N)]
+    return _PAIRS[loop]
 
 
 def _sets(loop: LiftedLoop, forms: TriggerForms) -> list:
