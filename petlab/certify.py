@@ -90,7 +90,7 @@ from .lifted import LiftedLoop, TriggerForms, lifted_loop, trigger_forms
 __all__ = ["Certificate", "Verification", "AttackReport", "SigmaSearch", "certify", "verify_certificate",
            "attack_certificate", "max_sigma", "RATE_FLOOR", "SIGMA_FLOOR", "SOLVER_MARGIN", "VERIFY_RTOL", "STATUSES",
            "INTERSAMPLE_POINTS", "C_ROUND_UP", "REGIONS", "VERIFY_ALL_MAX_N", "SEARCH_RTOL", "RATE_START",
-           "SOLVER_OPTIONS"]
+           "SOLVER_OPTIONS", "LOCAL_BANDWIDTH", "LOCAL_SOLVER_MARGIN"]
 
 #: The choices of ``certify(regions=…)``: one LMI per firing set, or the reduced O(N) LMIs.
 REGIONS = ("all", "per-agent", "local")
@@ -106,7 +106,7 @@ SIGMA_FLOOR = 1e-6
 #: Smallest decay rate κ (1/s, λ = 1 − hκ) searched: below it a certificate says nothing useful.
 RATE_FLOOR = 1e-3
 #: Margin of the strict inequalities given to the solver, relative to each inequality's a-priori
-#: scale (``t ≥ ‖P‖`` a variable): ``L_S ⪯ −SOLVER_MARGIN·a_S·t·I`` with ``a_S = (‖Δ_S‖² + 2‖Δ_S‖)/h + κ``,
+#: scale (``t ≥ trace P ≥ ‖P‖`` a variable): ``L_S ⪯ −SOLVER_MARGIN·a_S·t·I`` with ``a_S = (‖Δ_S‖² + 2‖Δ_S‖)/h + κ``,
 #: ``P ⪰ SOLVER_MARGIN·t·I``, ``P − C_ijᵀC_ij ⪰ SOLVER_MARGIN·t·I``: a hundred times the margin the
 #: re-check asks for (:data:`VERIFY_RTOL`), so that the solver's own tolerance does not eat it.
 SOLVER_MARGIN = 1e-7
@@ -120,8 +120,9 @@ INTERSAMPLE_POINTS = 65
 #: ``regions="per-agent"`` certificates are re-checked on every firing set up to this N (2^N LMIs), beyond it on
 #: their own O(N) LMIs.
 VERIFY_ALL_MAX_N = 12
-#: Options passed to the solver (cvxpy's keyword arguments): Clarabel without its chordal decomposition (the LMIs
-#: are dense: it only costs set-up time), on one thread (two threads lose on the shared two-core machine).
+#: Options passed to the solver by name (cvxpy's keyword arguments), per solver.  Empty: on the paper's example
+#: Clarabel's defaults were as fast as any setting tried (qdldl instead of faer, one thread, no chordal
+#: decomposition, no equilibration, no iterative refinement, tolerances 1e-7), within the machine's noise.
 SOLVER_OPTIONS = {}
 #: The rate search stops when the two inner points of its golden section give V_inf within this relative distance.
 SEARCH_RTOL = 0.01
