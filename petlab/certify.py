@@ -587,7 +587,7 @@ class _AgentProblem:
 
 def _tree_coordinates(loop: LiftedLoop) -> tuple:
     """An invertible T with ``Tξ`` = the differences ``x_parent − x_v`` along a BFS spanning tree (from agent 1) and the
-    model errors, interleaved per agent in BFS order (e_v, then the edge to v's parent), and each new coordinate's
+    model errors, interleaved per agent in BFS order (the edge to v's parent, then e_v), and each new coordinate's
     block (agent position in that order, 0 … 2N − 2).  On a path the lifted maps are banded in these coordinates."""
     N, n, nx = loop.N, loop.n, loop.nx
     Adj = loop.system.graph.adjacency
@@ -605,17 +605,16 @@ def _tree_coordinates(loop: LiftedLoop) -> tuple:
         Dt[k, parent[v]], Dt[k, v] = 1.0, -1.0
     Tx = np.kron(Dt @ loop.W, np.eye(n))  # d = (Dᵀ ⊗ I) x = (DᵀW ⊗ I) x̃
     rows, block = [], []
-    for v in order:
+    for v in order:  # the edge to v's parent just before e_v: on a path each block couples blocks ≤ 3 away
+        if v in edges:
+            k = edges[v]
+            rows += [np.concatenate([Tx[k * n + r], np.zeros(N * n)]) for r in range(n)]
+            block += [len(block) // n] * n
         for r in range(n):
             row = np.zeros(loop.dim)
             row[nx + v * n + r] = 1.0
             rows.append(row)
-            block.append(len(set(block)) if r == 0 else block[-1])
-        if v in edges:
-            k = edges[v]
-            for r in range(n):
-                rows.append(np.concatenate([Tx[k * n + r], np.zeros(N * n)]))
-                block.append(block[-1] + 1 if r == 0 else block[-1])
+        block += [len(block) // n] * n
     return np.array(rows), np.array(block)
 
 

@@ -260,3 +260,20 @@ def test_regions_is_validated(two):
         certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, regions="some")
     periodic = certify(two, "periodic", sampling_period=H, sigma=0.3, eta=1.0, rate=0.5, regions="per-agent")
     assert periodic.certified and periodic.multipliers.shape == (1, 2)  # one firing set: the full LMI
+
+
+def test_tree_coordinates_make_a_path_banded(paper_system):
+    from petlab.certify import _tree_coordinates
+
+    six = petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(6), P=paper_system.P,
+                                  alpha=paper_system.alpha)
+    loop = petlab.lifted_loop(six, H)
+    T, block = _tree_coordinates(loop)
+    assert T.shape == (loop.dim, loop.dim) and np.linalg.cond(T) < 1e3 and block.max() == 2 * 6 - 2
+    M = T @ loop.step_matrix((False,) * 6) @ np.linalg.inv(T)
+    big = np.abs(M) > 1e-13 * np.abs(M).max()
+    rows, cols = np.nonzero(big)
+    assert np.max(np.abs(block[rows] - block[cols])) <= 3  # an agent's update reaches two neighbours' blocks
+    ref = np.abs(loop.step_matrix((False,) * 6)) > 1e-13  # in ξ (Helmert disagreement basis) it is dense
+    r0, c0 = np.nonzero(ref)
+    assert np.max(np.abs(r0 - c0)) > 10
