@@ -374,10 +374,11 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
             out["path"].append(row)
             log(f"case 7 path_graph({N}) regions={regions}: {2 ** N} firing sets, dim {row['dim']}: {cert.status} in "
                 f"{t:.2f} s" + (f", pair bound {cert.pair_bound:.4g}" if cert.certified else ""))
-    # regions="all": one solve of N = 8 took more than 9 minutes (256 LMIs of size 30); regions="per-agent" keeps a
-    # dense storage on the whole lifted state: its 2N LMIs of size 4N − 2 grow like N^6 per solver iteration
-    out["not_run"] = {f"all N={N}": f"2^{N} = {2 ** N} LMIs of size {(2 * N - 1) * 2}: one solve of N = 8 exceeded "
-                                    "9 min" for N in (8, 10, 20)}
+    # regions="all": one solve of N = 8 took 741 s on the loaded two-core machine (128 LMIs of size 30 after the mirror
+    # symmetry), too long for `make bench`; regions="per-agent" keeps a dense storage on the whole lifted state: its 2N
+    # LMIs of size 4N − 2 grow about 5 times per two more agents
+    out["not_run"] = {f"all N={N}": f"2^{N} = {2 ** N} LMIs of size {(2 * N - 1) * 2}: one solve of N = 8 took 741 s "
+                                    "(loaded two-core machine)" for N in (8, 10, 20)}
     out["not_run"]["per-agent N=20"] = ("40 LMIs of size 78 with dense slacks: beyond the two-core machine (about 5 "
                                         "times the time per two more agents); regions='local' answers N = 20")
     return out
