@@ -17,7 +17,8 @@ __all__ = ["RATE_FLOOR", "SOLVER_MARGIN", "VERIFY_RTOL", "C_ROUND_UP", "INTERSAM
 #: Smallest decay rate κ (1/s, λ = 1 − hκ) searched: below it a certificate says nothing useful.
 RATE_FLOOR = 1e-3
 #: Margin of the strict inequalities given to the solver, relative to each inequality's a-priori
-#: scale (``t ≥ ‖P‖`` a variable): ``L_S ⪯ −SOLVER_MARGIN·a_S·t·I`` with ``a_S = (‖Δ_S‖² + 2‖Δ_S‖)/h + κ``,
+#: scale (``t ≥ trace P ≥ ‖P‖`` a variable in :mod:`petlab.certify`, ``t ≥ ‖P_m‖`` in :mod:`petlab.delayed`):
+#: ``L_S ⪯ −SOLVER_MARGIN·a_S·t·I`` with ``a_S = (‖Δ_S‖² + 2‖Δ_S‖)/h + κ``,
 #: ``P ⪰ SOLVER_MARGIN·t·I``, ``P − C_ijᵀC_ij ⪰ SOLVER_MARGIN·t·I``: a hundred times the margin the
 #: re-check asks for (:data:`VERIFY_RTOL`), so that the solver's own tolerance does not eat it.
 SOLVER_MARGIN = 1e-7

@@ -2,7 +2,7 @@
 
 API
 ---
-``certify(system, strategy, *, sampling_period, sigma=0.5, eta=0.0, b=1.0, delay_bound=0.0, delays=None, rate=None, solver="CLARABEL")``
+``certify(system, strategy, *, sampling_period, sigma=0.5, eta=0.0, b=1.0, delay_bound=0.0, delays=None, rate=None, solver="CLARABEL", regions="all")``
     Returns a :class:`Certificate` with ``status`` in {"certified", "infeasible", "inconclusive"} and a
     ``message``; when certified: the storage ``V(ξ) = ξᵀPξ`` on the lifted state of
     :mod:`petlab.lifted`, ``lam`` (λ = 1 − h·rate), ``c`` and ``V_inf = c/(1 − λ)`` with
@@ -20,7 +20,7 @@ API
     from random initial states and along the worst directions of P, at several sizes, checked
     against the envelope at every instant and the pairwise bound between samples;
     ``max_ratio`` (largest V / envelope), ``max_pair_ratio``.
-``max_sigma(system, strategy, *, sampling_period, eta=0.0, b=1.0, delay_bound=0.0, delays=None, sigma_hi=1.0, tol=1e-3)``
+``max_sigma(system, strategy, *, sampling_period, eta=0.0, b=1.0, delay_bound=0.0, delays=None, sigma_hi=1.0, tol=1e-3, regions="all")``
     Returns a :class:`SigmaSearch` (``sigma_max``, ``certificate`` at σ_max, ``bracket``,
     ``evaluations``).
 ``lifted_loop(system, sampling_period)``, ``trigger_forms(loop, strategy, *, sigma, eta, b=1.0, delay_bound=0.0)``
@@ -41,7 +41,8 @@ the homogenised η).  With ``λ = 1 − hκ`` the LMI is divided by h and writte
 so that h = 0.002 is as well conditioned as h = 0.1.  ``P ⪰ C_ijᵀC_ij`` for every pair (C_ij:
 ``x_i − x_j`` at t_{μ−1} from ξ_μ) makes V bound every pairwise disagreement, so that minimising
 ``c`` for a given κ minimises the ultimate bound ``V_inf = c/(1 − λ)``; the rate κ is searched
-(bisection for the largest, then a golden-section search for the smallest ``V_inf``).
+(bracketed by factors of 10 from :data:`RATE_START`, then a golden-section search for the smallest ``V_inf``
+that stops when V_inf moves less than :data:`SEARCH_RTOL`: 6 solves on the paper's example).
 
 Note: without linear terms the homogenised S-procedure splits into the quadratic LMIs (which do
 not involve κ_i) and the constant inequality, so whether a certificate exists does not depend on
@@ -50,6 +51,13 @@ not involve κ_i) and the constant inequality, so whether a certificate exists d
 Symmetry: when the relabelling i → N+1−i maps the graph and the rule to themselves (a path, a ring),
 P is asked to commute with it and one LMI of each mirrored pair of firing sets is solved (exact: the
 average of a solution and its mirror image is a solution); the re-check is always on every set.
+
+Large N: the 2^N LMIs (size (2N − 1)n) cost too much beyond N ≈ 6 on two cores.  ``regions="per-agent"``
+replaces them by 2N LMIs that imply every one of them (multipliers independent of the firing set, a
+storage whose model-error block is block diagonal, slack matrices; the argument is in :func:`certify`),
+``regions="local"`` by the same condition with a banded storage in spanning-tree coordinates and local
+slacks, every LMI of a size independent of N on a path (:class:`_LocalProblem`).  Both are re-checked on
+all 2^N firing sets when N ≤ :data:`VERIFY_ALL_MAX_N` and on their own LMIs beyond.
 
 With delays: :mod:`petlab.delayed` (``certify(..., delays=...)`` calls it) adds one discrepancy per
 channel in flight to the lifted state and a storage per mode (clocks and messages in flight), for rules
@@ -67,6 +75,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,12 +87,31 @@ from .lifted import LiftedLoop, TriggerForms, lifted_loop, trigger_forms
 
 __all__ = ["Certificate", "Verification", "AttackReport", "SigmaSearch", "certify", "verify_certificate",
            "attack_certificate", "max_sigma", "RATE_FLOOR", "SIGMA_FLOOR", "SOLVER_MARGIN", "VERIFY_RTOL", "STATUSES",
-           "INTERSAMPLE_POINTS", "C_ROUND_UP"]
+           "INTERSAMPLE_POINTS", "C_ROUND_UP", "REGIONS", "VERIFY_ALL_MAX_N", "SEARCH_RTOL", "RATE_START",
+           "SOLVER_OPTIONS", "LOCAL_BANDWIDTH", "LOCAL_SOLVER_MARGIN"]
 
+#: The choices of ``certify(regions=…)``: one LMI per firing set, or the reduced O(N) LMIs.
+REGIONS = ("all", "per-agent", "local")
+#: ``regions="local"``: largest distance (in blocks of the interleaved tree order) between coupled blocks of P̂.
+LOCAL_BANDWIDTH = 2
+#: ``regions="local"`` asks the solver for this margin, relative as :data:`SOLVER_MARGIN` (the change of coordinates
+#: back to ξ scales it by up to ``σ_min(T)²``; the re-check in ξ decides).
+LOCAL_SOLVER_MARGIN = 1e-7
 #: The outcomes of :func:`certify`.
 STATUSES = ("certified", "infeasible", "inconclusive")
 #: :func:`max_sigma` gives up (``sigma_max`` None) when no σ down to this fraction of ``sigma_hi`` has a certificate.
 SIGMA_FLOOR = 1e-6
+#: ``regions="per-agent"`` certificates are re-checked on every firing set up to this N (2^N LMIs), beyond it on
+#: their own O(N) LMIs.
+VERIFY_ALL_MAX_N = 12
+#: Options passed to the solver by name (cvxpy's keyword arguments), per solver.  Empty: on the paper's example
+#: Clarabel's defaults were as fast as any setting tried (qdldl instead of faer, one thread, no chordal
+#: decomposition, no equilibration, no iterative refinement, tolerances 1e-7), within the machine's noise.
+SOLVER_OPTIONS = {}
+#: The rate search stops when the two inner points of its golden section give V_inf within this relative distance.
+SEARCH_RTOL = 0.01
+#: First rate tried (1/s): the search grows or shrinks it by 10 until it brackets the largest feasible rate.
+RATE_START = 0.1
 
 
 @dataclass(eq=False)
@@ -140,6 +168,12 @@ class Certificate:
         The lifted loop certified.
     forms : TriggerForms or None
         The rule's quadratic forms.
+    regions : {"all", "per-agent", "local"}
+        One LMI per firing set, or the reduced O(N) LMIs of :func:`certify` (``multipliers`` then has
+        one row, the same for every firing set, and ``slacks`` holds ``G_1 … G_{N−1}``).
+    slacks : (N − 1, dim, dim) or (N, dim, dim) ndarray or None
+        The slack matrices of ``regions="per-agent"`` (``G_N = L_0 − Σ G_i``) or ``"local"`` (all N, in ξ;
+        the remainder ``L_0 − Σ G_i`` is an LMI of its own).
     """
 
     status: str
@@ -167,6 +201,8 @@ class Certificate:
     solver: str = "CLARABEL"
     loop: LiftedLoop | None = field(default=None, repr=False)
     forms: TriggerForms | None = field(default=None, repr=False)
+    regions: str = "all"
+    slacks: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def certified(self) -> bool:
@@ -242,7 +278,7 @@ class Certificate:
         """
         keys = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate", "lam",
                 "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound", "solve_s",
-                "solves", "solver")
+                "solves", "solver", "regions")
         return {k: getattr(self, k) for k in keys} | {"margins": dict(self.margins)}
 
     def _need(self):
@@ -253,8 +289,14 @@ class Certificate:
 # ------------------------------------------------------------------------------------------------
 # the LMIs
 # ------------------------------------------------------------------------------------------------
+_PAIRS = weakref.WeakKeyDictionary()
+
+
 def _pair_matrices(loop: LiftedLoop) -> list:
-    return [(i, j, loop.pair_matrix(i, j, 0.0)) for i in range(loop.N) for j in range(i + 1, loop.N)]
+    """``(i, j, C_ij)`` for every pair (C_ij = :meth:`LiftedLoop.pair_matrix` at τ = 0), once per loop."""
+    if loop not in _PAIRS:
+        _PAIRS[loop] = [(i, j, loop.pair_matrix(i, j, 0.0)) for i in range(loop.N) for j in range(i + 1, loop.N)]
+    return _PAIRS[loop]
 
 
 def _sets(loop: LiftedLoop, forms: TriggerForms) -> list:
@@ -285,6 +327,11 @@ def _mirror(loop: LiftedLoop, forms: TriggerForms):
     return T
 
 
+@dataclass(frozen=True)
+class _Value:
+    value: object
+
+
 class _Problem:
     """The SDP of one (loop, rule), with the rate κ a cvxpy parameter (compiled once, solved often).
 
@@ -302,45 +349,88 @@ class _Problem:
         self.mirror = mirror if free is None else None
         if self.mirror is not None:
             w, v = np.linalg.eigh(self.mirror)
-            Up, Um = v[:, w > 0], v[:, w < 0]
-            self._Y = cp.Variable((Up.shape[1], Up.shape[1]), symmetric=True)
-            self._Z = cp.Variable((Um.shape[1], Um.shape[1]), symmetric=True)
-            P = Up @ self._Y @ Up.T + Um @ self._Z @ Um.T
+            bases = [v[:, w > 0], v[:, w < 0]]
             self._rep = [k for k, S in enumerate(sets) if tuple(S) <= tuple(reversed(S))]
             pairs = [(i, j, C) for i, j, C in _pair_matrices(loop) if (i, j) <= (N - 1 - j, N - 1 - i)]
         else:
-            P = cp.Variable((dim, dim), symmetric=True)
+            bases = [np.eye(dim)]
             self._rep = list(range(len(sets)))
             pairs = _pair_matrices(loop)
-        self.P = P
+        # P = Σ_k x_k P_k over a basis of the symmetric matrices of the form U Y Uᵀ (U: the bases): every LMI is then
+        # one affine expression of x with numeric coefficients (a few cvxpy atoms each: compiled in a fraction of
+        # the time the matrix expressions take)
+        Pb = []
+        for U in bases:
+            r = U.shape[1]
+            for a_ in range(r):
+                for b_ in range(a_, r):
+                    E = np.outer(U[:, a_], U[:, b_])
+                    Pb.append(E + E.T if a_ != b_ else E)
+        Pb = np.array(Pb)
+        self._Pbasis = Pb
+        x = self._x = cp.Variable(len(Pb))
         self.kappa = cp.Parameter(nonneg=True)
         self.tau = tau = cp.Variable((len(self._rep), N))
         self.c = cp.Variable(nonneg=True)
-        self.t = t = cp.Variable(nonneg=True)  # t ≥ ‖P‖: the margins scale with the storage
+        self.t = t = cp.Variable(nonneg=True)  # t ≥ trace P ≥ ‖P‖: the margins scale with the storage
         I = np.eye(dim)
+
+        def proj(mats, U):  # (K, dim, dim) → the (r², K) coefficients of Uᵀ·U, r = U.shape[1]
+            X = U.T @ mats @ U
+            return X.reshape(len(mats), -1).T
+
+        def lmi(expr_of, U):  # expr_of(U) is the vec of Uᵀ L U; the LMI symmetrised
+            r = U.shape[1]
+            L = cp.reshape(expr_of(U), (r, r), order="C")
+            return (L + L.T) / 2, np.eye(r)
+
+        # a firing set or pair that the mirror maps to itself: its LMI commutes with T (the multipliers of such a
+        # set may be asked to be mirror-symmetric, by the same averaging), so it splits into the two
+        # eigenspaces of T: two LMIs of half the size (exact; the re-check is on the full matrices)
+        own = bases if self.mirror is not None else [np.eye(dim)]
         mask = np.ones((len(self._rep), N))
         if free is not None:  # a multiplier left without its sign constraint (the verifier's negative tests)
             mask[free] = 0.0
-        cons = [P << t * I, P >> SOLVER_MARGIN * t * I, cp.multiply(mask, tau) >= 0]
-        for _, _, C in pairs:
-            cons.append(P - C.T @ C >> SOLVER_MARGIN * t * I)
+        # P ⪰ margin·t·I is implied by any P − C_ijᵀC_ij ⪰ margin·t·I (C_ijᵀC_ij ⪰ 0): no LMI of its own
+        cons = [np.trace(Pb, axis1=1, axis2=2) @ x <= t, cp.multiply(mask, tau) >= 0]
+        for i, j, C in pairs:
+            split = self.mirror is not None and (i, j) == (N - 1 - j, N - 1 - i)
+            for U in (own if split else [np.eye(dim)]):
+                L, Ir = lmi(lambda U: proj(Pb, U) @ x - (U.T @ C.T @ C @ U).ravel(), U)
+                cons.append(L >> SOLVER_MARGIN * t * Ir)
         for row, k in enumerate(self._rep):
             S = sets[k]
+            split = self.mirror is not None and tuple(S) == tuple(reversed(S))
             D = loop.step_delta(S)
             nD = float(np.linalg.norm(D, 2))
-            lhs = (D.T @ P @ D + D.T @ P + P @ D) / h + self.kappa * P
-            const = 0
+            DPD = D.T @ Pb @ D
+            PD = Pb @ D
+            core = (DPD + PD + np.transpose(PD, (0, 2, 1))) / h
+            sign = np.where(np.array(S, dtype=bool), 1.0, -1.0)
             if not forms.always:
-                for i in range(N):
-                    sign = 1.0 if S[i] else -1.0
-                    lhs = lhs + sign * tau[row, i] * forms.Q[i]
-                    const = const - sign * tau[row, i] * forms.kappa[i]
-                cons.append(self.c >= const)
+                cons.append(self.c >= -(sign * forms.kappa) @ tau[row])
+                if split:
+                    cons += [tau[row, i] == tau[row, N - 1 - i] for i in range(N // 2)]
             margin = SOLVER_MARGIN * ((nD ** 2 + 2 * nD) / h * t + self.kappa * t)
-            cons.append((lhs + lhs.T) / 2 << -margin * I)
+
+            def expr_of(U, core=core, sign=sign, row=row):
+                e = proj(core, U) @ x + self.kappa * (proj(Pb, U) @ x)
+                if not forms.always:
+                    e = e + proj(sign[:, None, None] * forms.Q, U) @ tau[row]
+                return e
+
+            for U in (own if split else [np.eye(dim)]):
+                L, Ir = lmi(expr_of, U)
+                cons.append(L << -margin * Ir)
         objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
         self.problem = cp.Problem(cp.Minimize(objective), cons)
         self.solves = 0
+
+    @property
+    def P(self):
+        """The storage as a value holder (``.value``: ``Σ_k x_k P_k``, None before a solve)."""
+        x = self._x.value
+        return _Value(None if x is None else np.einsum("k,kab->ab", x, self._Pbasis))
 
     def _full_tau(self, tau: np.ndarray) -> np.ndarray:
         """The multipliers of every firing set from those of the constrained ones (mirrored: permuted)."""
@@ -362,7 +452,7 @@ class _Problem:
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                self.problem.solve(solver=self.solver)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
         except cp.error.SolverError as exc:
             return f"failed: {exc}", None, None
         st = self.problem.status
@@ -374,13 +464,300 @@ class _Problem:
         return f"failed: solver status {st}", None, None
 
 
-def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solves) -> Certificate:
+def _reset_projections(loop: LiftedLoop) -> list:
+    """``Π_i``: the diagonal 0/1 projection of ξ on agent i's model error e_i (what agent i's broadcast resets)."""
+    out = []
+    for i in range(loop.N):
+        d = np.zeros(loop.dim)
+        d[loop.nx + i * loop.n: loop.nx + (i + 1) * loop.n] = 1.0
+        out.append(d)
+    return out
+
+
+def _agent_margin_scale(loop: LiftedLoop) -> float:
+    """``(‖Δ‖² + 2‖Δ‖)/h`` with ‖Δ‖ the largest of ``‖M_S − I‖`` over S = ∅, each single agent and all agents."""
+    N = loop.N
+    sets = [tuple([False] * N), tuple([True] * N)] + [tuple(k == i for k in range(N)) for i in range(N)]
+    nD = max(float(np.linalg.norm(loop.step_delta(S), 2)) for S in sets)
+    return (nD ** 2 + 2 * nD) / loop.h
+
+
+class _AgentProblem:
+    """The reduced SDP of ``regions="per-agent"``: O(N) LMIs instead of one per firing set (see :func:`certify`).
+
+    Multipliers ``τ_i`` independent of the firing set and a storage whose model-error block is block
+    diagonal (``P_{e_i e_j} = 0`` for i ≠ j) make the LMI of the firing set with indicator ``s ∈ {0,1}^N``
+    affine in s: ``L(s) = L_0 + Σ_i s_i L_i`` (:func:`_agent_terms`).  Slack matrices with
+    ``G_1 + … + G_N = L_0``, ``G_i ⪯ −m I`` and ``G_i + L_i ⪯ −m I`` give ``L(s) = Σ_i (G_i + s_i L_i) ⪯ −Nm I``
+    for every s.  V bounds every pair through ``P ⪰ 2 E_xᵀE_x`` (``V ≥ 2‖x̃‖² ≥ ‖x_i − x_j‖²``): one LMI
+    instead of N(N − 1)/2.
+    """
+
+    regions = "per-agent"
+
+    def __init__(self, loop: LiftedLoop, forms: TriggerForms, solver: str):
+        import cvxpy as cp
+
+        self.loop, self.forms, self.solver = loop, forms, solver
+        self.sets = loop.firing_sets() if loop.N <= VERIFY_ALL_MAX_N else None
+        N, n, nx, dim, h = loop.N, loop.n, loop.nx, loop.dim, loop.h
+        Pxx = cp.Variable((nx, nx), symmetric=True)
+        Pxe = cp.Variable((nx, N * n))
+        blocks = [cp.Variable((n, n), symmetric=True) for _ in range(N)]
+        Pee = cp.bmat([[blocks[i] if i == j else np.zeros((n, n)) for j in range(N)] for i in range(N)])
+        self.P = P = cp.bmat([[Pxx, Pxe], [Pxe.T, Pee]])
+        self.kappa = cp.Parameter(nonneg=True)
+        self.tau = tau = cp.Variable(N, nonneg=True)
+        self.c = cp.Variable(nonneg=True)
+        self.t = t = cp.Variable(nonneg=True)
+        I = np.eye(dim)
+        Ex = np.zeros((nx, dim))
+        Ex[:, :nx] = np.eye(nx)
+        m = SOLVER_MARGIN * t * (_agent_margin_scale(loop) + self.kappa)
+        L0, Ls = _agent_terms(loop, forms, P, tau, self.kappa, np.eye(dim))
+        self.G = [cp.Variable((dim, dim), symmetric=True) for _ in range(N - 1)]
+        G = self.G + [L0 - sum(self.G)]
+        cons = [cp.trace(P) <= t, P - 2 * Ex.T @ Ex >> SOLVER_MARGIN * t * I,
+                self.c >= np.abs(forms.kappa) @ tau]
+        for Gi, Li in zip(G, Ls):
+            cons += [(Gi + Gi.T) / 2 << -m * I, (Gi + Li + (Gi + Li).T) / 2 << -m * I]
+        objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.solves = 0
+        self._slacks = {}
+
+    def solve(self, kappa: float):
+        """(status, P, tau) at rate κ (tau one row: the same multipliers for every firing set)."""
+        import cvxpy as cp
+
+        self.kappa.value = float(kappa)
+        self.solves += 1
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+        except cp.error.SolverError as exc:
+            return f"failed: {exc}", None, None
+        st = self.problem.status
+        if st == cp.INFEASIBLE:
+            return "infeasible", None, None
+        if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.P.value is not None:
+            self._slacks[float(kappa)] = np.array([np.asarray(G.value) for G in self.G])
+            return "optimal", np.asarray(self.P.value), np.asarray(self.tau.value).reshape(1, -1)
+        return f"failed: solver status {st}", None, None
+
+    def slacks(self, kappa: float):
+        return self._slacks.get(float(kappa))
+
+
+def _tree_coordinates(loop: LiftedLoop) -> tuple:
+    """An invertible T with ``Tξ`` = the differences ``x_parent − x_v`` along a BFS spanning tree (from agent 1) and the
+    model errors, interleaved per agent in BFS order (the edge to v's parent, then e_v), and each new coordinate's
+    block (agent position in that order, 0 … 2N − 2).  On a path the lifted maps are banded in these coordinates."""
+    N, n, nx = loop.N, loop.n, loop.nx
+    Adj = loop.system.graph.adjacency
+    order, parent, queue = [0], {0: None}, [0]
+    while queue:
+        v = queue.pop(0)
+        for w in np.flatnonzero(Adj[v]):
+            if int(w) not in parent:
+                parent[int(w)] = v
+                order.append(int(w))
+                queue.append(int(w))
+    edges = {v: k for k, v in enumerate(order[1:])}
+    Dt = np.zeros((N - 1, N))
+    for v, k in edges.items():
+        Dt[k, parent[v]], Dt[k, v] = 1.0, -1.0
+    Tx = np.kron(Dt @ loop.W, np.eye(n))  # d = (Dᵀ ⊗ I) x = (DᵀW ⊗ I) x̃
+    rows, block = [], []
+    for v in order:  # the edge to v's parent just before e_v: on a path each block couples blocks ≤ 3 away
+        if v in edges:
+            k = edges[v]
+            rows += [np.concatenate([Tx[k * n + r], np.zeros(N * n)]) for r in range(n)]
+            block += [len(block) // n] * n
+        for r in range(n):
+            row = np.zeros(loop.dim)
+            row[nx + v * n + r] = 1.0
+            rows.append(row)
+        block += [len(block) // n] * n
+    return np.array(rows), np.array(block)
+
+
+class _LocalProblem:
+    """The reduced SDP of ``regions="local"``: the per-agent LMIs of :class:`_AgentProblem` with local structure.
+
+    In the coordinates of :func:`_tree_coordinates` (``P = TᵀP̂T``) the storage ``P̂`` is banded (blocks at
+    most :data:`LOCAL_BANDWIDTH` apart in the interleaved order, model-error blocks of different agents zero),
+    each ``G_i`` lives on the blocks that ``L_i`` touches, and ``L_0 − Σ G_i`` is a sum of matrices ``H_c`` ⪯ −mI
+    on consecutive windows of blocks as wide as ``L_0``'s band: every LMI is small (size independent of N
+    on a path), and every firing set's LMI is ``Tᵀ(Σ_c H_c + Σ_i (G_i + s_i L_i))T`` ⪯ 0.  V bounds every pair
+    through ``P̂ ⪰ (N − 1) E_dᵀE_d`` (a pair's path in the tree has at most N − 1 edges, so
+    ``‖x_i − x_j‖² ≤ (N − 1) Σ_k ‖d_k‖²``).  The solver sees the maps in the new coordinates with the
+    rounding residue below 1e-13 of their largest entry dropped; the re-check uses the exact maps in ξ.
+    """
+
+    regions = "local"
+
+    def __init__(self, loop: LiftedLoop, forms: TriggerForms, solver: str):
+        import cvxpy as cp
+        import scipy.sparse as sps
+
+        self.loop, self.forms, self.solver = loop, forms, solver
+        self.sets = loop.firing_sets() if loop.N <= VERIFY_ALL_MAX_N else None
+        N, n, dim, h = loop.N, loop.n, loop.dim, loop.h
+        T, block = _tree_coordinates(loop)
+        Ti = np.linalg.inv(T)
+        self.T = T
+
+        def chop(X):
+            X = np.asarray(X, dtype=float)
+            return np.where(np.abs(X) > 1e-13 * max(np.abs(X).max(), 1e-300), X, 0.0)
+
+        D = chop(T @ loop.step_delta(tuple([False] * N)) @ Ti)
+        M = np.eye(dim) + D
+        Q = [chop(Ti.T @ q @ Ti) for q in forms.Q]
+        nb = int(block.max()) + 1
+        onehot = np.zeros((dim, nb))
+        onehot[np.arange(dim), block] = 1.0
+
+        def bpat(X):  # block pattern of a matrix
+            return (onehot.T @ (np.abs(X) > 0) @ onehot) > 0
+
+        e_blocks = [int(block[np.flatnonzero(T[:, loop.nx + i * n])[0]]) for i in range(N)]
+        pos = np.arange(nb)
+        is_e = np.isin(pos, e_blocks)
+        Ppat = (np.abs(pos[:, None] - pos[None, :]) <= LOCAL_BANDWIDTH) & ~(is_e[:, None] & is_e[None, :] &
+                                                                             (pos[:, None] != pos[None, :]))
+        # P̂ from its free entries (the pattern's upper triangle): P̂ = reshape(B p)
+        full = (onehot @ Ppat @ onehot.T) > 0
+        iu = [(a, b) for a in range(dim) for b in range(a, dim) if full[a, b]]
+        r, c, v = [], [], []
+        for k, (a, b) in enumerate(iu):
+            r.append(a * dim + b), c.append(k), v.append(1.0)
+            if a != b:
+                r.append(b * dim + a), c.append(k), v.append(1.0)
+        Bm = sps.csc_matrix((v, (r, c)), shape=(dim * dim, len(iu)))
+        p = cp.Variable(len(iu))
+        Ph = cp.reshape(Bm @ p, (dim, dim), order="C")
+        self._p, self._Bm = p, Bm
+        self.kappa = cp.Parameter(nonneg=True)
+        self.tau = tau = cp.Variable(N, nonneg=True)
+        self.c = cp.Variable(nonneg=True)
+        self.t = t = cp.Variable(nonneg=True)
+        Ds, Ms = sps.csr_matrix(D), sps.csr_matrix(M)
+        m = LOCAL_SOLVER_MARGIN * t * (_agent_margin_scale(loop) + self.kappa)
+        L0 = (Ds.T @ Ph @ Ds + Ds.T @ Ph + Ph @ Ds) / h + self.kappa * Ph
+        L0pat = bpat(np.abs(D).T @ full @ np.abs(D) + full)
+        for i in range(N):
+            L0 = L0 - tau[i] * Q[i]
+            L0pat |= bpat(Q[i])
+        d_rows = np.flatnonzero(~np.isin(block, e_blocks))
+        Ed = np.zeros((len(d_rows), dim))
+        Ed[np.arange(len(d_rows)), d_rows] = 1.0
+        cons = [cp.sum(p[[k for k, (a, b) in enumerate(iu) if a == b]]) <= t, self.c >= np.abs(forms.kappa) @ tau]
+        # the normalisation on its own band (a sum of windowed LMIs would be cheaper; one LMI of size dim is fine)
+        cons.append(Ph - (N - 1) * Ed.T @ Ed >> LOCAL_SOLVER_MARGIN * t * np.eye(dim))
+        scatter = 0
+        self.G, self._J = [], []
+        for i in range(N):
+            Pi = np.zeros(dim)
+            Pi[block == e_blocks[i]] = 1.0
+            Pi = sps.diags(Pi)
+            Y = Pi @ Ph + Ph @ Pi - Pi @ Ph @ Pi
+            Li = -(Ms.T @ Y @ Ms) / h + 2 * tau[i] * Q[i]
+            Ypat = np.zeros((nb, nb), dtype=bool)
+            Ypat[e_blocks[i], :] = Ppat[e_blocks[i], :]
+            Ypat |= Ypat.T
+            Lpat = bpat(np.abs(M).T @ (onehot @ Ypat @ onehot.T) @ np.abs(M)) | bpat(Q[i])
+            Jb = np.flatnonzero(Lpat.any(axis=0))
+            J = np.flatnonzero(np.isin(block, Jb))
+            G = cp.Variable((len(J), len(J)), symmetric=True)
+            E = sps.csc_matrix((np.ones(len(J)), (J, np.arange(len(J)))), shape=(dim, len(J)))
+            LiJ = Li[J, :][:, J]
+            cons += [G << -m * np.eye(len(J)), (G + LiJ + (G + LiJ).T) / 2 << -m * np.eye(len(J))]
+            scatter = scatter + E @ G @ E.T
+            self.G.append(G)
+            self._J.append(J)
+        ii, jj = np.nonzero(L0pat)
+        w = int(np.max(np.abs(ii - jj))) if len(ii) else 0
+        for k in range(max(1, nb - w)):
+            Cb = np.arange(k, min(nb, k + w + 1))
+            C = np.flatnonzero(np.isin(block, Cb))
+            H = cp.Variable((len(C), len(C)), symmetric=True)
+            E = sps.csc_matrix((np.ones(len(C)), (C, np.arange(len(C)))), shape=(dim, len(C)))
+            cons.append(H << -m * np.eye(len(C)))
+            scatter = scatter + E @ H @ E.T
+        cover = (onehot @ (L0pat | (np.abs(pos[:, None] - pos[None, :]) <= w)) @ onehot.T) > 0
+        rows = np.flatnonzero(cover.ravel())
+        Sel = sps.csc_matrix((np.ones(len(rows)), (np.arange(len(rows)), rows)), shape=(len(rows), dim * dim))
+        cons.append(Sel @ cp.vec(L0 - scatter, order="C") == 0)
+        # every entry outside the windows must vanish in L0 by structure (L0's band is w)
+        objective = self.c if np.any(forms.kappa > 0) else t * 1e-6
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.solves = 0
+        self._slacks = {}
+
+    def solve(self, kappa: float):
+        """(status, P, tau) at rate κ, P in the lifted coordinates ξ (``TᵀP̂T``)."""
+        import cvxpy as cp
+
+        self.kappa.value = float(kappa)
+        self.solves += 1
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=self.solver, **SOLVER_OPTIONS.get(self.solver, {}))
+        except cp.error.SolverError as exc:
+            return f"failed: {exc}", None, None
+        st = self.problem.status
+        if st == cp.INFEASIBLE:
+            return "infeasible", None, None
+        if st in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self._p.value is not None:
+            dim, T = self.loop.dim, self.T
+            Ph = (self._Bm @ self._p.value).reshape(dim, dim)
+            Gs = []
+            for G, J in zip(self.G, self._J):
+                X = np.zeros((dim, dim))
+                X[np.ix_(J, J)] = G.value
+                Gs.append(T.T @ X @ T)
+            self._slacks[float(kappa)] = np.array(Gs)
+            return "optimal", T.T @ Ph @ T, np.asarray(self.tau.value).reshape(1, -1)
+        return f"failed: solver status {st}", None, None
+
+    def slacks(self, kappa: float):
+        return self._slacks.get(float(kappa))
+
+
+def _agent_terms(loop: LiftedLoop, forms: TriggerForms, P, tau, kappa, I):
+    """``L_0`` and ``L_i`` of ``L(s) = L_0 + Σ_i s_i L_i`` (divided by h), for cvxpy expressions or numbers.
+
+    ``M_S = (I − Σ_{i∈S} Π_i) M_∅`` (a broadcast zeroes the model error of its sender), so with
+    ``P_{e_i e_j} = 0`` (i ≠ j) ``M_SᵀPM_S = M_∅ᵀ(P − Σ_{i∈S} (Π_iP + PΠ_i − Π_iPΠ_i))M_∅``: with
+    ``Δ = M_∅ − I``, ``L_0 = (ΔᵀPΔ + ΔᵀP + PΔ)/h + κP − Σ_i τ_iQ_i`` and
+    ``L_i = −M_∅ᵀ(Π_iP + PΠ_i − Π_iPΠ_i)M_∅/h + 2τ_iQ_i``.
+    """
+    h, N = loop.h, loop.N
+    D = loop.step_delta(tuple([False] * N))
+    M = np.eye(loop.dim) + D
+    L0 = (D.T @ P @ D + D.T @ P + P @ D) / h + kappa * P
+    Ls = []
+    for i, d in enumerate(_reset_projections(loop)):
+        Pi = np.diag(d)
+        L0 = L0 - tau[i] * forms.Q[i]
+        Ls.append(-(M.T @ (Pi @ P + P @ Pi - Pi @ P @ Pi) @ M) / h + 2 * tau[i] * forms.Q[i])
+    return L0, Ls
+
+
+def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solves, regions="all",
+              slacks=None) -> Certificate:
     """A certificate from the solver's numbers (P symmetrised, τ clipped at 0, c from the multipliers), verified."""
     P = (np.asarray(P) + np.asarray(P).T) / 2
     tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
     h = loop.h
     if forms.always:
         c_scaled = 0.0
+    elif regions in ("per-agent", "local"):  # the worst firing set of constant multipliers: nobody fires (for κ_i ≥ 0)
+        c_scaled = float(tau[0] @ np.abs(forms.kappa)) * (1 + C_ROUND_UP)
     else:
         signs = np.where(np.array(sets, dtype=bool), 1.0, -1.0)
         # the smallest c the multipliers admit, rounded up by 1e-12 so that c/h ≥ each set's need in floating point
@@ -388,7 +765,8 @@ def _assemble(loop, forms, sets, P, tau, kappa, status_message, solver, t0, solv
     lam = 1.0 - h * kappa
     cert = Certificate(status="inconclusive", message="", strategy=forms.strategy, sampling_period=h,
                        sigma=forms.sigma, eta=forms.eta, b=forms.b, delay_bound=forms.delay_bound, rate=float(kappa), lam=lam, c=c_scaled * h,
-                       V_inf=(c_scaled * h) / (h * kappa), P=P, multipliers=tau, solver=solver, loop=loop, forms=forms)
+                       V_inf=(c_scaled * h) / (h * kappa), P=P, multipliers=tau, solver=solver, loop=loop, forms=forms,
+                       regions=regions, slacks=slacks)
     ver = verify_certificate(cert)
     cert.margins = dict(ver.margins)
     cert.solve_s, cert.solves = time.perf_counter() - t0, solves
@@ -442,14 +820,20 @@ def verify_certificate(cert: Certificate) -> Verification:
     failures = []
     if P.shape != (dim, dim) or not np.all(np.isfinite(P)) or not np.array_equal(P, P.T):
         return Verification(False, {}, (f"P must be a finite symmetric ({dim}, {dim}) matrix",))
-    if tau is None or tau.shape != (len(sets), loop.N):
-        return Verification(False, {}, (f"the multipliers must have shape ({len(sets)}, {loop.N}): one row per "
-                                        "firing set",))
+    per_agent = cert.regions in ("per-agent", "local") and not forms.always
+    rows = 1 if per_agent else len(sets)
+    if tau is None or tau.shape != (rows, loop.N):
+        return Verification(False, {}, (f"the multipliers must have shape ({rows}, {loop.N}): one row per "
+                                        "firing set" + (" (regions='per-agent': one for all)" if per_agent else ""),))
     if np.any(tau < 0) or not np.all(np.isfinite(tau)):
         failures.append(f"a multiplier is negative or not finite (smallest {tau.min():.3g})")
     nP = float(np.linalg.norm(P, 2))
     lmi_margin = np.inf
     c_scaled = cert.c / h
+    if per_agent:
+        if loop.N > VERIFY_ALL_MAX_N:
+            return _verify_per_agent(cert, failures)
+        tau = np.repeat(tau, len(sets), axis=0)  # the same multipliers for every firing set, each LMI re-checked
     for k, S in enumerate(sets):
         D = loop.step_delta(S)
         core = (D.T @ P @ D + D.T @ P + P @ D) / h
@@ -470,6 +854,15 @@ def verify_certificate(cert: Certificate) -> Verification:
             failures.append(f"firing set {_set_name(S)}: largest eigenvalue {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}")
         if c_scaled < need:
             failures.append(f"firing set {_set_name(S)}: c/h = {c_scaled:.6g} < {need:.6g} (the homogenised constant)")
+    pmin, bmin = _storage_checks(loop, P, failures)
+    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": float(bmin), "multipliers": float(tau.min()),
+               "required": VERIFY_RTOL}
+    return Verification(not failures, margins, tuple(failures))
+
+
+def _storage_checks(loop: LiftedLoop, P: np.ndarray, failures: list) -> tuple:
+    """``λ_min(P)/‖P‖`` and the smallest ``λ_min(P − C_ijᵀC_ij)/‖P‖``, each ≥ VERIFY_RTOL or a failure line."""
+    nP = float(np.linalg.norm(P, 2))
     pmin = float(np.linalg.eigvalsh(P)[0]) / nP
     if pmin < VERIFY_RTOL:
         failures.append(f"P is not positive definite with margin (λ_min/‖P‖ = {pmin:.3g})")
@@ -479,7 +872,59 @@ def verify_certificate(cert: Certificate) -> Verification:
     if bmin < VERIFY_RTOL:
         failures.append(f"P − C_ijᵀC_ij is not positive definite with margin ({bmin:.3g}): V does not bound "
                         "the pairwise disagreement")
-    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": float(bmin), "multipliers": float(tau.min()),
+    return pmin, float(bmin)
+
+
+def _verify_per_agent(cert: Certificate, failures: list) -> Verification:
+    """The re-check of a ``regions="per-agent"`` certificate on its own 2N LMIs (N > VERIFY_ALL_MAX_N).
+
+    Checks, in floating point with the certificate's numbers: ``P_{e_ie_j} = 0`` exactly for i ≠ j (what
+    makes the LMI affine in the firing set); with ``G_N = L_0 − Σ_{i<N} G_i`` ("per-agent") or the remainder
+    ``R = L_0 − Σ_i G_i`` ("local") and ``L_0``, ``L_i`` of :func:`_agent_terms`, every firing set's LMI
+    ``L(s) = [R +] Σ_i (G_i + s_i L_i)`` has ``λ_max ≤ Σ_i max(λ_max(G_i), λ_max(G_i + L_i)) [+ λ_max(R)]``,
+    which must be ≤ −VERIFY_RTOL·scale (scale: the norms of every term; a "local" slack lives on a few
+    blocks, so its own λ_max is 0 and the margin comes from the remainder); and ``c/h ≥ Σ_i τ_i|κ_i|``
+    (the worst firing set).
+    """
+    loop, forms, P, kappa = cert.loop, cert.forms, cert.P, cert.rate
+    N, n, nx, h = loop.N, loop.n, loop.nx, loop.h
+    tau = cert.multipliers[0]
+    for i in range(N):
+        for j in range(N):
+            if i != j and np.any(P[nx + i * n: nx + (i + 1) * n, nx + j * n: nx + (j + 1) * n] != 0):
+                failures.append(f"P couples the model errors of agents {i + 1} and {j + 1}: the per-agent LMIs do "
+                                "not cover every firing set")
+                break
+    G = cert.slacks
+    k = N if cert.regions == "local" else N - 1
+    if G is None or np.shape(G) != (k, loop.dim, loop.dim) or not np.all(np.isfinite(G)):
+        failures.append(f"the slack matrices must be a finite ({k}, {loop.dim}, {loop.dim}) array")
+        return Verification(False, {}, tuple(failures))
+    L0, Ls = _agent_terms(loop, forms, P, tau, kappa, np.eye(loop.dim))
+    G = list(G) + [L0 - np.sum(G, axis=0)]  # "local": the remainder, an LMI of its own; else G_N
+    nP = float(np.linalg.norm(P, 2))
+    D = loop.step_delta(tuple([False] * N))
+    scale = float(np.linalg.norm((D.T @ P @ D + D.T @ P + P @ D) / h, 2)) + kappa * nP + sum(
+        t * float(np.linalg.norm(Q, 2)) for t, Q in zip(tau, forms.Q))
+    pieces = []  # L(s) ⪯ (Σ_i max(λ_max(G_i), λ_max(G_i + L_i)) [+ λ_max(remainder)]) I for every firing set s
+    for i in range(N):
+        scale += float(np.linalg.norm(Ls[i], 2)) + float(np.linalg.norm(G[i], 2))
+        tops = [float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in (G[i], G[i] + Ls[i])]
+        pieces.append((max(tops), f"agent {i + 1} (G_i, G_i + L_i: {tops[0]:.3g}, {tops[1]:.3g})"))
+    if len(G) > N:  # "local": the remainder L_0 − Σ_i G_i
+        scale += float(np.linalg.norm(G[N], 2))
+        pieces.append((float(np.linalg.eigvalsh((G[N] + G[N].T) / 2)[-1]), "the remainder L_0 − Σ G_i"))
+    total = sum(p for p, _ in pieces)
+    lmi_margin = -total / scale
+    if lmi_margin < VERIFY_RTOL:
+        worst = max(pieces)
+        failures.append(f"the per-agent LMIs: their largest eigenvalues sum to {total:.3g} > −{VERIFY_RTOL:g}·"
+                        f"{scale:.3g} (the largest: {worst[1]}, {worst[0]:.3g})")
+    need = float(tau @ np.abs(forms.kappa))
+    if cert.c / h < need:
+        failures.append(f"c/h = {cert.c / h:.6g} < {need:.6g} (the homogenised constant of the worst firing set)")
+    pmin, bmin = _storage_checks(loop, P, failures)
+    margins = {"lmi": float(lmi_margin), "P": pmin, "bound": bmin, "multipliers": float(tau.min()),
                "required": VERIFY_RTOL}
     return Verification(not failures, margins, tuple(failures))
 
@@ -509,7 +954,7 @@ def _no_delays(delays) -> bool:
 
 def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float = 0.5, eta: float = 0.0,
             b: float = 1.0, delay_bound: float = 0.0, delays=None, rate: float | None = None,
-            solver: str = "CLARABEL") -> Certificate:
+            solver: str = "CLARABEL", regions: str = "all") -> Certificate:
     """Search, solve and verify a certificate of practical consensus for ``strategy`` (S-procedure LMIs).
 
     The LMIs of the module notes, one per firing set, on the exact sampled loop of
@@ -542,6 +987,25 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         Fix κ (1/s, λ = 1 − hκ) instead of searching it.
     solver : {"CLARABEL", "SCS"}
         The SDP solver (named; its status is checked).
+    regions : {"all", "per-agent", "local"}
+        ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per agent
+        and firing set.  ``"per-agent"``: the reduced O(N) LMIs of :class:`_AgentProblem` (a sufficient
+        condition for all 2^N LMIs, so never less conservative): multipliers independent of the firing set
+        (``τ_{S,i} = τ_i``), a storage whose model-error block is block diagonal, and slack matrices.
+        Soundness: with ``s ∈ {0,1}^N`` the indicator of S, ``M_S = (I − Σ_{i∈S} Π_i) M_∅`` (Π_i: the
+        projection on e_i, which a broadcast of i zeroes), so ``P_{e_ie_j} = 0`` (i ≠ j) makes ``M_SᵀPM_S``
+        and the whole LMI affine in s, ``L(s) = L_0 + Σ_i s_i L_i`` (the products ``s_i s_j`` only meet
+        ``Π_iPΠ_j = 0``, and ``s_i² = s_i``).  If ``L_0 = Σ_i G_i`` with ``G_i ⪯ −mI`` and
+        ``G_i + L_i ⪯ −mI`` then for every s ``L(s) = Σ_i (G_i + s_i L_i)`` is a sum of N matrices each
+        ⪯ −mI, so every firing set's LMI holds; the constant is the worst case over S,
+        ``c ≥ Σ_i τ_i|κ_i|``.  The floating-point re-check (:func:`verify_certificate`) evaluates the
+        full LMI of every firing set when N ≤ :data:`VERIFY_ALL_MAX_N`, and beyond that the 2N LMIs
+        ``G_i``, ``G_i + L_i`` themselves (with ``G_N = L_0 − Σ_{i<N} G_i`` formed in floating point and
+        L_0, L_i from the loop's maps), each with the margin VERIFY_RTOL.  ``"local"``: the same condition
+        with more structure (:class:`_LocalProblem`: a banded storage in spanning-tree coordinates, each
+        ``G_i`` on the blocks ``L_i`` touches, the remainder ``L_0 − Σ G_i`` a sum of windowed LMIs), so that
+        every LMI has a size independent of N on a path; re-checked as "per-agent" (the remainder as an LMI
+        of its own).
 
     Returns
     -------
@@ -559,17 +1023,29 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
     if not _no_delays(delays):
         from .delayed import certify_delayed
 
+        if as_choice("regions", regions, REGIONS) != "all":
+            raise PetlabValueError("regions: the certificate with delays (petlab.delayed) enumerates its modes and "
+                                   "transitions; regions='all' only")
         return certify_delayed(system, strategy, sampling_period=sampling_period, delays=delays, sigma=sigma, eta=eta,
                                b=b, delay_bound=delay_bound or None, rate=rate, solver=solver)
     t0 = time.perf_counter()
     loop, forms, solver = _validated(system, strategy, sampling_period, sigma, eta, b, delays, solver, delay_bound)
     if rate is not None:
         rate = as_scalar("rate", rate, low=0, low_open=True, high=1.0 / loop.h, high_open=True)
-    sets = _sets(loop, forms)
-    prob = _Problem(loop, forms, sets, solver, mirror=_mirror(loop, forms))
+    regions = as_choice("regions", regions, REGIONS)
+    prob = _make_problem(loop, forms, solver, regions)
     if rate is not None:
         return _finish(prob, rate, t0)
     return _search(prob, t0)
+
+
+def _make_problem(loop: LiftedLoop, forms: TriggerForms, solver: str, regions: str = "all"):
+    """The SDP of ``regions`` (a rule that always broadcasts has one firing set: "all" is already one LMI)."""
+    if regions == "per-agent" and not forms.always:
+        return _AgentProblem(loop, forms, solver)
+    if regions == "local" and not forms.always:
+        return _LocalProblem(loop, forms, solver)
+    return _Problem(loop, forms, _sets(loop, forms), solver, mirror=_mirror(loop, forms))
 
 
 def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
@@ -582,61 +1058,96 @@ def _finish(prob: _Problem, kappa: float, t0: float, found=None) -> Certificate:
         return Certificate(status=st, message=msg, strategy=forms.strategy, sampling_period=loop.h, sigma=forms.sigma,
                            eta=forms.eta, b=forms.b, delay_bound=forms.delay_bound, rate=kappa, solve_s=time.perf_counter() - t0, solves=prob.solves,
                            solver=prob.solver, loop=loop, forms=forms)
-    return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves)
+    regions = getattr(prob, "regions", "all")
+    return _assemble(loop, forms, prob.sets, P, tau, kappa, status, prob.solver, t0, prob.solves, regions=regions,
+                     slacks=prob.slacks(kappa) if regions in ("per-agent", "local") else None)
 
 
-def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 4) -> Certificate:
-    """The rate: feasibility at the floor, growth by 10 until infeasible, bisection (in log κ) for the
-    largest feasible rate, then (η > 0) a golden-section search (in log κ) for the smallest ``V_inf``."""
+def _search(prob: _Problem, t0: float, bisection_steps: int = 4, golden_steps: int = 8) -> Certificate:
+    """The rate κ: bracket the largest feasible rate, then (η > 0) the smallest ``V_inf`` by a golden section.
+
+    Feasibility is monotone in κ (κP enters with P ≻ 0, so a solution at κ is one at every smaller rate).
+    From :data:`RATE_START` the rate is multiplied by 10 while feasible (up to λ = 1/2); if the start is
+    infeasible, :data:`RATE_FLOOR` is solved next (infeasible there is the answer "infeasible": two solves)
+    and multiplied by 10 while feasible below the start.  With η > 0,
+    ``V_inf = c/(hκ)`` falls like 1/κ where c hardly moves and rises where c grows near the largest rate:
+    a golden-section search in log κ on the bracket (infeasible rates count as +∞) stops when its two
+    inner points agree within :data:`SEARCH_RTOL` (or after ``golden_steps``); if the best point is the
+    bracket's low end the decade below is searched the same way.  Without η (V_inf = 0) the largest
+    feasible rate is bisected (``bisection_steps``, in log κ).  The certificate is the best rate solved.
+    """
     loop, forms = prob.loop, prob.forms
-    first = prob.solve(RATE_FLOOR)
-    if first[0] == "infeasible":
-        cert = _finish(prob, RATE_FLOOR, t0, first)
-        cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s (no quadratic "
-                        "storage on the lifted state with these multipliers; this method cannot certify the rule, which "
-                        "is not a proof that it diverges)")
-        return cert
-    if first[0] != "optimal":
-        return _finish(prob, RATE_FLOOR, t0, first)
-    results = {RATE_FLOOR: first}
-    lo, hi = RATE_FLOOR, None
-    cap = 0.5 / loop.h
-    k = RATE_FLOOR * 10
-    while hi is None:  # grow until infeasible (or λ = 1/2)
-        r = results[k] = prob.solve(k)
-        if r[0] != "optimal":
-            hi = k
-        elif k >= cap:
-            lo = hi = k
-        else:
-            lo, k = k, min(10 * k, cap)
-    for _ in range(bisection_steps if hi > lo else 0):
-        mid = math.sqrt(lo * hi)
-        r = results[mid] = prob.solve(mid)
-        lo, hi = (mid, hi) if r[0] == "optimal" else (lo, mid)
-    best = lo
-    if np.any(forms.kappa > 0):  # the rate with the smallest V_inf = c/(h κ)
-        def vinf(kk):
-            if kk not in results:
-                results[kk] = prob.solve(kk)
-            return _vinf_of(prob, results[kk], kk)
+    results = {}
 
-        a, bnd = math.log(RATE_FLOOR), math.log(lo)
+    def at(kk):
+        if kk not in results:
+            results[kk] = prob.solve(kk)
+        return results[kk]
+
+    cap = 0.5 / loop.h
+    k = min(RATE_START, cap)
+    if at(k)[0] == "optimal":
+        lo, hi = k, None
+        while hi is None:  # grow until infeasible (or λ = 1/2)
+            if lo >= cap:
+                hi = lo
+                break
+            k = min(10 * lo, cap)
+            if at(k)[0] == "optimal":
+                lo = k
+            else:
+                hi = k
+    else:  # the floor decides whether there is a certificate at all; then grow from it below the start
+        hi = k
+        r = at(RATE_FLOOR)
+        if r[0] != "optimal":
+            cert = _finish(prob, RATE_FLOOR, t0, r)
+            if r[0] == "infeasible":
+                cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
+                                "(no quadratic storage on the lifted state with these multipliers; this method "
+                                "cannot certify the rule, which is not a proof that it diverges)")
+            return cert
+        lo = RATE_FLOOR
+        while 10 * lo < hi and at(10 * lo)[0] == "optimal":
+            lo = 10 * lo
+        if 10 * lo < hi:
+            hi = 10 * lo
+    if not np.any(forms.kappa > 0):  # V_inf = 0: the largest rate
+        for _ in range(bisection_steps if hi > lo else 0):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if at(mid)[0] == "optimal" else (lo, mid)
+        return _finish(prob, lo, t0, results[lo])
+
+    def vinf(x):
+        kk = math.exp(x)
+        return _vinf_of(prob, at(kk), kk)
+
+    def golden(a, b):
         g = (math.sqrt(5) - 1) / 2
-        x1, x2 = bnd - g * (bnd - a), a + g * (bnd - a)
-        f1, f2 = vinf(math.exp(x1)), vinf(math.exp(x2))
+        x1, x2 = b - g * (b - a), a + g * (b - a)
+        f1, f2 = vinf(x1), vinf(x2)
         for _ in range(golden_steps):
+            if math.isfinite(f1) and math.isfinite(f2) and abs(f1 - f2) <= SEARCH_RTOL * min(f1, f2):
+                break
             if f1 < f2:
-                bnd, x2, f2 = x2, x1, f1
-                x1 = bnd - g * (bnd - a)
-                f1 = vinf(math.exp(x1))
+                b, x2, f2 = x2, x1, f1
+                x1 = b - g * (b - a)
+                f1 = vinf(x1)
             else:
                 a, x1, f1 = x1, x2, f2
-                x2 = a + g * (bnd - a)
-                f2 = vinf(math.exp(x2))
+                x2 = a + g * (b - a)
+                f2 = vinf(x2)
+
+    def best():
         cands = {kk: _vinf_of(prob, r, kk) for kk, r in results.items() if r[0] == "optimal"}
-        best = min(cands, key=cands.get)
-    return _finish(prob, best, t0, results[best])
+        return min(cands, key=cands.get)
+
+    if hi > lo:
+        golden(math.log(lo), math.log(hi))
+    if best() == lo and lo > RATE_FLOOR:  # the smallest bound may lie below the bracket
+        golden(math.log(max(lo / 10, RATE_FLOOR)), math.log(lo))
+    kbest = best()
+    return _finish(prob, kbest, t0, results[kbest])
 
 
 def _vinf_of(prob: _Problem, r, kk: float) -> float:
@@ -644,6 +1155,8 @@ def _vinf_of(prob: _Problem, r, kk: float) -> float:
     if r[0] != "optimal":
         return math.inf
     tau = np.maximum(r[2], 0.0)
+    if getattr(prob, "regions", "all") in ("per-agent", "local"):
+        return float(tau[0] @ np.abs(prob.forms.kappa)) / kk
     signs = np.where(np.array(prob.sets, dtype=bool), 1.0, -1.0)
     return float(max(0.0, np.max(-(signs * tau) @ prob.forms.kappa))) / kk
 
@@ -679,7 +1192,7 @@ class SigmaSearch:
 
 def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float = 0.0, b: float = 1.0,
               delay_bound: float = 0.0, delays=None, sigma_hi: float = 1.0, tol: float = 1e-3,
-              solver: str = "CLARABEL") -> SigmaSearch:
+              solver: str = "CLARABEL", regions: str = "all") -> SigmaSearch:
     """The largest σ of the rule's threshold (eq:DecCond) for which :func:`certify` returns a certificate.
 
     Bisection on σ in ``(0, sigma_hi)``: each σ is tested at the rate :data:`RATE_FLOOR` (a
@@ -705,6 +1218,8 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
         Relative width of the final bracket, ``(hi − lo) ≤ tol · hi``.
     solver : {"CLARABEL", "SCS"}
         The SDP solver.
+    regions : {"all", "per-agent", "local"}
+        As in :func:`certify`.
 
     Returns
     -------
@@ -713,6 +1228,7 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     t0 = time.perf_counter()
     sigma_hi = as_scalar("sigma_hi", sigma_hi, low=0, low_open=True)
     tol = as_scalar("tol", tol, low=0, high=1, low_open=True, high_open=True)
+    regions = as_choice("regions", regions, REGIONS)
     evals = []
 
     def test(s):
@@ -722,7 +1238,7 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
             evals.append((s, cert.status))
             return cert
         loop, forms, slv = _validated(system, strategy, sampling_period, s, eta, b, delays, solver, delay_bound)
-        prob = _Problem(loop, forms, _sets(loop, forms), slv, mirror=_mirror(loop, forms))
+        prob = _make_problem(loop, forms, slv, regions)
         cert = _finish(prob, RATE_FLOOR, time.perf_counter())
         evals.append((s, cert.status))
         return cert
@@ -747,7 +1263,7 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     if lo_cert is None:
         return SigmaSearch(None, low_fail, (0.0, hi), evals, time.perf_counter() - t0)
     final = certify(system, strategy, sampling_period=sampling_period, sigma=lo, eta=eta, b=b,
-                    delay_bound=delay_bound, delays=delays, solver=solver)
+                    delay_bound=delay_bound, delays=delays, solver=solver, regions=regions)
     if not final.certified:  # the full search failed where the floor rate passed: keep the verified floor one
         final = lo_cert
     return SigmaSearch(lo, final, (lo, hi), evals, time.perf_counter() - t0)
