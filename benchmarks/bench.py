@@ -384,8 +384,45 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     return out
 
 
-def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4, 5, 6, 7)) -> dict:
-    """Run the cases (cases 1, 2, 4 and 5 always; 3, 6 and 7 when in ``cases``); return the dict written to ``bench.json``."""
+def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
+    """Case 8: certificates with delays (:mod:`petlab.delayed`): one solve at a fixed rate, per delay setting.
+
+    Two agents of the paper's example (:func:`petlab.certificates.two_agent_system`), ``theorem3-state``
+    with a dead time of p_max steps at the example's σ, η and the rate its certificate without delays
+    has, for every delay in [0, 0.014] s (p = 0…7) and for the paper's set {0.010, 0.012, 0.014} s; then
+    the paper's four agents with its delays, which the method refuses (the count is recorded).
+    """
+    from petlab.certificates import DELAY_SETTINGS, two_agent_system
+    from petlab.delayed import certify_delayed, problem_size
+
+    cfg = petlab.load_paper_example()
+    h = cfg.sampling_period
+    common = dict(sampling_period=h, sigma=cfg.sigma, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
+    two = two_agent_system(cfg)
+    base = petlab.certify(two, "theorem3-state", **common)
+    rows = []
+    settings = dict(DELAY_SETTINGS) if not quick else {"paper": DELAY_SETTINGS["paper"]}
+    cases = [("two agents", two, label, d) for label, d in settings.items()]
+    cases.append(("paper's example", cfg.system(), "paper", DELAY_SETTINGS["paper"]))
+    for name, system, label, d in cases:
+        size = problem_size(system, d, sampling_period=h)
+        row = {"system": name, "delays": label, "p_min": size["p_min"], "p_max": size["p_max"], "modes": size["modes"],
+               "lmis": size["lmis"], "largest_lmi": size["largest_lmi"], "rule": "theorem3-state", "rate": base.rate}
+        try:
+            t, ts, cert = _median_time(lambda: certify_delayed(system, f"theorem3-state:dead_time={size['p_max']}",
+                                                               delays=d, rate=base.rate, **common), repeats)
+            row.update(wall_s=t, wall_runs_s=ts, status=cert.status, solved_lmis=len(cert.problem.rep_rows))
+        except petlab.PetlabValueError as exc:
+            row.update(wall_s=None, status="refused", message=str(exc))
+        rows.append(row)
+        log(f"case 8 {name} delays={label} (p {size['p_min']}–{size['p_max']}): {size['modes']} storages, "
+            f"{size['lmis']} LMIs: {row['status']}" + (f" in {row['wall_s']:.1f} s" if row.get("wall_s") else ""))
+    return {"rows": rows, "goal": "the paper's example with its delays (p = 7) in ≤ 60 s: not reached (refused, "
+            "the count above); two agents with p = 7 is the largest case solved"}
+
+
+def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4, 5, 6, 7, 8)) -> dict:
+    """Run the cases (cases 1, 2, 4 and 5 always; 3, 6, 7 and 8 when in ``cases``); return the dict written to ``bench.json``."""
     from reference import reference_simulate
 
     from petlab.graph import ring_with_chords
@@ -506,6 +543,8 @@ def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4,
                     f"(after warm-up {row['rss_before_mib']:.0f} MiB), {row['events']} events, {row['wall_s']:.1f} s")
     if 7 in cases:
         res["certificate"] = certificate_case(quick=quick, repeats=1, log=log)
+    if 8 in cases:
+        res["certificate_delays"] = delayed_certificate_case(quick=quick, repeats=1, log=log)
     res["timing"] = {"min_timing_s": MIN_TIMING_S, "cases": dict(TIMINGS)}
     if out is not None and os.path.exists(out):
         # how far each median moved since the bench.json this run replaces (the between-runs spread)
@@ -573,6 +612,13 @@ def format_table(res: dict) -> str:
                          f"{r['wall_s']:8.2f} s  sigma {r['sigma']:g}  {bound}")
         for k, why in res["certificate"].get("not_run", {}).items():
             lines.append(f"  not run: {k}: {why}")
+    if "certificate_delays" in res:
+        lines.append("case 8: certificates with delays (petlab.delayed), theorem3-state, one solve at a fixed rate")
+        for r in res["certificate_delays"]["rows"]:
+            t = f"{r['wall_s']:8.1f} s" if r.get("wall_s") is not None else "       -  "
+            lines.append(f"  {r['system']:16s} delays={r['delays']:9s} p {r['p_min']}-{r['p_max']}  {r['modes']:6d} storages "
+                         f"{r['lmis']:7d} LMIs  {r['status']:12s} {t}")
+        lines.append(f"  {res['certificate_delays']['goal']}")
     return "\n".join(lines)
 
 
@@ -581,14 +627,14 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny sizes: a smoke test of the bench code")
     ap.add_argument("--repeats", type=int, default=3, help="runs per measurement (median reported)")
     ap.add_argument("--out", default=None, help="JSON path (default data/bench/bench.json; --quick: none)")
-    ap.add_argument("--skip", default="", help="comma-separated cases to leave out, of 3 (sweep), 6 (memory) and 7 (certificates)")
+    ap.add_argument("--skip", default="", help="comma-separated cases to leave out, of 3 (sweep), 6 (memory), 7 (certificates) and 8 (certificates with delays)")
     a = ap.parse_args(argv)
     out = a.out if a.out is not None else (None if a.quick else DATA / "bench" / "bench.json")
     skip = {int(k) for k in a.skip.split(",") if k.strip()}
-    if skip - {3, 6, 7}:
-        ap.error("--skip takes cases 3, 6 and 7 only")
+    if skip - {3, 6, 7, 8}:
+        ap.error("--skip takes cases 3, 6, 7 and 8 only")
     res = run_bench(quick=a.quick, repeats=max(1, a.repeats), out=out, log=lambda s: print(s, file=sys.stderr),
-                    cases=tuple(k for k in range(1, 8) if k not in skip))
+                    cases=tuple(k for k in range(1, 9) if k not in skip))
     print(format_table(res))
     if out is not None:
         print(f"wrote {out}")
