@@ -17,9 +17,8 @@ H = 0.002
 
 
 @pytest.fixture(scope="module")
-def two(paper_system):
-    return petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(2), P=paper_system.P,
-                                   alpha=paper_system.alpha)
+def two(two_agents):
+    return two_agents
 
 
 class RelativeEta(Strategy):
