@@ -560,16 +560,21 @@ def atlas_claims(df=None, certified: "CertifiedRun | None" = None) -> list[tuple
     """Rows for the reproduction report: ``(key, claim, where, paper, reproduced, status, explanation)``."""
     df = read_atlas() if df is None else df
     s = atlas_summary(df)
+    nh_ok, nh_all = s["non_hurwitz_feasible"], s["non_hurwitz_rows"]
+    # the paper claims an η for general linear dynamics: every non-Hurwitz case (the paper's own A is one) must admit one
+    nh_status = "match" if nh_ok == nh_all else "differs" if nh_ok == 0 else "depends on the system"
+    nh_why = ("proved: if A has an eigenvalue with Re λ ≥ 0, the slope exceeds 4N(λ_max/λ₂)³κ(P) ≥ 8 for every P "
+              "satisfying eq:LMI, c, α, h, d, b (notebook 12); the atlas minimises the rest" if nh_ok == 0 else
+              f"the atlas finds an η on {nh_ok} of the {nh_all} non-Hurwitz cases, which the lower bound "
+              "4N(λ_max/λ₂)³κ(P) ≥ 8 on the slope rules out (notebook 12): see the bound row")
     rows = [
         ("atlas_non_hurwitz", "some η satisfies eq:eta / eq:etadel for A not Hurwitz (any graph, any free choice)",
          "eq:eta, eq:etadel (atlas, data/atlas/atlas.csv)",
          "general linear dynamics, single and double integrators included (Remark after th:Decent); η = 10.85 "
          "computed for the unstable example",
-         f"{s['non_hurwitz_feasible']} of {s['non_hurwitz_rows']} (system, graph) cases; smallest minimised slope "
+         f"{nh_ok} of {nh_all} (system, graph) cases; smallest minimised slope "
          f"{_g(s['non_hurwitz_min_slope'])}; on the paper's A and graph {_g(s['paper_slope_min'])}",
-         "differs",
-         "proved: if A has an eigenvalue with Re λ ≥ 0, the slope exceeds 4N(λ_max/λ₂)³κ(P) ≥ 8 for every P "
-         "satisfying eq:LMI, c, α, h, d, b (notebook 12); the atlas minimises the rest"),
+         nh_status, nh_why),
         ("atlas_hurwitz", "some η satisfies eq:eta / eq:etadel for Hurwitz A", "eq:eta, eq:etadel (atlas)",
          "general linear dynamics (Remark after th:Decent)", f"{s['hurwitz_finite_feasible']} of {s['hurwitz_rows']} cases at finite h, d, b "
          f"(the slope is O(ε) for P = εP₀)", "match" if s["hurwitz_finite_feasible"] == s["hurwitz_rows"] else "differs",
@@ -585,7 +590,7 @@ def atlas_claims(df=None, certified: "CertifiedRun | None" = None) -> list[tuple
     return rows
 
 
-@claim_group("atlas")
+@claim_group("atlas", statuses=("match", "differs", "depends on the system"))
 def _atlas_report_rows(ctx):
     """The report's rows on the atlas and its certified run (none without ``atlas_rows`` or the table)."""
     root = checkout()

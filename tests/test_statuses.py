@@ -163,3 +163,25 @@ def test_every_claim_of_the_report_module_with_two_statuses_is_flipped_here():
     for s in specs:
         assert f"R.{s.func.__name__}" in here or f'"{s.func.__name__}"' in here or s.key in ("lemma2", "E_c_vs_c1"), \
             s.key
+
+
+# -- the atlas's rows (petlab.atlas, read from data/atlas/atlas.csv) ----------------------------------------
+def test_atlas_non_hurwitz_row_flips_when_the_table_has_a_non_hurwitz_row_with_an_eta():
+    from petlab import atlas
+
+    def row_status(df):
+        rows = {r[0]: r for r in atlas.atlas_claims(df)}
+        st = rows["atlas_non_hurwitz"][5]
+        assert st in atlas._atlas_report_rows.spec.statuses  # what the report's declaration allows
+        return st
+
+    df = atlas.read_atlas()
+    non_hurwitz = df.index[~df.hurwitz.astype(bool)]
+    assert len(non_hurwitz) > 1 and not df.loc[non_hurwitz, "eta_exists"].any()  # the committed table: no η
+    assert row_status(df) == "differs"
+    one = df.copy()
+    one.loc[non_hurwitz[0], "eta_exists"] = True  # one non-Hurwitz case with a solution
+    assert row_status(one) == "depends on the system"
+    every = df.copy()
+    every.loc[non_hurwitz, "eta_exists"] = True
+    assert row_status(every) == "match"
