@@ -201,11 +201,13 @@ app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://1
 	$(BIN)/voila app/explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1
 
 # -- mutation score (issue 20): tests/mutate.py mutates the modules that decide results in memory and runs their
-# fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some.
+# fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some
+# (bounds strategies literature preflight report claims kernel); MUTATION_ARGS="--sample K" tests every K-th mutant only.
 MUTATION_MODULES ?=
+MUTATION_ARGS ?=
 .PHONY: mutation
-mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses and the kernel; writes data/mutation/
-	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) --out data/mutation
+mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses, the claim registry (claims.py) and the kernel; writes data/mutation/
+	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
 
 # -- certificates (issue 22): S-procedure certificates of the paper's example, the certified trade-off ----------
 # `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the

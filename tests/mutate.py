@@ -55,10 +55,16 @@ SCOPE = {
                 "consensus_check", "consensus_check_result"]),
     "strategies": (["tests/test_strategies_mutants.py", "tests/test_core.py::test_core_matches_the_oracle",
                     "-k", "paper or not test_core"], None),
-    "literature": (["tests/test_literature.py"], None),
-    "preflight": (["tests/test_preflight.py"], None),
+    "literature": (["tests/test_literature_mutants.py", "tests/test_literature.py"], None),
+    "preflight": (["tests/test_preflight_mutants.py", "tests/test_preflight.py"], None),
     "report": (["tests/test_statuses.py"], "claims"),
+    # the claim registry: Claim's status check, ClaimSpec.evaluate's declaration check, _declare, registered
+    "claims": (["tests/test_statuses.py", "tests/test_report.py::test_claim_rejects_unknown_status"], None),
 }
+
+#: modules re-executed after a mutant of the key is installed: their objects were built from the old one (the
+#: claims' ClaimSpec instances, made by the old decorator, would keep the old class and its evaluate)
+RELOAD = {"claims": ["petlab.report", "petlab.atlas", "petlab.compare", "petlab.certificate_claims"]}
 
 
 # -- mutants -----------------------------------------------------------------------------------------------
@@ -281,6 +287,8 @@ def _child(modname, tree, tests, timeout):
         _install_kernel(tree[1], tree[2])
     elif tree is not None:
         _install(modname, tree)
+        for name in RELOAD.get(modname, ()):
+            importlib.reload(sys.modules[name])
     for name in [n for n, m in sys.modules.items()
                  if getattr(m, "__file__", None) and str(m.__file__).startswith(str(TESTS))]:
         del sys.modules[name]
