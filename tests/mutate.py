@@ -57,9 +57,10 @@ SCOPE = {
                     "-k", "paper or not test_core"], None),
     "literature": (["tests/test_literature_mutants.py", "tests/test_literature.py"], None),
     "preflight": (["tests/test_preflight_mutants.py", "tests/test_preflight.py"], None),
-    "report": (["tests/test_statuses.py"], "claims"),
+    "report": (["tests/test_report_mutants.py", "tests/test_statuses.py"], "claims"),
     # the claim registry: Claim's status check, ClaimSpec.evaluate's declaration check, _declare, registered
-    "claims": (["tests/test_statuses.py", "tests/test_report.py::test_claim_rejects_unknown_status"], None),
+    "claims": (["tests/test_report_mutants.py", "tests/test_statuses.py",
+                "tests/test_report.py::test_claim_rejects_unknown_status"], None),
 }
 
 #: modules re-executed after a mutant of the key is installed: their objects were built from the old one (the
@@ -396,7 +397,8 @@ def main(argv=None):
     ap.add_argument("--timeout-factor", type=float, default=10.0)
     ap.add_argument("--summary-only", action="store_true", help="rewrite summary.md from the tables in --out")
     ap.add_argument("--retest", action="store_true",
-                    help="run again only the survivors of the module's table in --out (after new tests were added); "
+                    help="run again only the survivors (and the timeouts) of the module's table in --out (after new tests "
+                         "were added); "
                          "their earlier outcome is kept in the column first_outcome")
     args = ap.parse_args(argv)
     os.chdir(ROOT)
@@ -426,7 +428,9 @@ def main(argv=None):
         if args.retest:
             with open(out / f"{modname}.csv", newline="") as fh:
                 old_rows = list(csv.DictReader(fh))
-            again = {(int(r["line"]), r["operator"]) for r in old_rows if r["outcome"] == "survived"}
+            # survivors, and mutants that timed out (on a loaded machine a timeout is no verdict), with their outcome
+            again = {(int(r["line"]), r["operator"]): r["outcome"] for r in old_rows
+                     if r["outcome"] in ("survived", "timeout")}
             kept = [dict(r, first_outcome=r.get("first_outcome") or r["outcome"]) for r in old_rows
                     if (int(r["line"]), r["operator"]) not in again]
             muts = [m for m in muts if (m[1], m[2]) in again]
@@ -450,7 +454,8 @@ def main(argv=None):
             line, desc = meta[k]
             note = equivalent.get((modname, line, desc), "")
             rows.append(dict(line=line, operator=desc, outcome=outcome, killed_by=killer, seconds=round(secs, 1),
-                             equivalent=note, order=k, first_outcome="survived" if args.retest else outcome))
+                             equivalent=note, order=k,
+                             first_outcome=again.get((line, desc), "survived") if args.retest else outcome))
             print(f"  [{n_done + 1}/{len(jobs)}] line {line} {desc}: {outcome} {killer}", flush=True)
             _write_rows(out / f"{modname}.csv", rows)  # after every mutant: an interrupted run keeps its results
         _write_rows(out / f"{modname}.csv", rows)
@@ -500,8 +505,11 @@ def write_summary(out: Path, summary):
                                                                       if r.get("equivalent") else " — NOT explained"))
     notes = ["", "'first run' is the outcome before the survivors' new tests (tests/test_*_mutants.py; `--retest` ran the "
              "survivors again); some of those tests were added while the first strategies run was still going, so its "
-             "first-run figure already counts a few of them. A module marked '1 in K' was run on every K-th mutant "
-             "only (`--sample K`, machine time); `make mutation` runs them all."]
+             "first-run figure already counts a few of them (the first runs of literature, preflight, report and claims "
+             "used only the tests that existed before them). A module marked '1 in K' was run on every K-th mutant "
+             "only (`--sample K`, machine time); `make mutation` runs them all. A timeout (10 × the unmutated tests' "
+             "time + 20 s, on a shared machine) is no verdict: it counts neither as killed nor in the score, and "
+             "`--retest` runs it again."]
     (out / "summary.md").write_text("\n".join(lines + notes + detail) + "\n")
 
 

@@ -246,7 +246,7 @@ def test_a_delay_bound_out_of_floating_point_range_names_delay_bound(paper_confi
 
 
 # -- memory -------------------------------------------------------------------------------------------
-def test_memory_helpers():
+def test_memory_helpers(monkeypatch):
     avail = preflight.estimate_available_memory()
     assert avail is None or avail > 0
     assert preflight.parse_memory_limit("m", "2 GiB") == 2 * 2**30
@@ -266,7 +266,8 @@ def test_memory_helpers():
     assert 'record="summary"' in msg and "decimation" in msg and "shorter horizon" in msg
     with pytest.raises(VE, match="more memory than can be counted"):
         preflight.check_memory(math.inf)
-    if avail:
+    if avail:  # MemAvailable moves between two reads of /proc/meminfo: the limit is computed from this one
+        monkeypatch.setattr(preflight, "estimate_available_memory", lambda: avail)
         assert preflight.memory_limit_bytes() == int(preflight.MEMORY_FRACTION * avail)
 
 

@@ -55,6 +55,11 @@ def test_a_delay_bound_of_more_than_ten_million_periods_is_refused_by_its_count(
     with pytest.raises(VE, match=r"trigger.delay_bound / trigger.sampling_period .* = 1.05e\+07 is too large a count "
                                  r"\(at most 1e\+07\)"):
         run_config(paper_config.replace(delay_bound=0.002 * 1.05e7), horizon=0.04)
+    from petlab import bounds  # Theorem 3's p, with the same limit
+
+    assert bounds.delay_steps(0.002 * 1e7, 0.002) == 10**7
+    with pytest.raises(VE, match=r"delay_bound / sampling_period = 1.05e\+07 is too large a count \(at most 1e\+07\)"):
+        bounds.delay_steps(0.002 * 1.05e7, 0.002)
 
 
 def test_the_sampled_loop_report_is_frozen(paper_system):
@@ -103,3 +108,49 @@ def test_a_memory_limit_above_two_to_the_62_bytes_is_refused():
     assert preflight.parse_memory_limit("memory_limit", 2.0**62) == 2**62
     with pytest.raises(VE, match=r"memory_limit = 9.22e\+18 bytes is out of range; allowed: memory_limit <= 4.6e18"):
         preflight.parse_memory_limit("memory_limit", 2.0**63)
+
+
+def test_available_memory_is_memavailable_in_kib(monkeypatch):
+    """/proc/meminfo gives MemAvailable in kB (kibibytes): 'MemAvailable:  2048 kB' is 2048 · 1024 bytes."""
+    import io
+
+    text = "MemTotal:       16384 kB\nMemFree:         1000 kB\nMemAvailable:    2048 kB\n"
+    monkeypatch.setattr(preflight, "open", lambda *a, **k: io.StringIO(text), raising=False)
+    assert preflight.estimate_available_memory() == 2048 * 1024
+
+
+@pytest.mark.parametrize("h_hi", [5.0, 13.5, 9.3])
+def test_the_search_restarts_below_an_unstable_grid_point_of_an_oscillator(h_hi):
+    """ẋ = [[0, 3], [−3, 0]]x + [0, 1]ᵀu, two agents: stability is not monotone in h (stable windows above the first
+    boundary, near the pathological periods kπ/3).  From these upper ends the halving lands in such a window, the
+    bisection finds that window's edge, the grid below it has unstable points and the search restarts; it must end
+    at the first boundary from h = 0, found here by scanning ρ(G + λ₂c₁ΓF) (G, Γ from scipy's expm of the augmented
+    matrix, λ₂ = 2) on a fine grid and bisecting."""
+    import numpy as np
+    import scipy.linalg as sla
+
+    A, B = np.array([[0.0, 3.0], [-3.0, 0.0]]), np.array([[0.0], [1.0]])
+    system = petlab.MultiAgentSystem((A, B), petlab.Graph.from_edges([[1, 2]]), alpha=0.02)
+    F, c1 = -B.T @ system.P, system.c1
+
+    def radius(h):
+        M = sla.expm(np.block([[A, B], [np.zeros((1, 3))]]) * h)
+        G, Gamma = M[:2, :2], M[:2, 2:]
+        return max(abs(np.linalg.eigvals(G + 2.0 * c1 * Gamma @ F)))
+
+    hs = np.linspace(1e-3, 1.5, 1501)
+    k = next(i for i, h in enumerate(hs) if radius(h) >= 1)
+    lo, hi = hs[k - 1], hs[k]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if radius(mid) < 1 else (lo, mid)
+    first = lo
+    assert radius(h_hi / 2) < 1 or radius(h_hi / 4) < 1 or radius(h_hi / 8) < 1  # a window above the boundary
+    assert preflight.largest_stable_sampling_period(system, h_hi) == pytest.approx(first, rel=2e-4)
+
+
+@pytest.mark.parametrize("rtol", [0.0, 1.0, -0.1, 1.5])
+def test_the_search_tolerance_must_lie_strictly_between_zero_and_one(rtol, paper_system):
+    """rtol = 0 would bisect forever (a bracket of floats never shrinks below one spacing), rtol ≥ 1 is no search."""
+    with pytest.raises(VE, match=r"rtol = \S+ is out of range; allowed: rtol > 0 and rtol < 1"):
+        preflight.largest_stable_sampling_period(paper_system, 1.0, rtol=rtol)

@@ -40,6 +40,11 @@ def test_eig_A_matches_within_half_a_unit_of_each_printed_digit(re, im, expected
     assert status(R._eig_A, _eig_stub(re, im)) == expected
 
 
+def test_eig_A_of_a_scalar_system_differs():
+    """A = −100 (one real eigenvalue) is not 0.125 ± 0.5i."""
+    assert status(R._eig_A, _stub(dynamics=SimpleNamespace(eigenvalues=np.array([-100.0 + 0j])))) == "differs"
+
+
 @pytest.mark.parametrize("sv, expected", [
     ([1.0, 1.5e-9], "match"),  # above the relative tolerance 1e-9: full rank
     ([1.0, 1e-9], "differs"),  # at it: not counted (rank = #σ > 1e-9 σ_max)
@@ -182,3 +187,15 @@ def test_a_group_gives_its_rows_and_a_claim_none_gives_no_row():
     # declaring the same key again replaces the declaration, it does not add a second
     claims.claim("n_only", claim="again", where="w", module="tests.not_collected_g")(lambda ctx: None)
     assert [s.claim for s in claims.registered(["tests.not_collected_g"])] == [None, "again"]
+
+
+def test_a_computed_row_cannot_be_rewritten():
+    """Claim, Outcome and ClaimSpec are frozen: a status, once computed, cannot be set by hand afterwards."""
+    import dataclasses
+
+    row = claims.Claim("k", "c", "w", "p", "r", "differs", "e")
+    out = claims.Outcome("p", "r", "differs", "e")
+    spec = claims.ClaimSpec("k", "c", "w", ("match",), lambda ctx: None, "m")
+    for obj, field in ((row, "status"), (out, "status"), (spec, "statuses")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(obj, field, "match")
