@@ -154,6 +154,17 @@ def test_the_pair_named_by_the_any_pair_row_is_the_farthest_pair(paper_config):
     assert (int(i), int(j)) == (far[0] + 1, far[1] + 1)
 
 
+def test_the_farthest_pair_is_by_euclidean_distance_not_by_the_sum_of_coordinates():
+    """Agents at (0, 0), (1, −1), (−1, 1), (0.1, 0.1): agents 2 and 3 are farthest apart (squared distance 8), while
+    their coordinates sum to 0 like agent 1's (a 'distance' linear in the coordinates would name another pair)."""
+    x = np.array([[0.0, 0.0], [1.0, -1.0], [-1.0, 1.0], [0.1, 0.1]])
+    chk = SimpleNamespace(t=np.array([0.0, 1.0]), sq_disagreement=np.array([1.0, 8.0]), pair_bound=np.array([4.0, 4.0]),
+                          max_adjacent_ratio=0.5, max_pair_ratio=2.0, all_pairs_under_bound=False)
+    ctx = SimpleNamespace(main_check=chk, main=SimpleNamespace(state_at=lambda t: x[None]), values={})
+    row = R._pair_bound_any_pair.spec.evaluate(ctx)[0]
+    assert "(agents 2 and 3, t = 1 s)" in row.reproduced_value and row.status == "differs"
+
+
 # -- petlab/claims.py ----------------------------------------------------------------------------------------
 def test_a_claim_outside_its_declared_statuses_is_an_error():
     @claims.claim("t_only", claim="c", where="w", statuses=("match",), module="tests.not_collected_m")
