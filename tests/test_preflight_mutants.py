@@ -154,3 +154,20 @@ def test_the_search_tolerance_must_lie_strictly_between_zero_and_one(rtol, paper
     """rtol = 0 would bisect forever (a bracket of floats never shrinks below one spacing), rtol ≥ 1 is no search."""
     with pytest.raises(VE, match=r"rtol = \S+ is out of range; allowed: rtol > 0 and rtol < 1"):
         preflight.largest_stable_sampling_period(paper_system, 1.0, rtol=rtol)
+
+
+def test_one_unstable_grid_point_restarts_the_search_below_it(paper_system, monkeypatch):
+    """A stability map (stubbed) stable below 0.8 except on the narrow window [0.298, 0.302], which holds exactly
+    one point of the 64-point grid below the first boundary: the search restarts below that point and returns the
+    window's lower edge, the first boundary seen from h = 0 (kills bad[0] → bad[1], which has no second point)."""
+    calls = []
+
+    def stable(system, lambdas, h):
+        calls.append(h)
+        return h < 0.8 and not (0.298 <= h <= 0.302)
+
+    monkeypatch.setattr(preflight, "_stable_at", stable)
+    h = preflight.largest_stable_sampling_period(paper_system, 1.0, rtol=1e-4)
+    assert 0.298 * (1 - 2e-4) <= h < 0.298
+    grid = [g for g in np.linspace(0.8 / 64, 0.8, 64)]
+    assert sum(0.298 <= g * (1 - 1e-4) <= 0.302 for g in grid) == 1  # the premise: one grid point in the window
