@@ -61,7 +61,8 @@ _API_GROUPS: dict[str, dict[str, str]] = {
         "attack_certificate": "certify", "AttackReport": "certify", "max_sigma": "certify", "SigmaSearch": "certify",
         "lifted_loop": "lifted", "LiftedLoop": "lifted", "trigger_forms": "lifted", "TriggerForms": "lifted",
         "certify_delayed": "delayed", "DelayedCertificate": "delayed", "delayed_loop": "delayed",
-        "DelayedLoop": "delayed", "attack_delayed": "delayed", "problem_size": "delayed",
+        "DelayedLoop": "delayed", "attack_delayed": "delayed", "problem_size": "delayed", "delay_set": "delayed",
+        "DelaySet": "delayed", "verify_delayed": "delayed", "storage_trace": "delayed",
     },
     "Configuration": {
         "Config": "config", "load_config": "config", "load_paper_example": "config",

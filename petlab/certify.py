@@ -56,7 +56,7 @@ Large N: the 2^N LMIs (size (2N − 1)n) cost too much beyond N ≈ 6 on two cor
 replaces them by 2N LMIs that imply every one of them (multipliers independent of the firing set, a
 storage whose model-error block is block diagonal, slack matrices; the argument is in :func:`certify`),
 ``regions="local"`` by the same condition with a banded storage in spanning-tree coordinates and local
-slacks, every LMI of a size independent of N on a path (:class:`_LocalProblem`).  Both are re-checked on
+slacks, every LMI of a size independent of N on a path (``_LocalProblem``).  Both are re-checked on
 all 2^N firing sets when N ≤ :data:`VERIFY_ALL_MAX_N` and on their own LMIs beyond.
 
 With delays: :mod:`petlab.delayed` (``certify(..., delays=...)`` calls it) adds one discrepancy per
@@ -584,7 +584,7 @@ def _tree_coordinates(loop: LiftedLoop) -> tuple:
 
 
 class _LocalProblem:
-    """The reduced SDP of ``regions="local"``: the per-agent LMIs of :class:`_AgentProblem` with local structure.
+    """The reduced SDP of ``regions="local"``: the per-agent LMIs of ``_AgentProblem`` with local structure.
 
     In the coordinates of :func:`_tree_coordinates` (``P = TᵀP̂T``) the storage ``P̂`` is banded (blocks at
     most :data:`LOCAL_BANDWIDTH` apart in the interleaved order, model-error blocks of different agents zero),
@@ -989,7 +989,7 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         The SDP solver (named; its status is checked).
     regions : {"all", "per-agent", "local"}
         ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per agent
-        and firing set.  ``"per-agent"``: the reduced O(N) LMIs of :class:`_AgentProblem` (a sufficient
+        and firing set.  ``"per-agent"``: the reduced O(N) LMIs of ``_AgentProblem`` (a sufficient
         condition for all 2^N LMIs, so never less conservative): multipliers independent of the firing set
         (``τ_{S,i} = τ_i``), a storage whose model-error block is block diagonal, and slack matrices.
         Soundness: with ``s ∈ {0,1}^N`` the indicator of S, ``M_S = (I − Σ_{i∈S} Π_i) M_∅`` (Π_i: the
@@ -1002,7 +1002,7 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         full LMI of every firing set when N ≤ :data:`VERIFY_ALL_MAX_N`, and beyond that the 2N LMIs
         ``G_i``, ``G_i + L_i`` themselves (with ``G_N = L_0 − Σ_{i<N} G_i`` formed in floating point and
         L_0, L_i from the loop's maps), each with the margin VERIFY_RTOL.  ``"local"``: the same condition
-        with more structure (:class:`_LocalProblem`: a banded storage in spanning-tree coordinates, each
+        with more structure (``_LocalProblem``: a banded storage in spanning-tree coordinates, each
         ``G_i`` on the blocks ``L_i`` touches, the remainder ``L_0 − Σ G_i`` a sum of windowed LMIs), so that
         every LMI has a size independent of N on a path; re-checked as "per-agent" (the remainder as an LMI
         of its own).

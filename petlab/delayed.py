@@ -9,7 +9,7 @@ The rule's dead time
 --------------------
 An agent of the paper's rules may broadcast again while its previous message is in flight; then
 up to p messages per sender would be part of the state.  The certificate asks instead for a rule
-with a dead time of at least p_max steps (:attr:`petlab.strategies.Strategy.dead_time`,
+with a dead time of at least p_max steps (``Strategy.dead_time``,
 :func:`petlab.strategies.with_dead_time`): an agent does not broadcast within ``dead_time`` steps of
 its last broadcast, in the kernel (:mod:`petlab.simulate`) exactly as here.  Then every message has
 arrived before its sender's next one is sent (arrivals come before broadcasts at an instant), and
@@ -100,7 +100,13 @@ class DelaySet:
     mode: str = "same"
 
     def describe(self) -> dict:
-        """The set as plain data."""
+        """The set as plain data.
+
+        Returns
+        -------
+        dict
+            ``p_min``, ``p_max``, ``mode``.
+        """
         return {"p_min": self.p_min, "p_max": self.p_max, "mode": self.mode}
 
 
@@ -273,30 +279,37 @@ class DelayedLoop:
 
     @property
     def N(self) -> int:
+        """Number of agents."""
         return self.base.N
 
     @property
     def n(self) -> int:
+        """State dimension of an agent."""
         return self.base.n
 
     @property
     def h(self) -> float:
+        """Sampling period."""
         return self.base.h
 
     @property
     def system(self):
+        """The design (MultiAgentSystem)."""
         return self.base.system
 
     @property
     def C(self) -> int:
+        """Number of channels."""
         return len(self.channels)
 
     @property
     def nx(self) -> int:
+        """Size of the disagreement block x̃, ``(N − 1) n``."""
         return self.base.nx
 
     @property
     def dim(self) -> int:
+        """``(N − 1)n + Nn + Cn``, the dimension of ξ."""
         return self.base.dim + self.C * self.n
 
     @cached_property
@@ -393,8 +406,8 @@ class DelayedLoop:
         x_prev, y_self_post : (..., N, n) array_like
             As :meth:`petlab.lifted.LiftedLoop.coordinates`.
         y_links_post : (..., E2, n) array_like
-            Every link's model (:func:`petlab.simulate` ``y_neighbors``, links in the order of
-            :meth:`petlab.graph.Graph.links`: receiver i's model of sender j).
+            Every link's model (:func:`petlab.simulate` ``y_neighbors``, the links in the order of
+            ``graph.directed_edges``: receiver i's model of sender j).
 
         Returns
         -------
@@ -468,7 +481,17 @@ class DelayedLoop:
         return {"xi": xi, "modes": modes, "arrived": arrived[1:], "fired": trig[1:K + 1], "delayed": delayed[1:]}
 
     def flow_matrix(self, tau: float = 0.0) -> np.ndarray:
-        """``x(t_{μ−1} + τ)`` without its common part, as a matrix times ξ_μ (exact flow of eq:agents)."""
+        """``x(t_{μ−1} + τ)`` without its common part, as a matrix times ξ_μ (exact flow of eq:agents).
+
+        Parameters
+        ----------
+        tau : float
+            Time since t_{μ−1}, in ``[0, h]``.
+
+        Returns
+        -------
+        (Nn, dim) ndarray
+        """
         from .system import intersample_matrices
 
         tau = float(tau)
@@ -485,7 +508,19 @@ class DelayedLoop:
         return {}
 
     def pair_matrix(self, i: int, j: int, tau: float = 0.0) -> np.ndarray:
-        """``x_i − x_j`` at ``t_{μ−1} + τ`` as a matrix times ξ_μ."""
+        """``x_i − x_j`` at ``t_{μ−1} + τ`` as a matrix times ξ_μ.
+
+        Parameters
+        ----------
+        i, j : int
+            Agents, 0-based.
+        tau : float
+            Time since t_{μ−1}, in ``[0, h]``.
+
+        Returns
+        -------
+        (n, dim) ndarray
+        """
         F = self.flow_matrix(tau)
         n = self.n
         return F[i * n:(i + 1) * n] - F[j * n:(j + 1) * n]
@@ -493,7 +528,7 @@ class DelayedLoop:
 
 def delayed_loop(system, sampling_period: float, delays, *, dead_time: int | None = None,
                  mode: str | None = None) -> DelayedLoop:
-    """The lifted loop with messages in flight for the delay set ``delays`` (see :func:`delay_set`).
+    """The lifted loop with messages in flight for the delay set ``delays`` (see ``delay_set``).
 
     Parameters
     ----------
@@ -610,19 +645,31 @@ class DelayedCertificate:
     dead_time : int
         The rule's dead time (steps).
     P : list of ndarray or None
-        One storage per mode (on the mode's coordinates, :attr:`selections`).
+        One storage per mode, on the mode's coordinates (``problem.T[m]`` selects them from ξ).
     multipliers : list of (N,) ndarray or None
         One row per transition (zero for agents in their dead time).
     pair_bound, intersample_bound : float or None
         Ultimate bounds on ``max ‖x_i − x_j‖²`` at the samples and between them (worst mode).
     margins : dict
         The re-check's margins (as :class:`petlab.certify.Certificate`).
+    pair_factor : float or None
+        ``max_m max_ij λ_max(C_ij P_m⁻¹ C_ijᵀ)``: ``‖x_i − x_j‖² ≤ pair_factor · V`` at the samples.
+    intersample_factor : float or None
+        The same between samples (an upper bound over [0, h], as :class:`petlab.certify.Certificate`).
     modes, lmis : int
         Storages and LMIs.
     solve_s : float
         Wall time.
     solves : int
         SDP solves.
+    solver : str
+        The solver's name.
+    loop : DelayedLoop
+        The loop certified.
+    rule : Strategy
+        The rule certified (with its dead time): what :func:`attack_delayed` simulates.
+    problem : object
+        The SDP (its modes, transitions, selections and trigger forms), which :func:`verify_delayed` re-checks.
     """
 
     status: str
@@ -661,13 +708,30 @@ class DelayedCertificate:
         return self.status == "certified"
 
     def envelope(self, V1, k) -> np.ndarray:
-        """``λ^k V1 + (1 − λ^k) V_inf``."""
+        """``λ^k V1 + (1 − λ^k) V_inf``: the certified bound on V k steps after a state of storage V1.
+
+        Parameters
+        ----------
+        V1 : float or array_like
+            The storage at the start.
+        k : int or array_like
+            Steps since the start (≥ 0).
+
+        Returns
+        -------
+        ndarray
+        """
         self._need()
         lk = np.power(self.lam, np.asarray(k, dtype=float))
         return lk * np.asarray(V1, dtype=float) + (1 - lk) * self.V_inf
 
     def summary(self) -> dict:
-        """The certificate's numbers as plain data."""
+        """The certificate's numbers as plain data.
+
+        Returns
+        -------
+        dict
+        """
         keys = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "dead_time",
                 "rate", "lam", "c", "V_inf", "pair_bound", "intersample_bound", "modes", "lmis", "solve_s", "solves",
                 "solver")
