@@ -154,3 +154,12 @@ def test_max_sigma_with_delays(two):
                          delay_bound=0.002, tol=0.2)
     assert s.sigma_max is not None and isinstance(s.certificate, DelayedCertificate) and s.certificate.certified
     assert s.certificate.delays.p_max == 1 and verify_delayed(s.certificate).ok
+
+
+def test_reduced_regions_are_refused_with_delays(two):
+    with pytest.raises(petlab.PetlabValueError, match="regions='all' only"):
+        petlab.certify(two, "theorem2:dead_time=2", sampling_period=0.002, sigma=0.3, eta=1.0, delays=0.004,
+                       regions="per-agent")
+    with pytest.raises(petlab.PetlabValueError, match="unknown regions 'some'"):
+        petlab.certify(two, "theorem2:dead_time=2", sampling_period=0.002, sigma=0.3, eta=1.0, delays=0.004,
+                       regions="some")
