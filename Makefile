@@ -45,7 +45,7 @@ $(STAMP): environment.lock pyproject.toml jupyter/overrides.json
 
 # ---- figures: one rule per notebook -----------------------------------------------------------------------
 # A rule makes the notebook's stamp $(RUNS)/NAME.done and the files it writes, from the notebook, the data
-# it reads and the lock; `petlab.pipeline run` adds the petlab modules it uses to $(RUNS)/NAME.d (included
+# it reads and the lock; `petlab.products.pipeline run` adds the petlab modules it uses to $(RUNS)/NAME.d (included
 # below), so touching a module re-runs only the notebooks that use it.  The venv is order-only (|): a
 # reinstall re-runs nothing, a changed lock re-runs everything.
 #
@@ -54,7 +54,7 @@ $(STAMP): environment.lock pyproject.toml jupyter/overrides.json
 # make would drop.  The stamp stands for it instead: the notebook is written only if a byte changed, and
 # then the stamp and the outputs are touched, so no target is older than the notebook and the next
 # `make figures` runs nothing.  An edit of the notebook makes it newer than its stamp: it runs again.
-run = @$(PY) -m petlab.pipeline run $< --kernel $(KERNEL) --inputs $(filter-out $< petlab/%.py,$^) --outputs $(1)
+run = @$(PY) -m petlab.products.pipeline run $< --kernel $(KERNEL) --inputs $(filter-out $< petlab/%.py,$^) --outputs $(1)
 stamp = $(addprefix $(RUNS)/,$(addsuffix .done,$(1)))
 
 # A notebook without a rule of its own writes no file (its outputs are the notebook itself).
@@ -151,7 +151,7 @@ lock: ## re-compile environment.lock from pyproject.toml (needs the package regi
 clean: ## remove what make figures writes (figures, tables, notebook outputs), build/ and caches; never source data
 	@rm -f $(OUTPUTS) && echo "removed the $(words $(OUTPUTS)) files of make outputs"
 	rm -rf data/sweeps/*/runs
-	test ! -x $(PY) || $(PY) -m petlab.pipeline strip $(NOTEBOOKS)
+	test ! -x $(PY) || $(PY) -m petlab.products.pipeline strip $(NOTEBOOKS)
 	rm -rf build .pytest_cache .hypothesis *.egg-info
 	find . \( -path ./$(VENV) -o -path ./$(TOOLS) \) -prune -o -name __pycache__ -prune -exec rm -rf {} +
 
@@ -163,7 +163,7 @@ distclean: clean ## also remove the virtual environments
 # A file rule: `make figures` redraws notebook 12 from the committed table; the table is recomputed
 # only when the code it comes from changes (the environment is an order-only prerequisite).
 ATLAS_CSV    := data/atlas/atlas.csv
-ATLAS_INPUTS := petlab/atlas.py petlab/bounds.py petlab/design.py petlab/graph.py petlab/parallel.py
+ATLAS_INPUTS := petlab/products/atlas.py petlab/bounds.py petlab/design.py petlab/graph.py petlab/parallel.py
 .PHONY: atlas
 atlas: $(ATLAS_CSV) ## the certificate atlas of eq:eta / eq:etadel over systems and graphs (issue 15)
 
@@ -173,17 +173,17 @@ cached = @if sha256sum $(2) | cmp -s - $(1); then touch $@; echo "$@: inputs unc
 	else $(3) && sha256sum $(2) > $(1); fi
 
 $(ATLAS_CSV): $(ATLAS_INPUTS) | $(STAMP)
-	$(call cached,data/atlas/inputs.sha256,$(ATLAS_INPUTS),$(PY) -m petlab.atlas --progress)
+	$(call cached,data/atlas/inputs.sha256,$(ATLAS_INPUTS),$(PY) -m petlab.products.atlas --progress)
 
 # -- rule comparison (issue 16): every rule's Pareto front, data/comparison/ (a few minutes; resumable) --------------
-COMPARE_INPUTS := petlab/compare.py petlab/literature.py petlab/strategies.py petlab/simulate.py petlab/kernel.py petlab/_jit.py \
+COMPARE_INPUTS := petlab/products/compare.py petlab/literature.py petlab/strategies.py petlab/simulate.py petlab/kernel.py petlab/_jit.py \
                   petlab/_kernel_codes.py \
                   petlab/links.py petlab/delays.py petlab/results.py petlab/consensus.py data/paper_example.toml
 .PHONY: compare
 compare: data/comparison/levels.csv ## sweep every triggering rule's knobs on four systems; writes data/comparison/
 
 data/comparison/levels.csv: $(COMPARE_INPUTS) | $(STAMP)
-	$(call cached,data/comparison/inputs.sha256,$(COMPARE_INPUTS),$(PY) -m petlab.compare --workers 1 --progress)
+	$(call cached,data/comparison/inputs.sha256,$(COMPARE_INPUTS),$(PY) -m petlab.products.compare --workers 1 --progress)
 
 # -- documentation site (docs/) ------------------------------------------------------------------
 # A fresh Sphinx environment every time (-E), so every warning of every page is seen; -W -n makes
@@ -206,21 +206,21 @@ app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://1
 MUTATION_MODULES ?=
 MUTATION_ARGS ?=
 .PHONY: mutation
-mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses, the claim registry (claims.py) and the kernel; writes data/mutation/
+mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses, the claim registry (products/claims.py) and the kernel; writes data/mutation/
 	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
 
 # -- certificates (issue 22): S-procedure certificates of the paper's example, the certified trade-off ----------
 # `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the
 # atlas); notebook 14 draws from the committed tables.
 CERT_CSV    := data/certificates/certificates.csv
-CERT_INPUTS := petlab/certificates.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/_sdp.py petlab/_jit.py petlab/strategies.py petlab/literature.py \
-               petlab/simulate.py petlab/kernel.py petlab/compare.py petlab/consensus.py petlab/system.py \
+CERT_INPUTS := petlab/products/certificate_tables.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/_sdp.py petlab/_jit.py petlab/strategies.py petlab/literature.py \
+               petlab/simulate.py petlab/kernel.py petlab/products/compare.py petlab/consensus.py petlab/system.py \
                data/paper_example.toml
 .PHONY: certify
 certify: $(CERT_CSV) ## certificates of the paper's example and the certified trade-off; writes data/certificates/
 
 $(CERT_CSV): $(CERT_INPUTS) | $(STAMP)
-	$(call cached,data/certificates/inputs.sha256,$(CERT_INPUTS),$(PY) -m petlab.certificates data/certificates)
+	$(call cached,data/certificates/inputs.sha256,$(CERT_INPUTS),$(PY) -m petlab.products.certificate_tables data/certificates)
 
 OUT_14 := figures/certificate_tradeoff.pdf figures/certificate_tradeoff.png
 $(call stamp,14_certificate) $(OUT_14) &: notebooks/14_certificate.ipynb $(CERT_CSV) \

@@ -325,14 +325,14 @@ def _long_run_memory(which: str, steps: int) -> dict:
 def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     """Case 7: certificates (:func:`petlab.certify`) of the paper's example, and the cost of 2^N firing sets.
 
-    The example at its own σ, η, d for each rule of :data:`petlab.certificates.RULES` without
+    The example at its own σ, η, d for each rule of :data:`petlab.products.certificate_tables.RULES` without
     delays (goal ≤ 5 s each) and with its delays (p = 7, goal ≤ 60 s; a row says when the method
     does not cover them); then one feasibility solve (rate fixed at ``RATE_FLOOR``, what
     :func:`petlab.max_sigma` does per σ) of ``theorem2`` on ``path_graph(N)`` with the paper's
     agents: ``regions="all"`` for N = 4 and 6 (2^N LMIs), ``regions="per-agent"`` for N = 4, 6, 8, 10 (2N
     LMIs), ``regions="local"`` for N = 4, 6, 8, 10, 20; what is not run is recorded with the reason (``not_run``).
     """
-    from petlab.certificates import RULES, rule_strategy
+    from petlab.products.certificate_tables import RULES, rule_strategy
     from petlab.certify import RATE_FLOOR
 
     cfg = petlab.load_paper_example()
@@ -387,12 +387,12 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
 def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     """Case 8: certificates with delays (:mod:`petlab.delayed`): one solve at a fixed rate, per delay setting.
 
-    Two agents of the paper's example (:func:`petlab.certificates.two_agent_system`), ``theorem3-state``
+    Two agents of the paper's example (:func:`petlab.products.certificate_tables.two_agent_system`), ``theorem3-state``
     with a dead time of p_max steps at the example's σ, η and the rate its certificate without delays
     has, for every delay in [0, 0.014] s (p = 0…7) and for the paper's set {0.010, 0.012, 0.014} s; then
     the paper's four agents with its delays, which the method refuses (the count is recorded).
     """
-    from petlab.certificates import DELAY_SETTINGS, two_agent_system
+    from petlab.products.certificate_tables import DELAY_SETTINGS, two_agent_system
     from petlab.delayed import certify_delayed, problem_size
 
     cfg = petlab.load_paper_example()

@@ -8,9 +8,10 @@ Every function that implements a formula names the paper's equation label in its
 Importing :mod:`petlab` is cheap: each name is imported from its module on first use
 (:pep:`562`), so python-control, cvxpy, matplotlib, dask and numba load only when a function
 that needs them is called.  Plotting (:mod:`petlab.plotting`), result files
-(:mod:`petlab.io`), the command line (:mod:`petlab.cli`) and the pipeline stay submodules;
-validators (:mod:`petlab._validate`), paths (:mod:`petlab.paths`) and tolerances stay
-importable from their modules.
+(:mod:`petlab.io`) and the command line (:mod:`petlab.cli`) stay submodules; the products that
+``make`` builds (the report, the certificate tables, the atlas, the comparison, the pipeline) are
+the subpackage :mod:`petlab.products`; validators (:mod:`petlab._validate`), paths
+(:mod:`petlab.paths`) and tolerances stay importable from their modules.
 """
 
 import importlib
@@ -70,7 +71,8 @@ _API_GROUPS: dict[str, dict[str, str]] = {
     },
     "Sweeps and the report": {
         "run_sweep": "sweep", "load_grid": "sweep", "grid_from_dict": "sweep", "read_table": "sweep",
-        "SweepGrid": "sweep", "SweepResult": "sweep", "build_report": "report", "write_report": "report",
+        "SweepGrid": "sweep", "SweepResult": "sweep", "build_report": "products.report",
+        "write_report": "products.report",
     },
     "Errors": {
         "PetlabError": "_validate", "PetlabValueError": "_validate", "PetlabTypeError": "_validate",

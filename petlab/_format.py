@@ -1,7 +1,7 @@
 """Number formatting of the tables and reports (a low module: it imports nothing of petlab).
 
 Every module that writes numbers into a report row, a table or a message may use it; it sits at the
-bottom of the package so that no low module has to import a high one (such as :mod:`petlab.report`)
+bottom of the package so that no low module has to import a high one (such as :mod:`petlab.products.report`)
 for a formatting helper.
 """
 

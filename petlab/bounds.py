@@ -1083,7 +1083,7 @@ def consensus_check_result(result, substeps: int = 10) -> ConsensusCheck:
     return consensus_check(result.system, t, x, result.params["eta"])
 
 
-# -- the slope of eq:eta / eq:etadel from n x n quantities (the certificate atlas, petlab.atlas) ---------
+# -- the slope of eq:eta / eq:etadel from n x n quantities (the certificate atlas, petlab.products.atlas) ---------
 # These evaluate the same right-hand sides as eta_condition_theorem2/3 (tests/test_atlas.py checks the
 # agreement on the paper's example) but from a handful of norms, vectorised over grids of h, p and b,
 # and without forming any nN x nN matrix: the atlas evaluates them for thousands of (system, graph) pairs.

@@ -33,7 +33,7 @@ __all__ = ["atomic_write", "write_bytes_atomic", "provenance", "write_run", "EVE
 
 EVENTS_HEADER = ("sender", "receiver", "event_step", "event_time", "delay_steps", "arrival_step")
 _PACKAGES = ("numpy", "scipy", "cvxpy", "control", "matplotlib")
-INPUTS_ENV = "PETLAB_INPUTS"  # set by petlab.pipeline for the notebook's kernel: {input path: sha256}
+INPUTS_ENV = "PETLAB_INPUTS"  # set by petlab.products.pipeline for the notebook's kernel: {input path: sha256}
 
 
 @contextlib.contextmanager
@@ -123,7 +123,7 @@ def _existing_parent(p: Path) -> Path:
 def provenance(out=None) -> dict:
     """What an output was made with: ``petlab_version``, ``packages`` and, under make, ``inputs``.
 
-    ``inputs`` (``{path relative to the checkout: sha256}``) is present when ``petlab.pipeline``
+    ``inputs`` (``{path relative to the checkout: sha256}``) is present when ``petlab.products.pipeline``
     runs the notebook that writes the output (it passes the hashes of the notebook rule's inputs
     in the environment variable ``PETLAB_INPUTS``).  ``out`` is where the output goes: outside
     ``data/`` and ``figures/`` (an output that is not committed) the record also holds

@@ -307,12 +307,12 @@ def plot_certificate_tradeoff(tradeoff, fronts, system: str = "paper", *, measur
     certified (σ, η) against the target D on the ultimate ``max_ij ‖x_i − x_j‖`` it certifies
     (filled markers), with the same runs' simulated disagreement at the horizon (open markers),
     over the empirical Pareto fronts of ``data/comparison/`` (thin pale lines, the
-    ``measure`` of :func:`petlab.compare.plot_fronts`).  Right: broadcasts against the target.
+    ``measure`` of :func:`petlab.products.compare.plot_fronts`).  Right: broadcasts against the target.
 
     Parameters
     ----------
     tradeoff : DataFrame
-        ``data/certificates/tradeoff.csv`` (:func:`petlab.certificates.tradeoff_tables`).
+        ``data/certificates/tradeoff.csv`` (:func:`petlab.products.certificate_tables.tradeoff_tables`).
     fronts : DataFrame
         ``data/comparison/fronts.csv``.
     system : str
@@ -324,7 +324,7 @@ def plot_certificate_tradeoff(tradeoff, fronts, system: str = "paper", *, measur
         The certified rules to draw (default: all in ``tradeoff``).
     styles : dict, optional
         rule → (colour, marker, line style) of the fronts (notebook 13 passes
-        ``petlab.compare.RULE_STYLE``); default: matplotlib's colour cycle.
+        ``petlab.products.compare.RULE_STYLE``); default: matplotlib's colour cycle.
     fig : matplotlib.figure.Figure, optional
         Draw onto this figure (cleared).
 

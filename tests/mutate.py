@@ -65,7 +65,20 @@ SCOPE = {
 
 #: modules re-executed after a mutant of the key is installed: their objects were built from the old one (the
 #: claims' ClaimSpec instances, made by the old decorator, would keep the old class and its evaluate)
-RELOAD = {"claims": ["petlab.report", "petlab.atlas", "petlab.compare", "petlab.certificate_claims"]}
+RELOAD = {"claims": ["petlab.products.report", "petlab.products.atlas", "petlab.products.compare",
+                      "petlab.products.certificate_claims"]}
+#: module (as named on the command line and in data/mutation/) -> its dotted name under petlab, where it is not flat
+DOTTED = {"report": "products.report", "claims": "products.claims"}
+
+
+def _module(modname: str) -> str:
+    """``petlab.<dotted name>`` of a module of :data:`SCOPE`."""
+    return f"petlab.{DOTTED.get(modname, modname)}"
+
+
+def _source(modname: str) -> Path:
+    """The source file of a module of :data:`SCOPE`."""
+    return ROOT.joinpath(*_module(modname).split(".")).with_suffix(".py")
 
 
 # -- mutants -----------------------------------------------------------------------------------------------
@@ -256,17 +269,17 @@ def _warm():
 
     import petlab
 
-    for info in pkgutil.iter_modules(petlab.__path__):
-        if info.name not in ("__main__",):
-            importlib.import_module(f"petlab.{info.name}")
+    for info in pkgutil.walk_packages(petlab.__path__, "petlab."):
+        if info.name != "petlab.__main__":
+            importlib.import_module(info.name)
     cfg = petlab.load_paper_example()
     petlab.simulate(cfg.system(), cfg.x0, sampling_period=0.002, horizon=0.01, eta=10.85, strategy="zoh",
                     delays=[0.002, 0.004], delay_bound=0.004)
 
 
 def _install(modname: str, tree: ast.Module):
-    """Execute ``tree`` into the live module ``petlab.<modname>`` and rebind the names others took from it."""
-    mod = sys.modules[f"petlab.{modname}"]
+    """Execute ``tree`` into the live module of ``modname`` and rebind the names others took from it."""
+    mod = sys.modules[_module(modname)]
     old = dict(mod.__dict__)
     exec(compile(tree, mod.__file__, "exec"), mod.__dict__)
     moved = {id(v): mod.__dict__[k] for k, v in old.items()
@@ -416,7 +429,7 @@ def main(argv=None):
             summary.append(("kernel", run_kernel(out, limit=args.limit), KERNEL_TESTS))
             continue
         tests, scope_names = SCOPE[modname]
-        path = ROOT / "petlab" / f"{modname}.py"
+        path = _source(modname)
         tree = ast.parse(path.read_text(), filename=str(path))
         base, why, base_secs = run_one(modname, None, tests, 1800)
         if base != "survived":

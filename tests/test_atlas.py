@@ -1,12 +1,13 @@
-"""Issue 15: the certificate atlas (petlab.atlas) and the slope formulas it uses (petlab.bounds)."""
+"""Issue 15: the certificate atlas (petlab.products.atlas) and the slope formulas it uses (petlab.bounds)."""
 
 import numpy as np
 import pytest
 
-from petlab import Graph, MultiAgentSystem, atlas, bounds
+from petlab import Graph, MultiAgentSystem, bounds
 from petlab.design import riccati_design
 from petlab._validate import PetlabValueError
 from petlab.parallel import map_cases
+from petlab.products import atlas
 
 
 def _graph_case(g):

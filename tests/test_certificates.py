@@ -1,4 +1,5 @@
-"""data/certificates (petlab.certificates): the writer, the Makefile's cache, the report rows' status logic.
+"""data/certificates (petlab.products.certificate_tables): the writer, the Makefile's cache, the report rows'
+status logic.
 
 The writer runs on two agents of the paper's dynamics on one edge (dim ξ = 6, four firing sets),
 so that its SDPs take a fraction of a second; the paper's example itself is ``make certify``.
@@ -17,8 +18,8 @@ import pytest
 
 import petlab
 from petlab import PetlabValueError
-from petlab import certificate_claims as CC
-from petlab import certificates as C
+from petlab.products import certificate_claims as CC
+from petlab.products import certificate_tables as C
 
 ROOT = Path(__file__).resolve().parent.parent
 FOLDER = ROOT / "data" / "certificates"
@@ -196,7 +197,8 @@ def test_cache_recomputes_only_when_the_inputs_change(tmp_path):
 
 def test_make_certify_names_its_inputs():
     inputs = _make_var("CERT_INPUTS")
-    for f in ("petlab/certificates.py", "petlab/certify.py", "petlab/lifted.py", "data/paper_example.toml"):
+    for f in ("petlab/products/certificate_tables.py", "petlab/certify.py", "petlab/lifted.py",
+              "data/paper_example.toml"):
         assert f in inputs
     recorded = [line.split()[1] for line in (FOLDER / "inputs.sha256").read_text().splitlines() if line]
     assert recorded == inputs

@@ -1,12 +1,12 @@
-"""The comparison driver (petlab.compare): fronts, levels, resume, dask, the claim row."""
+"""The comparison driver (petlab.products.compare): fronts, levels, resume, dask, the claim row."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
 import petlab
-from petlab import compare as C
-from petlab.report import CLAIMS_HEADER
+from petlab.products import compare as C
+from petlab.products.report import CLAIMS_HEADER
 
 
 def test_pareto_front_keeps_the_non_dominated_points_cheapest_first():

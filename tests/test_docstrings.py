@@ -224,7 +224,7 @@ def test_the_checker_finds_what_it_should():
 
 
 def _sources():
-    return sorted(PACKAGE.glob("*.py"))
+    return sorted(PACKAGE.rglob("*.py"))
 
 
 def test_every_cited_label_is_one_of_the_papers():
@@ -243,13 +243,14 @@ def test_exported_docstrings_cite_labels():
     assert {"eq:LMI", "eq:F", "eq:agents", "eq:Lbar", "eq:LyapV"} <= cited
 
 
-@pytest.mark.parametrize("path", _sources(), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: p.relative_to(PACKAGE).as_posix())
 def test_module_docstring_says_what_the_module_is(path):
     tree = ast.parse(path.read_text(encoding="utf-8"))
     doc = ast.get_docstring(tree)
     if path.name == "__main__.py":
         return
-    if f"petlab.{path.stem}" in PENDING | {"petlab.bench"} and doc and re.search(r"\bissues? ?#?\d", doc):
+    dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    if dotted in PENDING | {"petlab.bench"} and doc and re.search(r"\bissues? ?#?\d", doc):
         pytest.xfail(f"{path.name} is being rewritten; its module docstring follows")
     assert doc and doc.strip(), f"{path.name} has no module docstring"
     assert not re.search(r"\bissues? ?#?\d", doc, re.I), f"{path.name}'s docstring names an issue"

@@ -3,7 +3,7 @@
 The import graph is read from the source (every ``import`` statement of every module, those inside
 functions included, since a deferred import is still a dependency); a module that needs a helper of
 a higher one is a defect (the helper moves down: number formatting in ``petlab._format``, the
-kernel's status codes in ``petlab._kernel_codes``, the report's claim registry in ``petlab.claims``).
+kernel's status codes in ``petlab._kernel_codes``, the report's claim registry in ``petlab.products.claims``).
 The rule modules named in ``petlab.strategies.RULE_MODULES`` are loaded by name, upwards (they
 register themselves), and are not import statements.
 """
@@ -17,12 +17,16 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / "petlab"
-MODULES = sorted("petlab" if p.name == "__init__.py" else f"petlab.{p.stem}" for p in PACKAGE.glob("*.py"))
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "petlab"
+#: dotted module name -> its source file, the subpackages' modules included (``petlab.products.report``)
+FILES = {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): p
+         for p in PACKAGE.rglob("*.py")}
+MODULES = sorted(FILES)
 
 
 def _resolve(module: str, node: ast.ImportFrom) -> list[str]:
-    package = module if module == "petlab" else module.rpartition(".")[0]
+    package = module if FILES[module].name == "__init__.py" else module.rpartition(".")[0]
     base = package if node.level <= 1 else package.rsplit(".", node.level - 1)[0]
     target = f"{base}.{node.module}" if node.module else base
     if node.module:
@@ -35,9 +39,8 @@ def import_graph() -> dict[str, set[str]]:
     """module → the petlab modules it imports (anywhere in its source)."""
     graph = {}
     for m in MODULES:
-        path = PACKAGE / ("__init__.py" if m == "petlab" else f"{m.split('.')[1]}.py")
         deps = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(ast.parse(FILES[m].read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.level > 0:
                 deps.update(_resolve(m, node))
             elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("petlab"):
@@ -78,9 +81,10 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_the_graph_sees_deferred_and_package_imports():
     g = import_graph()
-    assert "petlab.bounds" in g["petlab.report"]  # `from . import bounds`
-    assert "petlab.io" in g["petlab.report"]  # inside a function
-    assert "petlab._format" in g["petlab.atlas"] and "petlab.claims" in g["petlab.compare"]
+    assert "petlab.bounds" in g["petlab.products.report"]  # `from .. import bounds`
+    assert "petlab.io" in g["petlab.products.report"]  # inside a function
+    assert "petlab._format" in g["petlab.products.atlas"] and "petlab.products.claims" in g["petlab.products.compare"]
+    assert "petlab.products.certificate_tables" in g["petlab.products.certificate_claims"]  # `from .x import`
 
 
 def test_no_import_circles():

@@ -1,4 +1,4 @@
-"""Issue 13: the pipeline behind ``make figures`` (petlab.pipeline and the Makefile's rules)."""
+"""Issue 13: the pipeline behind ``make figures`` (petlab.products.pipeline and the Makefile's rules)."""
 
 import json
 import re
@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from petlab import pipeline
+from petlab.products import pipeline
 from petlab.paths import NOTEBOOKS, ROOT
 
 NB = {p.stem: p for p in pipeline.notebook_paths()}
@@ -30,11 +30,12 @@ def _notebook(tmp_path, *sources, name="nb.ipynb", tags=()):
 # -- which library modules a notebook depends on ---------------------------------------------------------------
 def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
     libs = {stem: _lib(stem) for stem in NB}
-    users = {mod: {s for s, lib in libs.items() if mod in lib} for mod in ("petlab/report.py", "petlab/sweep.py")}
-    assert users["petlab/report.py"] == {"07_reproduction_report"}  # the atlas formats numbers with petlab._format
+    report = "petlab/products/report.py"
+    users = {mod: {s for s, lib in libs.items() if mod in lib} for mod in (report, "petlab/sweep.py")}
+    assert users[report] == {"07_reproduction_report"}  # the atlas formats numbers with petlab._format
     assert users["petlab/sweep.py"] == {"10_sweeps"}
     assert "petlab/plotting.py" not in libs["11_faults"]  # 07 reaches it through the comparison's report row
-    assert "petlab/pipeline.py" not in set().union(*libs.values())
+    assert "petlab/products/pipeline.py" not in set().union(*libs.values())
     for stem, lib in libs.items():  # every notebook imports petlab and simulates
         assert {"petlab/__init__.py", "petlab/simulate.py", "petlab/config.py"} <= lib, stem
 
@@ -44,7 +45,7 @@ def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
     ("import petlab as pl\nx = pl.STRATEGY_NAMES\n", "petlab.strategies"),
     ("from petlab import plotting\n%matplotlib inline\n", "petlab.plotting"),
     ("from petlab.sweep import run_sweep\n", "petlab.sweep"),
-    ("import petlab.report as r\n", "petlab.report"),
+    ("import petlab.products.report as r\n", "petlab.products.report"),
     ("from petlab import simulate_batch\n", "petlab.simulate"),
     ("from petlab import EnsembleResult\n", "petlab.results"),
 ])

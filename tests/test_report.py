@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from petlab import report as R
+from petlab.products import report as R
 
 REQUIRED_KEYS = {
     "eig_A", "ctrb", "lmi", "theorem1", "lemma2", "upsilon", "eta_etadel", "eta_eta", "remark_small_h",
@@ -109,9 +109,9 @@ def test_number_format(x, text):
     assert R._g(x) == text
 
 
-# -- the registry of claims (petlab.claims) --------------------------------------------------------------
+# -- the registry of claims (petlab.products.claims) --------------------------------------------------------------
 def test_every_claim_is_declared_once_with_its_place_and_statuses():
-    from petlab import claims
+    from petlab.products import claims
 
     specs = claims.registered(R.claim_modules())
     keys = [s.key for s in specs]
@@ -124,7 +124,7 @@ def test_every_claim_is_declared_once_with_its_place_and_statuses():
 
 
 def test_the_report_follows_the_registry_order(small_report):
-    from petlab import claims
+    from petlab.products import claims
 
     order = {s.key: k for k, s in enumerate(claims.registered(R.claim_modules()))}
     # the rows of a group carry their own keys: the certificate group's start with "certificate_", the atlas's do not
@@ -134,7 +134,7 @@ def test_the_report_follows_the_registry_order(small_report):
 
 
 def test_a_status_outside_the_declaration_is_an_error():
-    from petlab import claims
+    from petlab.products import claims
 
     @claims.claim("test_only", claim="c", where="w", statuses=("match",), module="tests.not_collected")
     def _says_differs(ctx):
@@ -148,7 +148,7 @@ def test_a_status_outside_the_declaration_is_an_error():
 
 
 def test_a_claim_that_does_not_apply_gives_no_row():
-    from petlab import claims
+    from petlab.products import claims
 
     @claims.claim("test_none", claim="c", where="w", module="tests.not_collected")
     def _absent(ctx):
@@ -158,7 +158,7 @@ def test_a_claim_that_does_not_apply_gives_no_row():
 
 
 def test_every_status_in_the_committed_claims_is_in_the_legend():
-    from petlab.claims import STATUS_LEGEND
+    from petlab.products.claims import STATUS_LEGEND
 
     with open(R.CLAIMS_CSV, newline="", encoding="utf-8") as f:
         used = {row["status"] for row in csv.DictReader(f)}

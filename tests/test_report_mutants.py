@@ -1,5 +1,5 @@
-"""Tests added for mutants of the report's status logic (petlab/report.py's claims, petlab/claims.py) that survived a
-mutation run (issue 20, ``make mutation``).
+"""Tests added for mutants of the report's status logic (petlab/products/report.py's claims,
+petlab/products/claims.py) that survived a mutation run (issue 20, ``make mutation``).
 
 As in tests/test_statuses.py, each status is seen on both sides of its comparison, here at the edges the
 comparison is written for (a strict inequality at its tie, a tolerance just inside and just outside, the one
@@ -12,8 +12,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from petlab import claims
-from petlab import report as R
+from petlab.products import claims
+from petlab.products import report as R
 
 
 def status(claim_function, ctx):
@@ -165,7 +165,7 @@ def test_the_farthest_pair_is_by_euclidean_distance_not_by_the_sum_of_coordinate
     assert "(agents 2 and 3, t = 1 s)" in row.reproduced_value and row.status == "differs"
 
 
-# -- petlab/claims.py ----------------------------------------------------------------------------------------
+# -- petlab/products/claims.py ----------------------------------------------------------------------------------------
 def test_a_claim_outside_its_declared_statuses_is_an_error():
     @claims.claim("t_only", claim="c", where="w", statuses=("match",), module="tests.not_collected_m")
     def f(ctx):

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from petlab import bounds
-from petlab import report as R
+from petlab.products import report as R
 
 
 def status(claim_function, ctx):
@@ -151,23 +151,23 @@ def test_ctrb_lmi_theorem1_and_lambda_min_rows_flip_on_the_numbers_they_read(pap
 
 
 def test_every_claim_of_the_report_module_with_two_statuses_is_flipped_here():
-    """The claims of petlab.report that declare more than one status are all exercised above (or named in the
+    """The claims of petlab.products.report that declare more than one status are all exercised above (or named in the
     module docstring as not flippable)."""
     from pathlib import Path
 
-    from petlab import claims
+    from petlab.products import claims
 
     here = Path(__file__).read_text()
-    specs = [s for s in claims.registered(["petlab.report"]) if len(s.statuses) > 1]
+    specs = [s for s in claims.registered(["petlab.products.report"]) if len(s.statuses) > 1]
     assert specs
     for s in specs:
         assert f"R.{s.func.__name__}" in here or f'"{s.func.__name__}"' in here or s.key in ("lemma2", "E_c_vs_c1"), \
             s.key
 
 
-# -- the atlas's rows (petlab.atlas, read from data/atlas/atlas.csv) ----------------------------------------
+# -- the atlas's rows (petlab.products.atlas, read from data/atlas/atlas.csv) ----------------------------------------
 def test_atlas_non_hurwitz_row_flips_when_the_table_has_a_non_hurwitz_row_with_an_eta():
-    from petlab import atlas
+    from petlab.products import atlas
 
     def row_status(df):
         rows = {r[0]: r for r in atlas.atlas_claims(df)}

@@ -70,11 +70,12 @@ def group_page(group: str) -> str:
 
 
 def _modules() -> list[str]:
-    """The package's modules the site describes: the public ones and the validation helpers."""
+    """The package's modules the site describes, below ``petlab.`` (``bounds``, ``products``,
+    ``products.report``, …): the public ones, those of its subpackages, and the validation helpers."""
     import petlab
 
-    names = [m.name for m in pkgutil.iter_modules(petlab.__path__)]
-    return sorted(n for n in names if n == "_validate" or not n.startswith("_"))
+    names = [m.name.removeprefix("petlab.") for m in pkgutil.walk_packages(petlab.__path__, "petlab.")]
+    return sorted(n for n in names if n == "_validate" or not any(part.startswith("_") for part in n.split(".")))
 
 
 def modules_page() -> str:
@@ -86,7 +87,8 @@ def modules_page() -> str:
     for mod in _modules():
         full = f"petlab.{mod}"
         module = importlib.import_module(full)
-        rest = [n for n in getattr(module, "__all__", ()) if n not in petlab._MODULE_OF]
+        rest = [n for n in getattr(module, "__all__", ())
+                if n not in petlab._MODULE_OF and not inspect.ismodule(getattr(module, n))]  # a package's modules
         lines += [f".. _module-{full}:", "", full, "-" * len(full), "", f".. automodule:: {full}"]
         if mod in petlab._MODULE_OF:
             # petlab.simulate is also the function's name: the module is not indexed, its members are

@@ -31,7 +31,7 @@ How the minimisation is organised
   β / (2|max Re λ(A)|), the certified decay rate of V relative to the rate at which V decays
   when nobody communicates (``x_i(t) = e^{At}x_i(0)``).
 
-``python -m petlab.atlas`` (``make atlas``) writes ``data/atlas/atlas.csv`` and ``meta.json``.
+``python -m petlab.products.atlas`` (``make atlas``) writes ``data/atlas/atlas.csv`` and ``meta.json``.
 """
 
 from __future__ import annotations
@@ -48,13 +48,13 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
 
-from . import bounds
-from ._format import _g, _gl
-from ._validate import PetlabValueError
+from .. import bounds
+from .._format import _g, _gl
+from .._validate import PetlabValueError
 from .claims import claim_group
-from .design import LMI_MARGIN, max_alpha
-from .graph import Graph
-from .paths import checkout, in_repository
+from ..design import LMI_MARGIN, max_alpha
+from ..graph import Graph
+from ..paths import checkout, in_repository
 
 __all__ = [
     "ATLAS_CSV",
@@ -490,7 +490,7 @@ def build_atlas(seed: int = ATLAS_SEED, *, workers: int | None = None, scheduler
     """
     import pandas as pd
 
-    from .parallel import default_workers, map_cases
+    from ..parallel import default_workers, map_cases
 
     systems = system_cases(seed) if systems is None else systems
     graphs = graph_cases(seed) if graphs is None else graphs
@@ -514,13 +514,13 @@ def build_atlas(seed: int = ATLAS_SEED, *, workers: int | None = None, scheduler
 
 def write_atlas(df, path, meta_path, extra_meta: dict | None = None) -> dict:
     """Write the atlas CSV (floats to 6 significant digits, so reruns give the same bytes) and its meta.json."""
-    from .io import package_versions, write_bytes_atomic
+    from ..io import package_versions, write_bytes_atomic
 
     data = df.to_csv(index=False, float_format="%.6g", lineterminator="\n").encode()
     write_bytes_atomic(path, data)
     meta = {
         "file": "data/atlas/atlas.csv", "sha256": hashlib.sha256(data).hexdigest(), "rows": int(len(df)),
-        "made_by": "python -m petlab.atlas (make atlas)", "seed": ATLAS_SEED,
+        "made_by": "python -m petlab.products.atlas (make atlas)", "seed": ATLAS_SEED,
         "grid": {"h": list(H_GRID), "p": list(P_GRID), "b": "logspace(-5, 2, 36)"},
         "versions": {k: v for k, v in package_versions().items() if v is not None}, **(extra_meta or {}),
     }
@@ -658,9 +658,9 @@ def certified_run(margin: float = 1.0, *, horizon: float = 20.0, h: float = 0.00
     :data:`B_GRID` are ≤ WITNESS_SLOPE, c = 1/λ₂, and ``η = 2βV(0)/N`` (so ``V_M = Nη/β`` and
     ``η > K_iV_M`` holds because the slopes are < 1).
     """
-    from .config import load_paper_example
-    from .consensus import MultiAgentSystem
-    from .simulate import simulate
+    from ..config import load_paper_example
+    from ..consensus import MultiAgentSystem
+    from ..simulate import simulate
 
     cfg = load_paper_example()
     graph = cfg.graph()
@@ -710,14 +710,14 @@ def certified_run(margin: float = 1.0, *, horizon: float = 20.0, h: float = 0.00
     for k, r in results.items():
         checks[k] = bounds.consensus_check_result(r, 5)
     xT = np.einsum("ij,aj->ai", sla.expm(A * horizon), x0)
-    from .consensus import disagreement
+    from ..consensus import disagreement
 
     return CertifiedRun("paper A shifted to max Re λ = " + f"{-margin:g}", system, x0, h, d, b, eta, slopes,
                         results, checks, float(disagreement(xT)), float(np.max(np.linalg.eigvals(A).real)))
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m petlab.atlas", description="Write data/atlas/atlas.csv.")
+    ap = argparse.ArgumentParser(prog="python -m petlab.products.atlas", description="Write data/atlas/atlas.csv.")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: all CPUs)")
     ap.add_argument("--scheduler", default=None, help="dask scheduler address tcp://host:port")
     ap.add_argument("--out", default="data/atlas/atlas.csv", help="relative to the repository root")
@@ -730,7 +730,7 @@ def main(argv=None) -> int:
         out = Path(args.out) if Path(args.out).is_absolute() else in_repository(args.out)
         write_atlas(df, out, out.with_name("meta.json"))
     except PetlabValueError as exc:
-        print(f"petlab.atlas: {exc}", file=sys.stderr)
+        print(f"petlab.products.atlas: {exc}", file=sys.stderr)
         return 2
     print(f"{len(df)} rows ({df.system.nunique()} systems x {df.graph.nunique()} graphs) in {wall:.1f} s wall; "
           f"CPU per system {min(secs):.2f}-{max(secs):.2f} s, per case {sum(secs) / len(df) * 1e3:.1f} ms; "

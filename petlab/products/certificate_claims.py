@@ -2,14 +2,14 @@
 
 Whether a certificate of practical consensus exists for the paper's example, for which rule,
 σ_max and the bound, without and with the paper's delays: the tables are made by ``make certify``
-(:mod:`petlab.certificates`); these rows compare their numbers and never solve an LMI.
+(:mod:`petlab.products.certificate_tables`); these rows compare their numbers and never solve an LMI.
 """
 
 from __future__ import annotations
 
 import math
 
-from .certificates import RULES
+from .certificate_tables import RULES
 from .claims import claim_group
 
 __all__ = ["RATIO_TOL", "certificate_holds", "certificate_claims", "delayed_claims"]
@@ -157,7 +157,7 @@ def delayed_claims(table) -> list[tuple[str, ...]]:
 @claim_group("certificates", statuses=("certified", "not certified"))
 def _certificate_report_rows(ctx):
     """The report's rows on certificates (none until ``make certify`` has written the table)."""
-    from .paths import checkout
+    from ..paths import checkout
 
     root = checkout()
     path = None if root is None else root / "data" / "certificates" / "certificates.csv"

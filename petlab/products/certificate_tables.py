@@ -1,6 +1,6 @@
 """The certificates of the paper's example and what a guarantee costs in broadcasts (``make certify``).
 
-``python -m petlab.certificates OUT_DIR`` (the Makefile passes ``data/certificates``) writes, for the
+``python -m petlab.products.certificate_tables OUT_DIR`` (the Makefile passes ``data/certificates``) writes, for the
 example of :func:`petlab.load_paper_example` and the rules of :data:`RULES`:
 
 ``certificates.csv``
@@ -25,7 +25,7 @@ example of :func:`petlab.load_paper_example` and the rules of :data:`RULES`:
     what made the tables, their inputs and SHA-256, package versions (no path, no time stamp).
 
 ``solve_s`` and ``attack_s`` are wall times (the only columns that change from run to run).
-The report's rows on certificates (:mod:`petlab.certificate_claims`) read ``certificates.csv``;
+The report's rows on certificates (:mod:`petlab.products.certificate_claims`) read ``certificates.csv``;
 they never solve an LMI.
 """
 
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import PetlabValueError
+from .._validate import PetlabValueError
 
 __all__ = [
     "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SEEDS", "ETA_SAFETY", "CERTIFICATE_COLUMNS", "rule_strategy",
@@ -54,7 +54,7 @@ RULES = ("relative", "theorem2", "theorem3-state")
 TARGETS = (0.1, 0.3, 1.0, 3.0, 10.0)
 #: σ of the trade-off's candidates, as fractions of the rule's σ_max without delays.
 SIGMA_FRACTIONS = (0.5, 0.9)
-#: Delay seeds of every simulated candidate (those of :mod:`petlab.compare`).
+#: Delay seeds of every simulated candidate (those of :mod:`petlab.products.compare`).
 SEEDS = tuple(range(10))
 #: η of a candidate is this fraction of the η at which the bound equals the target exactly
 #: (the solver's c is not exactly linear in η; the certificate's own bound is what the table reports).
@@ -119,7 +119,7 @@ def _with_dead_time(spec: str, cfg, delays: str) -> str:
     """The rule with a dead time of p = ⌈d/h⌉ steps when the setting has delays (:mod:`petlab.delayed` needs it)."""
     if delays == "none":
         return spec
-    from .delays import seconds_to_steps
+    from ..delays import seconds_to_steps
 
     p = int(seconds_to_steps(cfg.delay_bound, cfg.sampling_period))
     return f"{spec}{',' if ':' in spec else ':'}dead_time={p}"
@@ -137,9 +137,9 @@ def two_agent_system(cfg=None):
     -------
     MultiAgentSystem
     """
-    from .config import load_paper_example
-    from .consensus import MultiAgentSystem
-    from .graph import path_graph
+    from ..config import load_paper_example
+    from ..consensus import MultiAgentSystem
+    from ..graph import path_graph
 
     cfg = load_paper_example() if cfg is None else cfg
     s = cfg.system()
@@ -177,8 +177,8 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
     """
     import pandas as pd
 
-    from .certify import RATE_FLOOR, attack_certificate, certify, max_sigma
-    from .config import load_paper_example
+    from ..certify import RATE_FLOOR, attack_certificate, certify, max_sigma
+    from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
     two = two_agent_system(cfg)
@@ -237,8 +237,8 @@ def _spawned_map(func, cases, workers: int) -> list:
 def _delayed_case(case) -> dict:
     """One row of ``certificates_delays.csv`` with delays (a worker's job): certify at the rate without delays, a
     tenth of it, or RATE_FLOOR, then attack."""
-    from .certify import RATE_FLOOR
-    from .delayed import attack_delayed, certify_delayed, delay_set
+    from ..certify import RATE_FLOOR
+    from ..delayed import attack_delayed, certify_delayed, delay_set
 
     cfg, rule, spec, sigma, dl, d, r0, starts, seeds, smax = case
     h = cfg.sampling_period
@@ -337,7 +337,7 @@ def _not_covered_row(cfg, rule: str, delays: str, case: str, sigma: float, eta: 
 
 
 def _attacked(cert, attack_runs: int):
-    from .certify import attack_certificate
+    from ..certify import attack_certificate
 
     if not cert.certified:
         return None, 0.0
@@ -372,8 +372,8 @@ def certificate_table(cfg=None, *, rules=RULES, delays=("none", "paper"), attack
     """
     import pandas as pd
 
-    from .certify import certify, max_sigma
-    from .config import load_paper_example
+    from ..certify import certify, max_sigma
+    from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
     system = cfg.system()
@@ -408,10 +408,11 @@ def _quantiles(v) -> tuple:
 
 
 def _simulate_candidate(system, cfg, spec: str, sigma: float, eta: float, delayed: bool, seeds) -> dict:
-    """Broadcasts, final and time-averaged disagreement over seeds, measured as :func:`petlab.compare.run_batch`
-    does (the comparison's system ``paper`` is this example: same x0, h, horizon and delays)."""
+    """Broadcasts, final and time-averaged disagreement over seeds, measured as
+    :func:`petlab.products.compare.run_batch` does (the comparison's system ``paper`` is this example: same x0, h,
+    horizon and delays)."""
     from .compare import DECIMATE
-    from .simulate import simulate_batch
+    from ..simulate import simulate_batch
 
     ens = simulate_batch(system, np.asarray(cfg.x0), strategy=spec, eta=max(eta, 1e-300), sigma=sigma,
                          seeds=list(seeds), record="states", decimate=DECIMATE, sampling_period=cfg.sampling_period,
@@ -453,8 +454,8 @@ def tradeoff_tables(cert_table, cfg=None, *, rules=RULES, targets=TARGETS, fract
     """
     import pandas as pd
 
-    from .certify import certify
-    from .config import load_paper_example
+    from ..certify import certify
+    from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
     system = cfg.system()
@@ -573,8 +574,8 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
     dict
         The meta data written.
     """
-    from .config import load_paper_example
-    from .io import package_versions, write_bytes_atomic
+    from ..config import load_paper_example
+    from ..io import package_versions, write_bytes_atomic
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -599,7 +600,7 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
     meta = {
         "what": "certificates of practical consensus (S-procedure LMIs on the exact sampled loop, issue 22) for the "
                 "paper's example, and the certified trade-off between the ultimate disagreement and broadcasts",
-        "made_by": "python -m petlab.certificates OUT_DIR (make certify)",
+        "made_by": "python -m petlab.products.certificate_tables OUT_DIR (make certify)",
         "example": {"sampling_period": cfg.sampling_period, "delay_bound": cfg.delay_bound, "eta": cfg.eta,
                     "sigma": cfg.sigma, "b": cfg.b, "delay_set": None if cfg.delay_set is None else list(cfg.delay_set),
                     "horizon": cfg.horizon},
@@ -638,10 +639,10 @@ def read_certificates(folder) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m petlab.certificates OUT_DIR [--quick]``: write the certificate tables into OUT_DIR."""
+    """``python -m petlab.products.certificate_tables OUT_DIR [--quick]``: write the certificate tables into OUT_DIR."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m petlab.certificates", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m petlab.products.certificate_tables", description=main.__doc__)
     ap.add_argument("out", help="the folder of the tables (make certify: data/certificates)")
     ap.add_argument("--no-tradeoff", action="store_true", help="skip the trade-off (empty tradeoff tables)")
     args = ap.parse_args(argv)

@@ -1,18 +1,18 @@
 """The registry of the reproduction report's claims (a low module: no petlab import but validation).
 
 A claim of the report is one small function, declared where its topic lives (the paper's design and
-bounds in :mod:`petlab.report`, the certificate atlas in :mod:`petlab.atlas`, the rule comparison in
-:mod:`petlab.compare`, …) with the decorator :func:`claim` (one row) or :func:`claim_group` (a tight
+bounds in :mod:`petlab.products.report`, the certificate atlas in :mod:`petlab.products.atlas`, the rule comparison in
+:mod:`petlab.products.compare`, …) with the decorator :func:`claim` (one row) or :func:`claim_group` (a tight
 group of rows computed together).  The declaration says what the report needs to know without
 running it: the row's key, what the paper claims and where, and the statuses its logic can give.
 The function receives the report's context (the example, its design, the runs, computed once and
-shared; see :class:`petlab.report.ReportContext`) and returns the computed part of the row, or None
+shared; see :class:`petlab.products.report.ReportContext`) and returns the computed part of the row, or None
 when the claim does not apply to this report (an option switched it off, its table is missing).
 
-:func:`petlab.report.build_report` evaluates the claims of the modules of
-:func:`petlab.report.claim_modules` in that order, each module's in the order they are defined.
+:func:`petlab.products.report.build_report` evaluates the claims of the modules of
+:func:`petlab.products.report.claim_modules` in that order, each module's in the order they are defined.
 Adding a claim is adding one decorated function to the module of its topic (and, for a new
-module, importing it in :func:`petlab.report.claim_modules`, so that the report, and the
+module, importing it in :func:`petlab.products.report.claim_modules`, so that the report, and the
 pipeline's dependency scan, see it).
 
 A status is never written by hand as a result: a claim declares the statuses its comparison can
@@ -21,7 +21,7 @@ error, so a declaration is also a test of the logic.  :data:`STATUS_LEGEND` defi
 
 Examples
 --------
->>> from petlab.claims import claim, Outcome
+>>> from petlab.products.claims import claim, Outcome
 >>> @claim("example", claim="1 + 1 = 2", where="(nowhere)", statuses=("match", "differs"), module="doc")
 ... def _one_plus_one(ctx):
 ...     return Outcome("2", str(1 + 1), "match" if 1 + 1 == 2 else "differs", "integer arithmetic")
@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from ._validate import PetlabValueError
+from .._validate import PetlabValueError
 
 __all__ = [
     "STATUSES",

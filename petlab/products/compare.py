@@ -45,9 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import NonFiniteStateError, PetlabValueError, as_int
+from .._validate import NonFiniteStateError, PetlabValueError, as_int
 from .claims import Outcome, claim
-from .paths import checkout, in_repository
+from ..paths import checkout, in_repository
 
 __all__ = [
     "SYSTEMS", "RULES", "SEEDS", "Batch", "comparison_batches", "run_batch", "run_comparison", "pareto_front",
@@ -114,7 +114,7 @@ def random_connected_graph(N: int, p: float, seed: int):
     -------
     Graph
     """
-    from .graph import Graph
+    from ..graph import Graph
 
     rng = np.random.default_rng(seed)
     for _ in range(1000):
@@ -128,7 +128,7 @@ def random_connected_graph(N: int, p: float, seed: int):
 
 
 def _paper() -> Setup:
-    from .config import load_paper_example
+    from ..config import load_paper_example
 
     cfg = load_paper_example()
     return Setup("paper", "the paper's example (Section VI): N = 4 unstable 2-state agents on a path, its delays",
@@ -137,9 +137,9 @@ def _paper() -> Setup:
 
 
 def _double_integrator() -> Setup:
-    from .consensus import MultiAgentSystem
-    from .delays import RandomDelay
-    from .graph import ring_graph
+    from ..consensus import MultiAgentSystem
+    from ..delays import RandomDelay
+    from ..graph import ring_graph
 
     sys_ = MultiAgentSystem((np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])), ring_graph(10),
                             alpha=0.2)
@@ -155,8 +155,8 @@ UNSTABLE_B = np.array([[0.0], [1.0], [0.0]])
 
 
 def _unstable3() -> Setup:
-    from .consensus import MultiAgentSystem
-    from .delays import RandomDelay
+    from ..consensus import MultiAgentSystem
+    from ..delays import RandomDelay
 
     sys_ = MultiAgentSystem((UNSTABLE_A, UNSTABLE_B), random_connected_graph(20, 0.2, seed=3), alpha=0.3)
     x0 = np.random.default_rng(2).uniform(-3, 3, size=(20, 3))
@@ -166,8 +166,8 @@ def _unstable3() -> Setup:
 
 
 def _single_integrator() -> Setup:
-    from .consensus import MultiAgentSystem
-    from .delays import RandomDelay
+    from ..consensus import MultiAgentSystem
+    from ..delays import RandomDelay
 
     sys_ = MultiAgentSystem((np.zeros((2, 2)), np.eye(2)), random_connected_graph(20, 0.2, seed=4), alpha=0.5)
     x0 = np.random.default_rng(3).uniform(-5, 5, size=(20, 2))
@@ -274,7 +274,7 @@ def _code_fingerprint() -> str:
     if not _code_hash:
         h = hashlib.sha256()
         for name in CODE_FILES:
-            h.update((Path(__file__).parent / name).read_bytes())
+            h.update((Path(__file__).parents[1] / name).read_bytes())  # CODE_FILES are in petlab/
         _code_hash.append(h.hexdigest()[:16])
     return _code_hash[0]
 
@@ -334,7 +334,7 @@ def run_batch(batch: Batch) -> list[dict]:
     list of dict
         One row per seed with the keys of ``RUN_COLUMNS``.
     """
-    from .simulate import simulate_batch
+    from ..simulate import simulate_batch
 
     setup = get_setup(batch.system)
     base = {"system": batch.system, "rule": batch.rule, "point": batch.point, "strategy": batch.strategy,
@@ -367,7 +367,7 @@ def _batch_file(folder: Path, batch: Batch) -> Path:
 def _write_batch(folder: Path, batch: Batch, rows: list[dict]) -> None:
     import pandas as pd
 
-    from .io import write_bytes_atomic
+    from ..io import write_bytes_atomic
 
     write_bytes_atomic(_batch_file(folder, batch), pd.DataFrame(rows, columns=RUN_COLUMNS).to_csv(index=False).encode())
 
@@ -608,11 +608,11 @@ def reduce_runs(runs) -> dict:
 
 
 def _meta(batches, seeds) -> dict:
-    from .io import package_versions
+    from ..io import package_versions
 
     return {
         "what": "Pareto fronts of broadcasts against disagreement for each triggering rule (issue 16); "
-                "made by `make compare` (python -m petlab.compare)",
+                "made by `make compare` (python -m petlab.products.compare)",
         "systems": {s: get_setup(s).describe() for s in sorted({b.system for b in batches})},
         "rules": {r: [b.strategy + f" eta={b.eta:g} sigma={b.sigma:g}" for b in batches if b.rule == r]
                   for r in sorted({b.rule for b in batches})},
@@ -626,7 +626,7 @@ def _meta(batches, seeds) -> dict:
 
 def write_tables(out_dir, tables: dict, batches, seeds) -> None:
     """The four CSV tables and meta.json, each written atomically (fixed float format: stable bytes)."""
-    from .io import write_bytes_atomic
+    from ..io import write_bytes_atomic
 
     out_dir = Path(out_dir)
     for name, df in tables.items():
@@ -766,8 +766,8 @@ def model_based_claim_row(levels=None, measure: str = "mean_disagreement") -> di
         "explanation": status_note + f"model-based rule needs fewer broadcasts in {n_fewer} of {len(verdicts)} (system, rule pair) "
                        "comparisons (" + "; ".join(f"{k}: {', '.join(v)}" for k, v in by_pair.items()) + "); 'same' = "
                        "95% intervals overlap; Pareto fronts over each rule's knobs, 10 delay seeds a point, broadcasts "
-                       "interpolated on each seed's front (petlab.compare, data/comparison/levels.csv); single "
-                       "integrators left out (G = I: the two are the same rule)",
+                       "interpolated on each seed's front (petlab.products.compare, data/comparison/levels.csv); "
+                       "single integrators left out (G = I: the two are the same rule)",
     }
 
 
@@ -810,7 +810,7 @@ def plot_fronts(fronts, system: str, measure: str = "mean_disagreement", ax=None
     -------
     matplotlib.figure.Figure
     """
-    from .plotting import _subplots
+    from ..plotting import _subplots
 
     if ax is None:
         fig, ax = _subplots(figsize=(5.2, 3.8))
@@ -836,11 +836,12 @@ def plot_fronts(fronts, system: str, measure: str = "mean_disagreement", ax=None
 
 
 def main(argv=None) -> int:
-    """``python -m petlab.compare [--workers K] [--out DIR] [--batches DIR] [--system S ...] [--rule R ...]``."""
+    """``python -m petlab.products.compare [--workers K] [--out DIR] [--batches DIR] [--system S ...]
+    [--rule R ...]``."""
     import argparse
     import time
 
-    ap = argparse.ArgumentParser(prog="python -m petlab.compare", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m petlab.products.compare", description=main.__doc__)
     ap.add_argument("--out", default=str(OUT_DIR), help="folder of the tables (default data/comparison)")
     ap.add_argument("--batches", default=str(BATCH_DIR), help="folder of the per-batch files (resume)")
     ap.add_argument("--workers", type=int, default=2)

@@ -2,7 +2,7 @@
 
 The Makefile has one rule per notebook, from its inputs (the notebook, the data files it reads,
 ``environment.lock``, and the petlab modules it uses) to its outputs (figures, tables, a stamp).
-Each recipe calls ``python -m petlab.pipeline run NOTEBOOK --inputs ... --outputs ...``, which
+Each recipe calls ``python -m petlab.products.pipeline run NOTEBOOK --inputs ... --outputs ...``, which
 
 1. finds the petlab modules the notebook uses (:func:`library_modules`: the names its code takes
    from petlab, and what their modules import, read from the sources without running them),
@@ -30,9 +30,9 @@ import sys
 import time
 from pathlib import Path
 
-from ._validate import PetlabError
-from .io import INPUTS_ENV, write_bytes_atomic
-from .paths import NOTEBOOKS, ROOT
+from .._validate import PetlabError
+from ..io import INPUTS_ENV, write_bytes_atomic
+from ..paths import NOTEBOOKS, ROOT
 
 __all__ = ["notebook_paths", "library_modules", "input_digests", "source_digest", "normalise_notebook",
            "run_notebook", "strip_outputs", "PipelineError", "BUILD", "SAVE_ENV", "main"]
@@ -323,7 +323,7 @@ def run_notebook(notebook, *, inputs=(), outputs=(), kernel: str = "petlab", bui
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m petlab.pipeline", description="the steps behind make figures")
+    ap = argparse.ArgumentParser(prog="python -m petlab.products.pipeline", description="the steps behind make figures")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="execute one notebook in place for its make rule (see the Makefile)")
     r.add_argument("notebook")
@@ -340,7 +340,7 @@ def main(argv=None) -> int:
         try:
             res = run_notebook(args.notebook, inputs=args.inputs, outputs=args.outputs, kernel=args.kernel)
         except PipelineError as exc:
-            print(f"petlab.pipeline: error: {exc}", file=sys.stderr)
+            print(f"petlab.products.pipeline: error: {exc}", file=sys.stderr)
             return 1
         cells = res["cells"]
         slowest = max(range(len(cells)), key=cells.__getitem__) if cells else 0
