@@ -87,6 +87,16 @@ def test_the_graph_sees_deferred_and_package_imports():
     assert "petlab.products.certificate_tables" in g["petlab.products.certificate_claims"]  # `from .x import`
 
 
+def test_the_core_imports_no_product():
+    """The products are built on the library, never the other way round (``petlab/__init__.py``'s lazy
+    names are no import statements)."""
+    g = import_graph()
+    core = [m for m in MODULES if not m.startswith("petlab.products")]
+    assert "petlab.products.report" in MODULES and "petlab.bounds" in core
+    assert {m: sorted(d for d in g[m] if d.startswith("petlab.products")) for m in core
+            if any(d.startswith("petlab.products") for d in g[m])} == {}
+
+
 def test_no_import_circles():
     cycle = find_cycle(import_graph())
     assert cycle is None, "import circle: " + " -> ".join(cycle)

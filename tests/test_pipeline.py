@@ -60,6 +60,51 @@ def test_imports_for_annotations_only_are_no_dependency():
     assert "petlab.paths" in pipeline._imports_of("petlab.io")  # a lazy import inside a function counts
 
 
+def test_relative_imports_in_a_subpackage_resolve_to_their_files(tmp_path, monkeypatch):
+    files = {
+        "petlab/__init__.py": "",
+        "petlab/bounds.py": "",
+        "petlab/io.py": "",
+        "petlab/sub/__init__.py": "from .leaf import f\n",  # level 1 from a package's __init__: its own folder
+        "petlab/sub/leaf.py": "",
+        "petlab/sub/sibling.py": "",
+        "petlab/sub/mod.py": ("from .. import bounds, __version__\n"  # level 2: a module and a name of petlab
+                              "from ..io import write\n"  # level 2 with a module
+                              "from . import sibling\n"  # level 1: a module of the subpackage
+                              "from .leaf import g\n"
+                              "def late():\n    from ..sub import leaf\n"),  # level 2 back into the subpackage
+    }
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    monkeypatch.setattr(pipeline, "ROOT", tmp_path)
+    assert pipeline._module_file("petlab.sub") == tmp_path / "petlab" / "sub" / "__init__.py"
+    assert pipeline._module_file("petlab.sub.mod") == tmp_path / "petlab" / "sub" / "mod.py"
+    assert pipeline._imports_of("petlab.sub.mod") == {"petlab", "petlab.bounds", "petlab.io", "petlab.sub",
+                                                      "petlab.sub.sibling", "petlab.sub.leaf"}
+    assert pipeline._imports_of("petlab.sub") == {"petlab.sub.leaf"}
+
+
+def test_the_products_subpackage_is_followed_to_the_core():
+    deps = pipeline._imports_of("petlab.products.report")
+    # `from .. import bounds`, `from .._format import`, `from .claims import`, `from . import atlas, ...`
+    assert {"petlab", "petlab.bounds", "petlab._format", "petlab.products", "petlab.products.claims",
+            "petlab.products.atlas", "petlab.products.compare", "petlab.products.certificate_claims"} <= deps
+    lib = {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules(NB["07_reproduction_report"])}
+    assert {"petlab/products/__init__.py", "petlab/products/report.py", "petlab/products/certificate_tables.py",
+            "petlab/bounds.py", "petlab/certify.py"} <= lib  # certificate_tables imports certify inside functions
+    assert "petlab/products/pipeline.py" not in lib
+
+
+@pytest.mark.parametrize("code", ["import petlab\npetlab.products.report.build_report()\n",
+                                  "import petlab.products.report\npetlab.products.report.CLAIMS_CSV\n",
+                                  "from petlab.products import report\n",
+                                  "import petlab\npetlab.build_report()\n"])
+def test_a_name_in_the_subpackage_resolves_to_its_module(tmp_path, code):
+    lib = pipeline.library_modules(_notebook(tmp_path, code))
+    assert {ROOT / "petlab" / "products" / "report.py", ROOT / "petlab" / "products" / "__init__.py"} <= set(lib)
+
+
 # -- hashes and normalised notebooks ----------------------------------------------------------------------------
 def test_a_notebook_digest_covers_its_sources_and_tags_not_its_outputs(tmp_path):
     path = _notebook(tmp_path, "x = 1\n", "print(x)\n", tags=["parameters"])

@@ -98,11 +98,14 @@ def installed(tmp_path_factory):
 def test_petlab_is_the_wheel_not_the_source_tree(installed):
     py, _, work, env = installed
     out = _run([str(py), "-c", "import petlab, petlab.paths as p; print(petlab.__file__); print(p.PAPER_EXAMPLE); "
-                "print(p.checkout())"], cwd=work, env=env).stdout.split("\n")
+                "print(p.checkout()); print(petlab.build_report.__module__, petlab.products.report.__file__)"],
+               cwd=work, env=env).stdout.split("\n")
     venv = py.parent.parent
     assert venv in Path(out[0]).parents, out  # the installed copy, not the repository's
     assert venv in Path(out[1]).parents and Path(out[1]).is_file(), out  # the example ships as package data
     assert out[2] == "None", out  # no repository around the work folder
+    module, path = out[3].split(" ", 1)  # the subpackage of the products ships too
+    assert module == "petlab.products.report" and venv in Path(path).parents, out
 
 
 def test_readme_use_it_runs_from_any_folder(installed):

@@ -104,8 +104,29 @@ def _notebook_code(nb: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _attribute_module(node: ast.Attribute, package_names: set[str]) -> str | None:
+    """The petlab module that ``petlab.a.b.name`` (an attribute chain on the package) takes its last name from.
+
+    The chain is followed through submodules (``petlab.products.report.build_report`` is
+    :mod:`petlab.products.report`'s); None if the chain does not start at a name bound to the package.
+    """
+    attrs = []
+    while isinstance(node, ast.Attribute):
+        attrs.append(node.attr)
+        node = node.value
+    if not (isinstance(node, ast.Name) and node.id in package_names):
+        return None
+    module = _PACKAGE
+    for attr in reversed(attrs):
+        if not _module_file(f"{module}.{attr}"):
+            return _defining_module(module, attr)
+        module = f"{module}.{attr}"
+    return module
+
+
 def _names_used(code: str) -> set[str]:
-    """Modules the code uses: ``import petlab``, ``petlab.name``, ``from petlab[.x] import name``."""
+    """Modules the code uses: ``import petlab``, ``petlab.name``, ``petlab.sub.module.name``,
+    ``from petlab[.x] import name``."""
     tree = ast.parse(code)
     package_names, used = set(), set()
     for node in ast.walk(tree):
@@ -123,8 +144,8 @@ def _names_used(code: str) -> set[str]:
             used.add(node.module)
             used.update(_defining_module(node.module, a.name) for a in node.names if a.name != "*")
     for node in ast.walk(tree):
-        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in package_names:
-            used.add(_defining_module(_PACKAGE, node.attr))
+        if isinstance(node, ast.Attribute) and (module := _attribute_module(node, package_names)):
+            used.add(module)
     return used
 
 
