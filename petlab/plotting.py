@@ -788,8 +788,8 @@ def _run_record(result) -> dict:
 def write_figure_meta(entries: dict, folder: Path | str) -> Path:
     """Merge ``{figure stem: run record}`` into ``folder/meta.json`` and write it atomically.
 
-    The file holds the resolved parameters and seed of the run behind every figure,
-    petlab's version and the numerical packages' versions (``petlab.io.provenance``).  The
+    The file holds the resolved parameters and seed of the run behind every figure (its computed
+    numbers rounded as :mod:`petlab.precision` says), petlab's version and the numerical packages' versions (``petlab.io.provenance``).  The
     git commit is left out on purpose: a committed file cannot hold the hash of its own
     commit, so it would be stale in every checkout and change at every commit.
 
@@ -806,6 +806,7 @@ def write_figure_meta(entries: dict, folder: Path | str) -> Path:
         The written ``meta.json``.
     """
     from .io import _json_default, provenance
+    from .precision import rounded_tree
 
     path = Path(folder) / "meta.json"
     meta = json.loads(path.read_text()) if path.is_file() else {}
@@ -813,7 +814,7 @@ def write_figure_meta(entries: dict, folder: Path | str) -> Path:
     meta["petlab_version"] = prov["petlab_version"]
     meta["package_versions"] = prov["packages"]
     figs = meta.setdefault("figures", {})
-    figs.update(entries)
+    figs.update(rounded_tree(json.loads(json.dumps(entries, default=_json_default))))  # results to 6 digits
     meta["figures"] = dict(sorted(figs.items()))
     text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default, allow_nan=True) + "\n"
     write_bytes_atomic(path, text.encode())

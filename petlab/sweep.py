@@ -81,6 +81,7 @@ from ._validate import (
 from .config import SCHEMA, Config, config_from_dict, load_config, run_config
 from .delays import seconds_to_steps
 from .io import _json_default
+from .precision import rounded, table_csv
 from .simulate import simulate_batch
 from .strategies import Theorem3, get_strategy
 
@@ -473,8 +474,8 @@ def _params_row(spec: dict, cfg: Config | None, system) -> dict:
         "run": spec["run"], "key": spec["key"], "strategy": cfg.strategy, "graph": spec["labels"]["graph"],
         "agents": cfg.agents, "edges": len(cfg.edges), "sampling_period": h, "delay_bound": cfg.delay_bound,
         "delay_steps": int(seconds_to_steps(cfg.delay_bound, h)),
-        "delay_set": ";".join(repr(float(v)) for v in (cfg.delay_set if cfg.delay_set is not None
-                                                       else [cfg.delay_fixed or 0.0])),
+        "delay_set": ";".join(repr(rounded(v)) for v in (cfg.delay_set if cfg.delay_set is not None
+                                                         else [cfg.delay_fixed or 0.0])),
         "eta": cfg.eta, "sigma": cfg.sigma, "b": cfg.b, "c": float(system.c), "horizon": cfg.horizon,
         "seed": cfg.seed, "x0": spec["labels"]["x0"],
     }
@@ -626,40 +627,17 @@ def _write_run(out: Path, spec: dict, row: dict) -> None:
     write_bytes_atomic(_run_file(out, spec["key"]), text.encode())
 
 
-def _local_executor(workers: int):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    import threading
-
-    # fork is cheap (no re-import of petlab in each worker) but unsafe when other threads exist
-    # (a dask client, a Jupyter kernel): a lock held at fork time stays locked in the child; spawn then
-    method = "fork" if threading.active_count() == 1 and "fork" in mp.get_all_start_methods() else "spawn"
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
-
-
 def _iter_local(batches: list[list[dict]], workers: int):
-    if workers == 1:
-        for batch in batches:
-            yield from run_batch(batch)
-        return
-    from concurrent.futures import as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    from .parallel import as_completed
 
-    ex = _local_executor(workers)
+    died = ("a sweep worker process died (killed, or out of memory); the finished runs are saved: run the same "
+            "sweep again to resume")
+    done = as_completed(run_batch, batches, workers=workers, died=died)
     try:
-        futs = [ex.submit(run_batch, batch) for batch in batches]
-        for fut in as_completed(futs):
-            try:
-                pairs = fut.result()
-            except BrokenProcessPool:
-                raise PetlabValueError(
-                    "a sweep worker process died (killed, or out of memory); the finished runs are saved: "
-                    "run the same sweep again to resume"
-                ) from None
+        for _, pairs in done:
             yield from pairs
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        done.close()  # stops the workers at once when the caller stops early
 
 
 def _iter_dask(batches: list[list[dict]], client):
@@ -852,7 +830,7 @@ def _run_sweep_locked(grid, out, specs, scheduler, workers, resume, progress, on
 def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None:
     from .io import provenance, write_bytes_atomic
 
-    write_bytes_atomic(out / "sweep.csv", table.to_csv(index=False, lineterminator="\n").encode())
+    write_bytes_atomic(out / "sweep.csv", table_csv(table))  # results to 6 digits; runs/*.json keep every bit
     seeds = sorted({int(s["config"]["run"]["seed"]) for s in specs if s.get("config") is not None})
     meta = {
         "what": "petlab parameter sweep: one row per run in sweep.csv, per-run results in runs/<key>.json",

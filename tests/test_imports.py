@@ -2,7 +2,7 @@
 
 The import graph is read from the source (every ``import`` statement of every module, those inside
 functions included, since a deferred import is still a dependency); a module that needs a helper of
-a higher one is a defect (the helper moves down: number formatting in ``petlab._format``, the
+a higher one is a defect (the helper moves down: number formatting in ``petlab.precision``, the
 kernel's status codes in ``petlab._kernel_codes``, the report's claim registry in ``petlab.products.claims``).
 The rule modules named in ``petlab.strategies.RULE_MODULES`` are loaded by name, upwards (they
 register themselves), and are not import statements.
@@ -83,7 +83,7 @@ def test_the_graph_sees_deferred_and_package_imports():
     g = import_graph()
     assert "petlab.bounds" in g["petlab.products.report"]  # `from .. import bounds`
     assert "petlab.io" in g["petlab.products.report"]  # inside a function
-    assert "petlab._format" in g["petlab.products.atlas"] and "petlab.products.claims" in g["petlab.products.compare"]
+    assert "petlab.precision" in g["petlab.products.atlas"] and "petlab.products.claims" in g["petlab.products.compare"]
     assert "petlab.products.certificate_tables" in g["petlab.products.certificate_claims"]  # `from .x import`
 
 

@@ -265,7 +265,11 @@ def test_reference_sweep_table_and_meta(reference_sweep):
     assert list(t.columns) == list(sweep.TABLE_COLUMNS) and len(t) == 20
     assert t["run"].tolist() == list(range(20))
     assert (t["status"] == "ok").all()
-    assert_same_results(t, res.table)  # the CSV round-trips every float exactly
+    # the CSV holds the results at the precision policy's 6 significant digits (petlab.precision), the rest exactly
+    floats = [c for c in DETERMINISTIC if res.table[c].dtype.kind == "f"]
+    np.testing.assert_allclose(t[floats].to_numpy(float), res.table[floats].to_numpy(float), rtol=5e-6, atol=0)
+    pd.testing.assert_frame_equal(t[[c for c in DETERMINISTIC if c not in floats]],
+                                  res.table[[c for c in DETERMINISTIC if c not in floats]], check_exact=True)
     assert sorted(p.stem for p in (res.out_dir / "runs").glob("*.json")) == sorted(t["key"])
     meta = json.loads((res.out_dir / "meta.json").read_text())
     assert meta["runs"] == 20 and meta["seeds"] == [0, 1, 2, 3, 4]

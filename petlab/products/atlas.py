@@ -49,12 +49,12 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 
 from .. import bounds
-from .._format import _g, _gl
+from ..precision import ROUNDOFF_TEXT, fmt_bound, fmt_g as _g, fmt_gl as _gl, rounded_tree, table_csv
 from .._validate import PetlabValueError
 from .claims import claim_group
 from ..design import LMI_MARGIN, max_alpha
 from ..graph import Graph
-from ..paths import checkout, in_repository
+from ..paths import in_repository, output_path
 
 __all__ = [
     "ATLAS_CSV",
@@ -411,9 +411,14 @@ def _hurwitz_witness(d: SystemDesign, g: GraphCase, c: float) -> float:
     return float(np.exp(lo))
 
 
+def _fmt_decayed(v: float) -> str:
+    """A squared disagreement that may have decayed to nothing: below :data:`ROUNDOFF_TEXT` only its bound is known."""
+    return fmt_bound(v, ROUNDOFF_TEXT) if v < ROUNDOFF_TEXT else _g(v, 3)
+
+
 def _fmt_matrix(P) -> str:
-    """P as a JSON list of rows, 6 significant digits (as the other columns)."""
-    return json.dumps([[float(f"{v:.6g}") for v in row] for row in np.asarray(P, float)])
+    """P as a JSON list of rows, rounded as the other columns (:func:`petlab.precision.rounded`)."""
+    return json.dumps(rounded_tree(np.asarray(P, float)))
 
 
 def atlas_rows(design: SystemDesign, graphs: list[GraphCase]) -> list[dict]:
@@ -513,10 +518,10 @@ def build_atlas(seed: int = ATLAS_SEED, *, workers: int | None = None, scheduler
 
 
 def write_atlas(df, path, meta_path, extra_meta: dict | None = None) -> dict:
-    """Write the atlas CSV (floats to 6 significant digits, so reruns give the same bytes) and its meta.json."""
+    """Write the atlas CSV (floats with :data:`petlab.precision.SIGNIFICANT` digits) and its meta.json."""
     from ..io import package_versions, write_bytes_atomic
 
-    data = df.to_csv(index=False, float_format="%.6g", lineterminator="\n").encode()
+    data = table_csv(df)
     write_bytes_atomic(path, data)
     meta = {
         "file": "data/atlas/atlas.csv", "sha256": hashlib.sha256(data).hexdigest(), "rows": int(len(df)),
@@ -593,8 +598,8 @@ def atlas_claims(df=None, certified: "CertifiedRun | None" = None) -> list[tuple
 @claim_group("atlas", statuses=("match", "differs", "depends on the system"))
 def _atlas_report_rows(ctx):
     """The report's rows on the atlas and its certified run (none without ``atlas_rows`` or the table)."""
-    root = checkout()
-    if not ctx.atlas_rows or root is None or not (root / ATLAS_CSV).exists():
+    table = output_path(ATLAS_CSV)
+    if not ctx.atlas_rows or table is None or not table.exists():
         return None
     return atlas_claims(certified=certified_run(horizon=ctx.cfg.horizon))
 
@@ -639,7 +644,7 @@ class CertifiedRun:
             lim_ok = bool(chk.sq_disagreement[-1] <= chk.limit_bound) and chk.max_adjacent_ratio <= 1 + 1e-9
             out.append((f"cert_dis_{strat}", f"certified run ({self.name}, {strat}): lim ‖x_i − x_j‖² ≤ Nη/(βλ_min(P))",
                         "eq:disagreement", f"bound {_g(chk.limit_bound)}",
-                        f"all pairs at T = {_g(res.t[-1])} s: {_g(chk.sq_disagreement[-1], 3)}; neighbours at every t: "
+                        f"all pairs at T = {_g(res.t[-1])} s: {_fmt_decayed(chk.sq_disagreement[-1])}; neighbours at every t: "
                         f"max ‖x_i − x_j‖²λ_min(P)/envelope {_g(chk.max_adjacent_ratio, 3)}; all pairs at every t: max "
                         f"ratio to the bound {_g(chk.max_limit_ratio, 3)}", "match" if lim_ok else "differs",
                         f"A is Hurwitz (max Re λ = {_g(self.max_re_eig)}): with no communication at all the "

@@ -38,12 +38,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import bounds
-from .._format import _g, _gl
+from ..precision import fmt_bound, fmt_g as _g, fmt_gl as _gl
 from .claims import STATUS_LEGEND, STATUSES, Claim, Outcome, claim, registered
 from ..config import Config, load_paper_example, run_config
 from ..consensus import simulate_continuous
 from ..design import max_alpha
-from ..paths import checkout
+from ..paths import checkout, output_path
 
 __all__ = [
     "STATUSES",
@@ -248,7 +248,7 @@ def status_legend(statuses) -> str:
     return "Statuses: " + ", ".join(f"**{st}** ({STATUS_LEGEND[st]})" for st in STATUSES if st in used) + "."
 
 
-# -- formatting (the numbers: petlab._format, shared with every module that writes a table) ----------
+# -- formatting (the numbers: petlab.precision, the policy every writer follows) ----------------------
 def _md_cell(s) -> str:
     return str(s).replace("|", "\\|").replace("\n", " ")
 
@@ -433,7 +433,7 @@ def _theorem1(ctx):
     th1 = s.theorem1()
     return Outcome(f"n = {s.n} zero eigenvalues, others < 0",
                    f"{th1.n_zero} zero, largest non-zero {_g(th1.max_nonzero)}, null-space residual "
-                   f"{_g(th1.null_space_residual, 2)}", "match" if th1.holds else "differs",
+                   f"{fmt_bound(th1.null_space_residual)}", "match" if th1.holds else "differs",
                    f"dense eigh of L̄ (nN = {s.N * s.n}); c = 1/λ₂ = {_g(s.c)}")
 
 
@@ -446,7 +446,7 @@ def _lemma2(ctx):
     err = float(np.max(np.abs(dV - cont.Vdot[2:-2])) / np.max(np.abs(cont.Vdot)))
     ctx.values["lemma2_rel_err"] = err
     return Outcome("dV/dt = xᵀL̄x",
-                   f"max |dV/dt by finite differences − xᵀL̄x| / max |xᵀL̄x| = {_g(err, 2)} on [0, 5] s, Δt = 1 ms",
+                   f"max |dV/dt by finite differences − xᵀL̄x| / max |xᵀL̄x| {fmt_bound(err, 1e-9)} on [0, 5] s, Δt = 1 ms",
                    "match" if err < 1e-6 else "differs",
                    "exact trajectory e^{A_c t}x(0); 4th-order central difference, whose error is O(Δt⁴)")
 
@@ -461,7 +461,7 @@ def _upsilon(ctx):
     return Outcome("required (not evaluated in the paper)",
                    f"Υ = {_g(k3.Upsilon.value)} < min_i 1/b_e = {_g(ucond.inv_b_e.min())} (b = {_g(c.b)})",
                    "match" if ucond.holds else "differs",
-                   f"Υ by adaptive Gauss-Kronrod (error estimate {_g(k3.Upsilon.abserr, 2)}), cross-checked by "
+                   f"Υ by adaptive Gauss-Kronrod (error estimate {fmt_bound(k3.Upsilon.abserr)}), cross-checked by "
                    "Gauss-Legendre in tests/test_bounds.py")
 
 
@@ -541,7 +541,7 @@ def _lambda_bar_etadel(ctx):
 def _lambda_min_Lhat(ctx):
     w = np.linalg.eigvalsh(ctx.s.Lhat)
     singular = abs(w[0]) <= 1e-12 * max(1.0, float(np.max(np.abs(w))))  # the printed λ_min(L̂) is 0: z̄_i = ∞
-    return Outcome("λ_min(L̂)", f"λ_min(L̂) = {_g(abs(w[0]), 2)} (L̂ = ℒ ⊗ P is singular: {ctx.s.n} zero "
+    return Outcome("λ_min(L̂)", f"λ_min(L̂) {fmt_bound(abs(w[0]))} (L̂ = ℒ ⊗ P is singular: {ctx.s.n} zero "
                    f"eigenvalues); used λ₂(ℒ)λ_min(P) = {_g(bounds.lambda_min_Lhat(ctx.s))}",
                    "differs" if singular else "match",
                    "read as the smallest non-zero eigenvalue: ‖ℒ_n x‖ only sees the disagreement part of x, on which "
@@ -675,8 +675,8 @@ def _constants_table(ctx) -> list[tuple[str, str, str]]:
         ("Nη/β, V_M = max{V(0), Nη/β}", "Theorem 2", f"{_g(N * eta / s.beta)}, {_g(k3.V_M)}"),
         ("Nη/(βλ_min(P))", "eq:disagreement", _g(bounds.disagreement_bound(s, eta))),
         ("‖E‖, ‖PBBᵀP‖", "Theorem 2", f"{_g(k3.norm_E)}, {_g(np.linalg.norm(s.PBBP, 2))}"),
-        ("Υ (quad error estimate)", "th:DecentDelay", f"{_g(k3.Upsilon.value)} ({_g(k3.Upsilon.abserr, 2)})"),
-        ("Υ_h (quad error estimate)", "th:DecentDelay", f"{_g(k3.Upsilon_h.value)} ({_g(k3.Upsilon_h.abserr, 2)})"),
+        ("Υ (quad error estimate)", "th:DecentDelay", f"{_g(k3.Upsilon.value)} ({fmt_bound(k3.Upsilon.abserr)})"),
+        ("Υ_h (quad error estimate)", "th:DecentDelay", f"{_g(k3.Upsilon_h.value)} ({fmt_bound(k3.Upsilon_h.abserr)})"),
         ("λ̄ = λ_max(𝒜² ⊗ PBBᵀP)", "th:DecentDelay", _g(k3.lambda_bar)),
         ("b_e", "Theorems 2-3", _gl(k3.b_e)),
         ("1/b_e", "th:DecentDelay", _gl(1 / k3.b_e)),
@@ -851,7 +851,8 @@ def write_report(report: Report, csv_path, md_path, meta_path) -> dict:
     every run; ``meta.json`` adds the SHA-256 of both files and :func:`petlab.io.provenance`
     (petlab and package versions, and the hashes of the inputs under ``make figures``; the git
     commit only when written outside ``data/`` and ``figures/``).  File paths are relative to
-    the checkout (or, outside it, to the folder of ``meta.json``), never absolute.
+    the folder of ``data/`` (the checkout, or ``PETLAB_OUTPUTS``; outside both, to the folder of
+    ``meta.json``), never absolute.
 
     Parameters
     ----------
@@ -875,11 +876,13 @@ def write_report(report: Report, csv_path, md_path, meta_path) -> dict:
     write_bytes_atomic(csv_path, csv_bytes)
     write_bytes_atomic(md_path, md_bytes)
 
+    outputs = output_path("data")  # the folder of data/ and figures/ (PETLAB_OUTPUTS under make reproduce)
+
     def rel(p):
         p = Path(p).resolve()
-        root = checkout(p.parent)
-        if root is not None and p.is_relative_to(root):
-            return p.relative_to(root).as_posix()
+        for root in (None if outputs is None else outputs.parent, checkout(p.parent)):
+            if root is not None and p.is_relative_to(root):
+                return p.relative_to(root).as_posix()
         return Path(os.path.relpath(p, Path(meta_path).resolve().parent)).as_posix()
 
     meta = {
