@@ -8,8 +8,6 @@ so that its SDPs take a fraction of a second; the paper's example itself is ``ma
 import hashlib
 import json
 import math
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +63,13 @@ def test_the_writer_writes_its_tables_and_provenance(written):
     text = (out / "meta.json").read_text()
     assert str(out) not in text and "/work" not in text and "date" not in json.loads(text)
     assert tables["meta"] == meta
+    # the wall times are kept apart from the results (petlab.precision): timings.csv, joined back on reading
+    for name in C.TABLE_NAMES:
+        assert not set(C.TIMING_COLUMNS) & set(pd.read_csv(out / f"{name}.csv").columns), name
+    timings = pd.read_csv(out / C.TIMINGS_FILE)
+    assert list(timings.columns) == ["table", "row", *C.TIMING_COLUMNS]
+    assert (timings[timings["table"] == "certificates"]["solve_s"].to_numpy() == t["solve_s"].to_numpy()).all()
+    assert (t["solve_s"] > 0).all()
 
 
 def test_the_tradeoff_meets_its_target_with_a_certificate(written):
@@ -164,44 +169,18 @@ def test_report_rows_on_a_real_pair_certified_and_not(two_cfg, written):
     assert row[5] == "not certified" and row[4].startswith("infeasible")
 
 
-# -- the committed tables and the Makefile's cache -------------------------------------------------------------------
-def _make_var(name: str) -> list[str]:
-    out = subprocess.run(["make", "--no-print-directory", "-pn", "help"], cwd=ROOT, capture_output=True, text=True).stdout
-    for line in out.splitlines():
-        if line.startswith(f"{name} := "):
-            return line.split(":=", 1)[1].split()
-    raise AssertionError(f"{name} is not defined in the Makefile")
+# -- the committed tables --------------------------------------------------------------------------------------------
+def test_make_certify_records_its_inputs_from_the_import_closure():
+    """data/certificates/inputs.json names what the tables are made from: the module's import closure
+    (bounds.py among it: lambda_bar enters every rule's context), the example and the lock."""
+    from petlab.products import pipeline
 
-
-def test_cache_recomputes_only_when_the_inputs_change(tmp_path):
-    """The Makefile's ``cached`` rule, which ``make certify`` uses: a first run computes and records the inputs'
-    SHA-256; a newer file with the same contents only touches the table; changed contents compute again."""
-    src, table, log = tmp_path / "input.txt", tmp_path / "table.csv", tmp_path / "ran.log"
-    src.write_text("one\n")
-    mk = tmp_path / "extra.mk"
-    mk.write_text(f"{table}: {src}\n\t$(call cached,{tmp_path}/inputs.sha256,{src},echo ran >> {log} && echo x > {table})\n")
-
-    def make():
-        subprocess.run(["make", "--no-print-directory", "-f", str(ROOT / "Makefile"), "-f", str(mk), str(table)],
-                       cwd=ROOT, capture_output=True, text=True, check=True)
-        return log.read_text().count("ran") if log.exists() else 0
-
-    assert make() == 1 and (tmp_path / "inputs.sha256").exists()
-    assert make() == 1  # up to date: nothing runs
-    os.utime(table, (src.stat().st_mtime - 10,) * 2)  # the input newer, same contents (a fresh clone)
-    assert make() == 1 and table.stat().st_mtime >= src.stat().st_mtime  # only touched
-    src.write_text("two\n")
-    os.utime(table, (src.stat().st_mtime - 10,) * 2)
-    assert make() == 2  # changed contents: computed again
-
-
-def test_make_certify_names_its_inputs():
-    inputs = _make_var("CERT_INPUTS")
-    for f in ("petlab/products/certificate_tables.py", "petlab/certify.py", "petlab/lifted.py",
-              "data/paper_example.toml"):
-        assert f in inputs
-    recorded = [line.split()[1] for line in (FOLDER / "inputs.sha256").read_text().splitlines() if line]
-    assert recorded == inputs
+    recorded = pipeline.recorded_inputs(FOLDER)
+    for f in ("petlab/products/certificate_tables.py", "petlab/bounds.py", "petlab/parallel.py",
+              "petlab/data/paper_example.toml", "environment.lock"):
+        assert f in recorded, f
+    closure = {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules("petlab.products.certificate_tables")}
+    assert {k for k in recorded if k.endswith(".py")} == closure
 
 
 def test_committed_tables_are_consistent():

@@ -24,7 +24,12 @@ example of :func:`petlab.load_paper_example` and the rules of :data:`RULES`:
 ``meta.json``
     what made the tables, their inputs and SHA-256, package versions (no path, no time stamp).
 
-``solve_s`` and ``attack_s`` are wall times (the only columns that change from run to run).
+``timings.csv``
+    the wall times ``solve_s`` and ``attack_s`` of every row of the four tables (``table``, ``row``):
+    not results, so kept out of them (they change from run to run and machine to machine);
+    :func:`read_certificates` joins them back.
+
+Numbers are written as :mod:`petlab.precision` says (results with 6 significant digits).
 The report's rows on certificates (:mod:`petlab.products.certificate_claims`) read ``certificates.csv``;
 they never solve an LMI.
 """
@@ -40,11 +45,12 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import PetlabValueError
+from ..precision import table_csv
 
 __all__ = [
     "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SEEDS", "ETA_SAFETY", "CERTIFICATE_COLUMNS", "rule_strategy",
     "certificate_row", "certificate_table", "tradeoff_tables", "delayed_table", "two_agent_system", "DELAY_SETTINGS", "DELAYED_RULE_SETTINGS",
-    "DELAYED_COLUMNS", "cost_of_guarantee", "write_certificates", "read_certificates",
+    "DELAYED_COLUMNS", "TIMING_COLUMNS", "TIMINGS_FILE", "cost_of_guarantee", "write_certificates", "read_certificates",
     "main",
 ]
 
@@ -76,6 +82,9 @@ TRADEOFF_COLUMNS = (
 )
 #: The tables of a certificates folder.
 TABLE_NAMES = ("certificates", "tradeoff_points", "tradeoff", "certificates_delays")
+#: The wall-time columns of the rows, written apart into ``timings.csv`` (:data:`TIMINGS_FILE`).
+TIMING_COLUMNS = ("solve_s", "attack_s")
+TIMINGS_FILE = "timings.csv"
 #: The delay settings of ``certificates_delays.csv``: label → delays argument of :func:`petlab.certify`
 #: (seconds): every delay in [0, d] (Theorem 3's setting) and the paper's set {0.010, 0.012, 0.014} s.
 DELAY_SETTINGS = {"theorem3": 0.014, "paper": (0.010, 0.014)}
@@ -179,6 +188,7 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
 
     from ..certify import RATE_FLOOR, attack_certificate, certify, max_sigma
     from ..config import load_paper_example
+    from ..parallel import map_cases
 
     cfg = load_paper_example() if cfg is None else cfg
     two = two_agent_system(cfg)
@@ -204,9 +214,9 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
         r0 = base.rate if base.certified else RATE_FLOOR
         cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds, srch.sigma_max)
                   for dl, d in settings.items() if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
-    # the delayed certificates are independent: one per worker process (a solve takes minutes); spawned, not
-    # forked (this process has BLAS and numba threads by now: a forked child can wait forever on their locks)
-    for r in _spawned_map(_delayed_case, cases, workers=2):
+    # the delayed certificates are independent: one per worker process (a solve takes minutes), spawned
+    # (petlab.parallel: this process has BLAS and numba threads by now)
+    for r in map_cases(_delayed_case, cases, workers=2):
         rows.append(r)
         if log is not None:
             log(f"two agents {r['rule']:15s} delays={r['delays']:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
@@ -220,18 +230,6 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
 #: Which delay settings of :data:`DELAY_SETTINGS` each rule is certified with in ``certificates_delays.csv``
 #: (a solve with p = 7 takes minutes on two cores: Theorem 3's rule gets both, the others the paper's set).
 DELAYED_RULE_SETTINGS = {"theorem3-state": ("theorem3", "paper"), "relative": ("paper",), "theorem2": ("paper",)}
-
-
-def _spawned_map(func, cases, workers: int) -> list:
-    """``[func(c) for c in cases]`` in up to ``workers`` spawned processes (in this one for a single case)."""
-    cases = list(cases)
-    if len(cases) <= 1 or workers <= 1:
-        return [func(c) for c in cases]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=min(workers, len(cases)), mp_context=mp.get_context("spawn")) as ex:
-        return list(ex.map(func, cases))
 
 
 def _delayed_case(case) -> dict:
@@ -550,8 +548,24 @@ def cost_of_guarantee(tradeoff, fronts, system: str = "paper", measure: str = "f
     return out
 
 
-def _table_bytes(df) -> bytes:
-    return df.to_csv(index=False, float_format="%.6g").encode()
+#: The columns of each table, in order (the wall times among them, as the rows hold them).
+_COLUMNS_OF = {"certificates": CERTIFICATE_COLUMNS, "tradeoff_points": TRADEOFF_COLUMNS, "tradeoff": TRADEOFF_COLUMNS,
+               "certificates_delays": DELAYED_COLUMNS}
+
+
+def _split_timings(tables: dict):
+    """``({name: table without its wall times}, timings table)``: results and timings apart."""
+    import pandas as pd
+
+    results, timings = {}, []
+    for name, df in tables.items():
+        cols = [c for c in TIMING_COLUMNS if c in df.columns]
+        results[name] = df.drop(columns=cols)
+        t = df[cols].copy()
+        t.insert(0, "row", range(len(df)))
+        t.insert(0, "table", name)
+        timings.append(t)
+    return results, pd.concat(timings, ignore_index=True)[["table", "row", *TIMING_COLUMNS]]
 
 
 def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper"), targets=TARGETS,
@@ -593,10 +607,12 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
         import pandas as pd
 
         delayed = pd.DataFrame(columns=list(DELAYED_COLUMNS))
-    data = {"certificates": _table_bytes(table), "tradeoff_points": _table_bytes(points), "tradeoff": _table_bytes(best),
-            "certificates_delays": _table_bytes(delayed)}
+    results, timings = _split_timings({"certificates": table, "tradeoff_points": points, "tradeoff": best,
+                                       "certificates_delays": delayed})
+    data = {name: table_csv(df) for name, df in results.items()}
     for name, b in data.items():
         write_bytes_atomic(out / f"{name}.csv", b)
+    write_bytes_atomic(out / TIMINGS_FILE, table_csv(timings, sig=3))
     meta = {
         "what": "certificates of practical consensus (S-procedure LMIs on the exact sampled loop, issue 22) for the "
                 "paper's example, and the certified trade-off between the ultimate disagreement and broadcasts",
@@ -608,7 +624,7 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
         "targets": list(targets), "sigma_fractions": list(fractions), "seeds": list(seeds), "eta_safety": ETA_SAFETY,
         "sigma_hi": SIGMA_HI, "attack_runs": attack_runs,
         "files": {f"{n}.csv": hashlib.sha256(b).hexdigest() for n, b in data.items()},
-        "nondeterministic_columns": ["solve_s", "attack_s"],
+        "timings": f"{TIMINGS_FILE}: the wall times {', '.join(TIMING_COLUMNS)} of every row (not results)",
         "versions": {k: v for k, v in package_versions().items() if v is not None},
     }
     write_bytes_atomic(out / "meta.json", (json.dumps(meta, indent=1, sort_keys=True) + "\n").encode())
@@ -616,7 +632,7 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
 
 
 def read_certificates(folder) -> dict:
-    """The tables of a certificates folder (``data/certificates/``).
+    """The tables of a certificates folder (``data/certificates/``), with their wall times joined back.
 
     Parameters
     ----------
@@ -625,7 +641,8 @@ def read_certificates(folder) -> dict:
     Returns
     -------
     dict
-        ``certificates``, ``tradeoff_points``, ``tradeoff`` (DataFrames) and ``meta`` (dict).
+        ``certificates``, ``tradeoff_points``, ``tradeoff``, ``certificates_delays`` (DataFrames, with the
+        columns of ``timings.csv`` when it is there) and ``meta`` (dict).
     """
     import pandas as pd
 
@@ -634,6 +651,15 @@ def read_certificates(folder) -> dict:
     if missing:
         raise PetlabValueError(f"{folder.name}/ lacks {', '.join(m + '.csv' for m in missing)}; run `make certify`")
     out = {n: pd.read_csv(folder / f"{n}.csv") for n in TABLE_NAMES}
+    if (folder / TIMINGS_FILE).exists():
+        timings = pd.read_csv(folder / TIMINGS_FILE)
+        for n in TABLE_NAMES:
+            t = timings[timings["table"] == n].set_index("row")
+            for c in TIMING_COLUMNS:
+                if t[c].notna().any():
+                    out[n][c] = t[c].reindex(range(len(out[n]))).to_numpy()
+            order = _COLUMNS_OF[n]
+            out[n] = out[n][[c for c in order if c in out[n].columns] + [c for c in out[n].columns if c not in order]]
     out["meta"] = json.loads((folder / "meta.json").read_text())
     return out
 

@@ -47,7 +47,8 @@ import numpy as np
 
 from .._validate import NonFiniteStateError, PetlabValueError, as_int
 from .claims import Outcome, claim
-from ..paths import checkout, in_repository
+from ..paths import in_repository, output_path
+from ..precision import rounded_tree, table_csv
 
 __all__ = [
     "SYSTEMS", "RULES", "SEEDS", "Batch", "comparison_batches", "run_batch", "run_comparison", "pareto_front",
@@ -381,18 +382,15 @@ def _iter_results(todo: list[Batch], workers: int, client):
         for fut in as_completed(futs, loop=client.loop):
             yield by_key[fut.key], fut.result()
         return
-    if workers == 1:
-        for b in todo:
-            yield b, run_batch(b)
-        return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from ..parallel import as_completed
 
-    # spawn: numba's thread pool is not safe to fork once it has run
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-        futs = {ex.submit(run_batch, b): b for b in todo}
-        for fut in as_completed(futs):
-            yield futs[fut], fut.result()
+    done = as_completed(run_batch, todo, workers=workers, died="a comparison worker process died (killed, or out "
+                        "of memory); the finished batches are saved: run it again to resume")
+    try:
+        for k, rows in done:
+            yield todo[k], rows
+    finally:
+        done.close()
 
 
 def run_comparison(out_dir, *, batch_dir, systems=None, rules=None, seeds=SEEDS, workers: int = 2,
@@ -613,7 +611,8 @@ def _meta(batches, seeds) -> dict:
     return {
         "what": "Pareto fronts of broadcasts against disagreement for each triggering rule (issue 16); "
                 "made by `make compare` (python -m petlab.products.compare)",
-        "systems": {s: get_setup(s).describe() for s in sorted({b.system for b in batches})},
+        # the setups' computed numbers (c, the seeded x0) rounded as results: the runs use the exact ones
+        "systems": {s: rounded_tree(get_setup(s).describe()) for s in sorted({b.system for b in batches})},
         "rules": {r: [b.strategy + f" eta={b.eta:g} sigma={b.sigma:g}" for b in batches if b.rule == r]
                   for r in sorted({b.rule for b in batches})},
         "seeds": list(seeds), "decimate": DECIMATE, "level_factor": LEVEL_FACTOR, "final_level": FINAL_LEVEL,
@@ -625,12 +624,12 @@ def _meta(batches, seeds) -> dict:
 
 
 def write_tables(out_dir, tables: dict, batches, seeds) -> None:
-    """The four CSV tables and meta.json, each written atomically (fixed float format: stable bytes)."""
+    """The four CSV tables and meta.json, each written atomically (numbers as :mod:`petlab.precision` says)."""
     from ..io import write_bytes_atomic
 
     out_dir = Path(out_dir)
     for name, df in tables.items():
-        write_bytes_atomic(out_dir / f"{name}.csv", df.to_csv(index=False, float_format="%.6g").encode())
+        write_bytes_atomic(out_dir / f"{name}.csv", table_csv(df))
     write_bytes_atomic(out_dir / "meta.json", (json.dumps(_meta(batches, seeds), indent=1, sort_keys=True) + "\n").encode())
 
 
@@ -775,8 +774,8 @@ def model_based_claim_row(levels=None, measure: str = "mean_disagreement") -> di
        statuses=("holds empirically", "differs", "depends on the system"))
 def _model_based_report_row(ctx):
     """The report's row on the claim (none until ``make compare`` has written ``levels.csv``)."""
-    root = checkout()
-    if root is None or not (root / OUT_DIR / "levels.csv").exists():
+    levels = output_path(OUT_DIR / "levels.csv")
+    if levels is None or not levels.exists():
         return None
     r = model_based_claim_row()
     return Outcome(r["paper_value"], r["reproduced_value"], r["status"], r["explanation"])
