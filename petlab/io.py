@@ -105,12 +105,15 @@ def _git_dirty() -> bool | None:
 
 
 def is_committed_location(path) -> bool:
-    """Whether ``path`` lies in the ``data/`` or ``figures/`` of a petlab checkout (where committed artefacts live)."""
-    from .paths import checkout
+    """Whether ``path`` lies in the ``data/`` or ``figures/`` of a petlab checkout (where committed artefacts live),
+    or of the folder ``make reproduce`` re-makes them in (``PETLAB_OUTPUTS``, :func:`petlab.paths.output_path`)."""
+    from .paths import checkout, output_path
 
     p = Path(path).resolve()
     root = checkout(_existing_parent(p))
-    return root is not None and any(p == d or d in p.parents for d in (root / "data", root / "figures"))
+    folders = [root / "data", root / "figures"] if root is not None else []
+    folders += [f for f in (output_path("data"), output_path("figures")) if f is not None]
+    return any(p == d or d in p.parents for d in folders)
 
 
 def _existing_parent(p: Path) -> Path:

@@ -11,17 +11,28 @@ folder (a petlab checkout is a folder holding ``pyproject.toml``, ``petlab/__ini
 ``notebooks/``, the current folder or one above it), never from where the package is installed:
 an installed petlab has no repository.  Outside a checkout, reading them raises
 :class:`petlab.PetlabValueError` naming the folder to pass instead.
+
+The products (``data/`` and ``figures/``) can be made elsewhere: with the environment variable
+``PETLAB_OUTPUTS`` (:data:`OUTPUTS_ENV`) set to a folder, ``DATA`` and ``FIGURES`` are that folder's
+``data/`` and ``figures/``, and :func:`in_repository` and :func:`output_path` resolve ``data/…`` and
+``figures/…`` there.  ``make reproduce`` uses it to re-make every product into ``build/reproduce/``
+and compare it with the committed one; this module is the only place that reads the variable.
 """
 
 from __future__ import annotations
 
+import os
 from importlib import resources
 from pathlib import Path
 
 # ROOT, DATA, FIGURES and NOTEBOOKS are module attributes computed on access (__getattr__ below)
-__all__ = ["PAPER_EXAMPLE", "package_file", "checkout", "in_repository"]
+__all__ = ["PAPER_EXAMPLE", "OUTPUTS_ENV", "package_file", "checkout", "in_repository", "output_path"]
 
 _REPOSITORY = {"ROOT": (), "DATA": ("data",), "FIGURES": ("figures",), "NOTEBOOKS": ("notebooks",)}
+#: The folders of the products, which ``PETLAB_OUTPUTS`` moves.
+_PRODUCT_FOLDERS = ("data", "figures")
+#: The environment variable naming another folder for ``data/`` and ``figures/`` (``make reproduce``).
+OUTPUTS_ENV = "PETLAB_OUTPUTS"
 
 
 def package_file(name: str) -> Path:
@@ -69,17 +80,44 @@ def checkout(start=None) -> Path | None:
     return None
 
 
+def _outputs_root() -> Path | None:
+    """The folder holding ``data/`` and ``figures/``: ``$PETLAB_OUTPUTS`` when set, else the checkout (or None)."""
+    moved = os.environ.get(OUTPUTS_ENV)
+    return Path(moved).resolve() if moved else checkout()
+
+
+def output_path(relative) -> Path | None:
+    """Where the file ``relative`` of the repository is read and written by the products.
+
+    ``data/…`` and ``figures/…`` lie under ``$PETLAB_OUTPUTS`` when it is set, anything else in the
+    checkout around the current folder; None outside a checkout.
+
+    Parameters
+    ----------
+    relative : str or os.PathLike
+        A path inside the repository, e.g. ``data/atlas/atlas.csv``.
+
+    Returns
+    -------
+    pathlib.Path or None
+    """
+    relative = Path(relative)
+    root = _outputs_root() if relative.parts[:1] and relative.parts[0] in _PRODUCT_FOLDERS else checkout()
+    return None if root is None else root / relative
+
+
 def in_repository(relative) -> Path:
-    """``relative`` (a path inside the repository, e.g. ``data/atlas/atlas.csv``) in the checkout around the
-    current folder; raises :class:`petlab.PetlabValueError` outside a checkout (see ``ROOT``)."""
-    return __getattr__("ROOT") / relative
+    """``relative`` (a path inside the repository, e.g. ``data/atlas/atlas.csv``) as :func:`output_path` resolves
+    it; raises :class:`petlab.PetlabValueError` outside a checkout (see ``ROOT``)."""
+    path = output_path(relative)
+    return __getattr__("ROOT") / relative if path is None else path
 
 
 def __getattr__(name: str) -> Path:
     """``ROOT``, ``DATA``, ``FIGURES``, ``NOTEBOOKS``: the checkout's folders, found from the current folder."""
     if name not in _REPOSITORY:
         raise AttributeError(f"module 'petlab.paths' has no attribute {name!r}")
-    root = checkout()
+    root = _outputs_root() if _REPOSITORY[name][:1] and _REPOSITORY[name][0] in _PRODUCT_FOLDERS else checkout()
     if root is None:
         from ._validate import PetlabValueError
 

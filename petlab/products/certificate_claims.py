@@ -157,10 +157,9 @@ def delayed_claims(table) -> list[tuple[str, ...]]:
 @claim_group("certificates", statuses=("certified", "not certified"))
 def _certificate_report_rows(ctx):
     """The report's rows on certificates (none until ``make certify`` has written the table)."""
-    from ..paths import checkout
+    from ..paths import output_path
 
-    root = checkout()
-    path = None if root is None else root / "data" / "certificates" / "certificates.csv"
+    path = output_path("data/certificates/certificates.csv")
     if path is None or not path.exists():
         return None
     import pandas as pd
