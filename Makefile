@@ -45,41 +45,57 @@ $(STAMP): environment.lock pyproject.toml jupyter/overrides.json
 
 # ---- figures: one rule per notebook -----------------------------------------------------------------------
 # A rule makes the notebook's stamp $(RUNS)/NAME.done and the files it writes, from the notebook, the data
-# it reads and the lock; `petlab.products.pipeline run` adds the petlab modules it uses to $(RUNS)/NAME.d (included
-# below), so touching a module re-runs only the notebooks that use it.  The venv is order-only (|): a
-# reinstall re-runs nothing, a changed lock re-runs everything.
+# it reads and the lock; build/deps.mk (below) adds the petlab modules of the notebook's import closure, so
+# that make calls the recipe of exactly the notebooks that use a module when it changes.  The venv is
+# order-only (|): a reinstall re-runs nothing.
+#
+# Staleness is decided by content, not by file times (a fresh clone's are all new): every notebook records
+# the SHA-256 of its inputs in its metadata (metadata.petlab.inputs, committed), and the recipe
+# (`petlab.products.pipeline run`) executes the notebook only when the hashes differ; otherwise it writes the
+# stamp and touches the outputs.  So in a fresh clone `make figures` runs nothing and changes no tracked
+# file, and `touch` of an input runs nothing either; an edited input re-runs the notebooks that read it.
+# `make figures FORCE=1` re-runs everything (the tables of make atlas, compare and certify too).
 #
 # An executed notebook is written back in place (it is committed, and nbval's reference), so it is an
 # output as well as an input.  It is not a make target: a target that is its own prerequisite is a loop
 # make would drop.  The stamp stands for it instead: the notebook is written only if a byte changed, and
 # then the stamp and the outputs are touched, so no target is older than the notebook and the next
-# `make figures` runs nothing.  An edit of the notebook makes it newer than its stamp: it runs again.
-run = @$(PY) -m petlab.products.pipeline run $< --kernel $(KERNEL) --inputs $(filter-out $< petlab/%.py,$^) --outputs $(1)
+# `make figures` runs nothing.
+FORCE       ?=
+FORCE_DEP   := $(if $(FORCE),_force)
+FORCE_FLAG  := $(if $(FORCE),--force)
+NOT_INPUTS  := petlab/%.py _force
+run = @$(PY) -m petlab.products.pipeline run $< --kernel $(KERNEL) $(FORCE_FLAG) \
+	--inputs $(filter-out $< $(NOT_INPUTS),$^) --outputs $(1)
 stamp = $(addprefix $(RUNS)/,$(addsuffix .done,$(1)))
 
+.PHONY: _force
+_force: ;
+
 # A notebook without a rule of its own writes no file (its outputs are the notebook itself).
-$(RUNS)/%.done: notebooks/%.ipynb $(PAPER) $(LOCK) | $(STAMP)
+$(RUNS)/%.done: notebooks/%.ipynb $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
 	$(call run,)
 
 OUT_05 := $(foreach f,fig5_states fig6_broadcasts fig7_broadcasts_zoom,figures/$(f).pdf figures/$(f).png)
-$(call stamp,05_paper_example) $(OUT_05) &: notebooks/05_paper_example.ipynb $(PAPER) $(LOCK) \
+$(call stamp,05_paper_example) $(OUT_05) &: notebooks/05_paper_example.ipynb $(PAPER) $(LOCK) $(FORCE_DEP) \
         | $(STAMP) $(call stamp,10_sweeps)
 	$(call run,$(OUT_05) figures/meta.json)
 
 OUT_06 := $(foreach f,fig1_sampling_events fig2_discretisation_errors fig3_delayed_models \
             fig4_per_neighbour_delays,figures/$(f).pdf figures/$(f).png)
-$(call stamp,06_explanatory_figures) $(OUT_06) &: notebooks/06_explanatory_figures.ipynb $(PAPER) $(LOCK) \
+$(call stamp,06_explanatory_figures) $(OUT_06) &: notebooks/06_explanatory_figures.ipynb $(PAPER) $(LOCK) $(FORCE_DEP) \
         | $(STAMP) $(call stamp,05_paper_example)
 	$(call run,$(OUT_06) figures/meta.json)
 
 OUT_07 := data/reproduction/claims.csv data/reproduction/meta.json figures/reproduction.md
 $(call stamp,07_reproduction_report) $(OUT_07) &: notebooks/07_reproduction_report.ipynb $(PAPER) $(LOCK) \
-        data/atlas/atlas.csv data/comparison/levels.csv data/certificates/certificates.csv | $(STAMP)
+        data/atlas/atlas.csv data/comparison/levels.csv data/certificates/certificates.csv \
+        data/certificates/certificates_delays.csv $(FORCE_DEP) | $(STAMP)
 	$(call run,$(OUT_07))
 
 OUT_10 := $(foreach a,d eta h,data/sweeps/$(a)/meta.json data/sweeps/$(a)/sweep.csv figures/sweep_$(a).pdf \
             figures/sweep_$(a).png)
-$(call stamp,10_sweeps) $(OUT_10) &: notebooks/10_sweeps.ipynb $(PAPER) $(LOCK) | $(STAMP)
+$(call stamp,10_sweeps) $(OUT_10) &: notebooks/10_sweeps.ipynb $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
 	$(call run,$(OUT_10) figures/meta.json)
 
 # figures/meta.json is written by 10, 05 and 06 (each merges in its own figures), so it cannot be the
@@ -93,16 +109,16 @@ figures/meta.json: | $(META_WRITERS)
 # 12 and 13 draw from committed tables (make atlas, make compare), which are their inputs.
 OUT_12 := $(foreach f,atlas_slopes atlas_design_and_rates,figures/$(f).pdf figures/$(f).png)
 $(call stamp,12_certificate_atlas) $(OUT_12) &: notebooks/12_certificate_atlas.ipynb data/atlas/atlas.csv $(PAPER) \
-        $(LOCK) | $(STAMP)
+        $(LOCK) $(FORCE_DEP) | $(STAMP)
 	$(call run,$(OUT_12))
 
 OUT_13 := figures/rule_comparison_fronts.pdf figures/rule_comparison_fronts.png
 $(call stamp,13_rule_comparison) $(OUT_13) &: notebooks/13_rule_comparison.ipynb data/comparison/levels.csv \
-        data/comparison/fronts.csv data/comparison/points.csv $(PAPER) $(LOCK) | $(STAMP)
+        data/comparison/fronts.csv data/comparison/points.csv data/comparison/runs.csv data/comparison/meta.json \
+        $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
 	$(call run,$(OUT_13))
 
 OUTPUTS := $(OUT_05) $(OUT_06) $(OUT_07) $(OUT_10) $(OUT_12) $(OUT_13) figures/meta.json
--include $(wildcard $(RUNS)/*.d)
 
 .PHONY: figures
 figures: $(META_WRITERS) $(patsubst notebooks/%.ipynb,$(RUNS)/%.done,$(NOTEBOOKS)) $(OUTPUTS) ## run the notebooks whose inputs changed (headless, papermill); writes figures/ and data/
@@ -159,31 +175,30 @@ clean: ## remove what make figures writes (figures, tables, notebook outputs), b
 distclean: clean ## also remove the virtual environments
 	rm -rf $(VENV) $(TOOLS)
 
-# -- the certificate atlas (issue 15): where eq:eta / eq:etadel admit a finite η --------------------
-# A file rule: `make figures` redraws notebook 12 from the committed table; the table is recomputed
-# only when the code it comes from changes (the environment is an order-only prerequisite).
-ATLAS_CSV    := data/atlas/atlas.csv
-ATLAS_INPUTS := petlab/products/atlas.py petlab/bounds.py petlab/design.py petlab/graph.py petlab/parallel.py
+# -- the computed tables: the atlas, the comparison, the certificates ------------------------------------------
+# A table folder records the SHA-256 of its inputs in inputs.json (committed): the module entry point's import
+# closure (build/deps.mk gives make the same list), the data files it reads and the lock.  The recipe
+# (`petlab.products.pipeline table`) runs the command only when a hash differs (or FORCE=1), then writes the
+# record; otherwise it touches the tables.  `make figures` depends on them through notebooks 07, 12, 13, 14.
+table = @$(PY) -m petlab.products.pipeline table --entry $(1) --folder $(2) $(FORCE_FLAG) \
+	--inputs $(filter-out $(NOT_INPUTS),$^) --outputs $(3) -- $(4)
+
+# the certificate atlas (issue 15): where eq:eta / eq:etadel admit a finite η (about 40 min on two cores)
+ATLAS_CSV := data/atlas/atlas.csv
 .PHONY: atlas
 atlas: $(ATLAS_CSV) ## the certificate atlas of eq:eta / eq:etadel over systems and graphs (issue 15)
 
-# Computed tables are committed with the SHA-256 of their inputs (inputs.sha256): a file time newer than the
-# table (a fresh clone, a touch) with the same contents only touches the table; changed contents recompute it.
-cached = @if sha256sum $(2) | cmp -s - $(1); then touch $@; echo "$@: inputs unchanged ($(1))"; \
-	else $(3) && sha256sum $(2) > $(1); fi
+ATLAS_TABLES := $(ATLAS_CSV) data/atlas/meta.json
+$(ATLAS_TABLES) &: $(LOCK) $(FORCE_DEP) | $(STAMP)
+	$(call table,petlab.products.atlas,data/atlas,$(ATLAS_TABLES),$(PY) -m petlab.products.atlas --progress)
 
-$(ATLAS_CSV): $(ATLAS_INPUTS) | $(STAMP)
-	$(call cached,data/atlas/inputs.sha256,$(ATLAS_INPUTS),$(PY) -m petlab.products.atlas --progress)
-
-# -- rule comparison (issue 16): every rule's Pareto front, data/comparison/ (a few minutes; resumable) --------------
-COMPARE_INPUTS := petlab/products/compare.py petlab/literature.py petlab/strategies.py petlab/simulate.py petlab/kernel.py petlab/_jit.py \
-                  petlab/_kernel_codes.py \
-                  petlab/links.py petlab/delays.py petlab/results.py petlab/consensus.py data/paper_example.toml
+# rule comparison (issue 16): every rule's Pareto front, data/comparison/ (a few minutes; resumable)
+COMPARE_TABLES := $(addprefix data/comparison/,levels.csv fronts.csv points.csv runs.csv meta.json)
 .PHONY: compare
 compare: data/comparison/levels.csv ## sweep every triggering rule's knobs on four systems; writes data/comparison/
 
-data/comparison/levels.csv: $(COMPARE_INPUTS) | $(STAMP)
-	$(call cached,data/comparison/inputs.sha256,$(COMPARE_INPUTS),$(PY) -m petlab.products.compare --workers 1 --progress)
+$(COMPARE_TABLES) &: $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
+	$(call table,petlab.products.compare,data/comparison,$(COMPARE_TABLES),$(PY) -m petlab.products.compare --workers 1 --progress)
 
 # -- documentation site (docs/) ------------------------------------------------------------------
 # A fresh Sphinx environment every time (-E), so every warning of every page is seen; -W -n makes
@@ -210,21 +225,51 @@ mutation: $(STAMP) ## mutation score of bounds, strategies, literature, prefligh
 	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
 
 # -- certificates (issue 22): S-procedure certificates of the paper's example, the certified trade-off ----------
-# `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the
-# atlas); notebook 14 draws from the committed tables.
+# `make certify` recomputes data/certificates/ only when its inputs change (inputs.json, as the atlas);
+# notebook 14 draws from the committed tables.
 CERT_CSV    := data/certificates/certificates.csv
-CERT_INPUTS := petlab/products/certificate_tables.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/_sdp.py petlab/_jit.py petlab/strategies.py petlab/literature.py \
-               petlab/simulate.py petlab/kernel.py petlab/products/compare.py petlab/consensus.py petlab/system.py \
-               data/paper_example.toml
+CERT_TABLES := $(addprefix data/certificates/,certificates.csv certificates_delays.csv tradeoff.csv \
+                 tradeoff_points.csv timings.csv meta.json)
 .PHONY: certify
 certify: $(CERT_CSV) ## certificates of the paper's example and the certified trade-off; writes data/certificates/
 
-$(CERT_CSV): $(CERT_INPUTS) | $(STAMP)
-	$(call cached,data/certificates/inputs.sha256,$(CERT_INPUTS),$(PY) -m petlab.products.certificate_tables data/certificates)
+$(CERT_TABLES) &: $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
+	$(call table,petlab.products.certificate_tables,data/certificates,$(CERT_TABLES),$(PY) -m petlab.products.certificate_tables data/certificates)
 
 OUT_14 := figures/certificate_tradeoff.pdf figures/certificate_tradeoff.png
-$(call stamp,14_certificate) $(OUT_14) &: notebooks/14_certificate.ipynb $(CERT_CSV) \
-        data/certificates/tradeoff.csv data/certificates/tradeoff_points.csv data/comparison/fronts.csv $(PAPER) \
-        $(LOCK) | $(STAMP)
+$(call stamp,14_certificate) $(OUT_14) &: notebooks/14_certificate.ipynb $(CERT_TABLES) data/comparison/fronts.csv \
+        $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
 	$(call run,$(OUT_14))
 OUTPUTS += $(OUT_14)
+
+# -- content-addressed dependencies, make reproduce ----------------------------------------------------------
+# build/deps.mk: the petlab modules of every product's import closure (notebooks and tables), remade when a
+# notebook or a module changes (a new import changes a closure) and included, as gcc -MMD does for headers.
+# Only for the goals that build products, once the venv exists (the same `make` makes it; each recipe then
+# computes its closure itself), and not under -B (which remakes everything anyway).
+DEPS          := build/deps.mk
+TABLE_ENTRIES := $(ATLAS_CSV)=petlab.products.atlas data/comparison/levels.csv=petlab.products.compare \
+                 $(CERT_CSV)=petlab.products.certificate_tables
+NO_DEPS_GOALS := help env lock clean distclean outputs lab docs app bench mutation test test-fast stale reproduce
+ifneq ($(wildcard $(PY)),)
+ifneq ($(filter-out $(NO_DEPS_GOALS),$(MAKECMDGOALS)),)
+ifeq ($(findstring B,$(filter-out --%,$(firstword $(MAKEFLAGS)))),)
+-include $(DEPS)
+endif
+endif
+endif
+$(DEPS): $(NOTEBOOKS) $(wildcard petlab/*.py petlab/*/*.py petlab/*/*/*.py)
+	@$(PY) -m petlab.products.pipeline deps --makefile $@ $(NOTEBOOKS) $(addprefix --table ,$(TABLE_ENTRIES))
+
+.PHONY: stale
+stale: $(STAMP) ## list the committed products whose recorded input hashes differ from their inputs now
+	@$(PY) -m petlab.products.pipeline stale
+
+# make reproduce: every product re-made into build/reproduce/here/ (PETLAB_OUTPUTS) and compared with the
+# committed one quantity by quantity at the precision policy's tolerances (petlab.precision); the report is
+# build/reproduce/here/report.md (and .csv); exits 1 on a difference beyond the policy.  REPRODUCE_ARGS: e.g.
+# "--only notebooks" or "--label other --compare-only".
+REPRODUCE_ARGS ?=
+.PHONY: reproduce
+reproduce: $(STAMP) ## re-make every product into build/reproduce/ and compare it with the committed one (report.md)
+	$(PY) -m petlab.products.reproduce $(REPRODUCE_ARGS)

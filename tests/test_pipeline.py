@@ -1,9 +1,11 @@
 """Issue 13: the pipeline behind ``make figures`` (petlab.products.pipeline and the Makefile's rules)."""
 
 import json
+import os
 import re
 import shutil
 import subprocess
+import sys
 
 import pytest
 
@@ -32,7 +34,7 @@ def test_each_module_is_a_prerequisite_of_the_notebooks_that_use_it_only():
     libs = {stem: _lib(stem) for stem in NB}
     report = "petlab/products/report.py"
     users = {mod: {s for s, lib in libs.items() if mod in lib} for mod in (report, "petlab/sweep.py")}
-    assert users[report] == {"07_reproduction_report"}  # the atlas formats numbers with petlab._format
+    assert users[report] == {"07_reproduction_report"}  # the atlas formats numbers with petlab.precision
     assert users["petlab/sweep.py"] == {"10_sweeps"}
     assert "petlab/plotting.py" not in libs["11_faults"]  # 07 reaches it through the comparison's report row
     assert "petlab/products/pipeline.py" not in set().union(*libs.values())
@@ -87,8 +89,8 @@ def test_relative_imports_in_a_subpackage_resolve_to_their_files(tmp_path, monke
 
 def test_the_products_subpackage_is_followed_to_the_core():
     deps = pipeline._imports_of("petlab.products.report")
-    # `from .. import bounds`, `from .._format import`, `from .claims import`, `from . import atlas, ...`
-    assert {"petlab", "petlab.bounds", "petlab._format", "petlab.products", "petlab.products.claims",
+    # `from .. import bounds`, `from ..precision import`, `from .claims import`, `from . import atlas, ...`
+    assert {"petlab", "petlab.bounds", "petlab.precision", "petlab.products", "petlab.products.claims",
             "petlab.products.atlas", "petlab.products.compare", "petlab.products.certificate_claims"} <= deps
     lib = {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules(NB["07_reproduction_report"])}
     assert {"petlab/products/__init__.py", "petlab/products/report.py", "petlab/products/certificate_tables.py",
@@ -167,12 +169,71 @@ def test_a_run_writes_the_notebook_stamp_and_dependencies_and_checks_its_outputs
     assert json.loads((tmp_path / "made.txt").read_text()) == res["inputs"]  # what io.provenance records
     assert str(data) in res["inputs"] and "petlab/__init__.py" in res["inputs"]
     assert json.loads((build / "nb.done").read_text()) == res["inputs"]
-    deps = (build / "nb.d").read_text().splitlines()
-    assert deps[0].endswith("nb.done: petlab/__init__.py") and deps[1] == "petlab/__init__.py:"
     for target in (tmp_path / "made.txt", build / "nb.done"):
         assert target.stat().st_mtime >= nb.stat().st_mtime  # make sees nothing older than the notebook
     with pytest.raises(pipeline.PipelineError, match=r"did not write .*never.txt"):
         pipeline.run_notebook(nb, outputs=[tmp_path / "never.txt"], build=build)
+    # staleness by content: the record is current, so nothing runs (a fresh clone, a touch) ...
+    (build / "nb.done").unlink()
+    os.utime(data)
+    before, made = nb.read_bytes(), (tmp_path / "made.txt").read_bytes()
+    again = pipeline.run_notebook(nb, inputs=[data], outputs=[tmp_path / "made.txt"], build=build, force=False)
+    assert not again["ran"] and (build / "nb.done").exists()
+    assert nb.read_bytes() == before and (tmp_path / "made.txt").read_bytes() == made
+    # ... and an edited input runs it
+    data.write_text("43\n")
+    edited = pipeline.run_notebook(nb, inputs=[data], outputs=[tmp_path / "made.txt"], build=build, force=False)
+    assert edited["ran"] and "43" in "".join(json.loads(nb.read_text())["cells"][1]["outputs"][0]["text"])
+
+
+def _table_command(log, table):
+    return [sys.executable, "-c", f"open({str(log)!r}, 'a').write('ran\\n'); open({str(table)!r}, 'w').write('x\\n')"]
+
+
+def test_a_table_runs_only_when_an_input_of_its_record_changes(tmp_path):
+    """``pipeline table`` (make atlas, compare, certify): the first run computes and writes inputs.json;
+    then a newer file with the same contents (a fresh clone, a touch) runs nothing, changed contents run it."""
+    src, table, log = tmp_path / "input.txt", tmp_path / "table.csv", tmp_path / "ran.log"
+    src.write_text("one\n")
+    cmd = _table_command(log, table)
+
+    def run(**kw):
+        pipeline.run_table("petlab.precision", tmp_path, cmd, inputs=[src], outputs=[table], **kw)
+        return log.read_text().count("ran") if log.exists() else 0
+
+    assert run() == 1
+    record = json.loads((tmp_path / "inputs.json").read_text())
+    assert record["entry"] == "petlab.precision"
+    assert set(record["inputs"]) == {str(src), "petlab/precision.py", "petlab/__init__.py"}  # importing it runs petlab
+    assert run() == 1  # up to date: nothing runs
+    os.utime(src, (table.stat().st_mtime + 10,) * 2)  # the input newer, same contents
+    assert run() == 1 and table.stat().st_mtime >= src.stat().st_mtime - 10  # only touched
+    src.write_text("two\n")
+    assert run() == 2  # changed contents: computed again
+    assert run(force=True) == 3  # FORCE=1
+    table.unlink()
+    assert run() == 4  # a missing output is made again
+
+
+def test_a_failing_table_command_leaves_the_record(tmp_path):
+    with pytest.raises(pipeline.PipelineError, match="failed"):
+        pipeline.run_table("petlab.precision", tmp_path, [sys.executable, "-c", "raise SystemExit(3)"])
+    assert not (tmp_path / "inputs.json").exists()
+
+
+def test_a_module_entry_point_has_its_import_closure():
+    lib = {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules("petlab.products.certificate_tables")}
+    assert {"petlab/bounds.py", "petlab/parallel.py", "petlab/precision.py", "petlab/products/compare.py",
+            "petlab/products/certificate_tables.py", "petlab/__init__.py"} <= lib  # bounds.py: through the rules
+    assert "petlab/explore.py" not in lib and "petlab/products/pipeline.py" not in lib
+    with pytest.raises(pipeline.PipelineError, match="not a module"):
+        pipeline.library_modules("petlab.no_such_module")
+
+
+def test_every_committed_product_records_its_current_inputs():
+    """What makes a fresh clone run nothing: every product's record is the hashes of its inputs now
+    (after a change of the code or the data, `make figures` / `make atlas|compare|certify` brings it back)."""
+    assert pipeline.stale_products() == {}
 
 
 @pytest.mark.slow
@@ -229,3 +290,75 @@ def test_notebooks_have_a_target_each():
         r = _make("-n", "--always-make", stem)
         assert r.returncode == 0 and f"{stem}.ipynb" in r.stdout + r.stderr, (stem, r.stderr)
     assert NOTEBOOKS.is_dir()
+
+
+# -- the products' prerequisites are their import closures (make -n in a copy of the checkout) ------------------
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    """A copy of the checkout's files (tracked and new) with every product up to date by file times:
+    sources old, products (tables, figures, stamps) newer; its venv is this checkout's."""
+    if not shutil.which("make"):
+        pytest.skip("no make")
+    r = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                       capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip("not a git checkout")
+    out = tmp_path_factory.mktemp("tree")
+    for rel in r.stdout.split():
+        if (ROOT / rel).is_file():
+            (out / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(ROOT / rel, out / rel, follow_symlinks=False)
+    (out / ".venv").symlink_to(ROOT / ".venv")
+    stamp = ROOT / ".venv" / ".petlab-env-stamp"
+    old = min(stamp.stat().st_mtime - 120, os.path.getmtime(ROOT / "Makefile") - 3600)
+    for p in out.rglob("*"):
+        if p.is_file() and not p.is_symlink():
+            os.utime(p, (old, old))
+    products = set(_make("-C", str(out), "outputs").stdout.split())
+    products |= {str(p.relative_to(out)) for d in ("data/atlas", "data/comparison", "data/certificates")
+                 for p in (out / d).glob("*") if p.suffix in (".csv", ".json")}
+    (out / "build" / "notebooks").mkdir(parents=True)
+    for nb in NB:
+        products.add(f"build/notebooks/{nb}.done")
+        (out / "build" / "notebooks" / f"{nb}.done").write_text("{}\n")
+    for rel in products:
+        os.utime(out / rel, (old + 60, old + 60))
+    assert "Nothing to be done" in _dry(out, "figures") or not _dry(out, "figures").strip()
+    return out
+
+
+def _dry(tree, *args):
+    r = subprocess.run(["make", "--no-print-directory", "-n", *args], cwd=tree, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def _ran(text):
+    """The products whose recipe ``make -n`` prints: notebooks by stem, tables by their module."""
+    return set(re.findall(r"pipeline run notebooks/(\w+)\.ipynb", text)) | \
+        set(re.findall(r"pipeline table --entry petlab\.products\.(\w+)", text))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("module, inside, outside", [
+    ("petlab/bounds.py", "certificate_tables", None),          # lambda_bar enters every rule of the certificates
+    ("petlab/design.py", "atlas", None),
+    ("petlab/literature.py", "compare", None),
+    ("petlab/explore.py", None, "certificate_tables"),          # the widgets: no table uses them
+    ("petlab/sweep.py", None, "atlas"),
+])
+def test_make_would_rerun_a_table_exactly_when_a_module_of_its_closure_changes(tree, module, inside, outside):
+    target = {"certificate_tables": "data/certificates/certificates.csv", "atlas": "data/atlas/atlas.csv",
+              "compare": "data/comparison/levels.csv"}
+    product = inside or outside
+    ran = _ran(_dry(tree, "-W", module, target[product]))
+    assert (product in ran) == (inside is not None), (module, ran)
+
+
+@pytest.mark.slow
+def test_a_changed_module_reruns_exactly_the_notebooks_that_use_it(tree):
+    assert _ran(_dry(tree, "-W", "petlab/sweep.py", "figures")) == {"10_sweeps"}
+    users = {stem for stem in NB if "petlab/explore.py" in _lib(stem)}
+    assert _ran(_dry(tree, "-W", "petlab/explore.py", "figures")) == users
+    assert _ran(_dry(tree, "-W", "notebooks/03_theorem2.ipynb", "figures")) == {"03_theorem2"}

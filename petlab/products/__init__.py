@@ -13,6 +13,9 @@ from here.
     ``python -m petlab.products.atlas`` writes ``data/atlas/``.
 ``make compare``
     ``python -m petlab.products.compare`` writes ``data/comparison/``.
+``make reproduce``
+    ``python -m petlab.products.reproduce`` re-makes every product into ``build/reproduce/`` and
+    compares it with the committed one at the tolerances of :mod:`petlab.precision`.
 
 The modules, one line each:
 
@@ -30,7 +33,10 @@ The modules, one line each:
 :mod:`~petlab.products.compare`
     every triggering rule's trade-off between broadcasts and disagreement (Pareto fronts).
 :mod:`~petlab.products.pipeline`
-    the steps behind ``make figures`` (run a notebook, its input hashes, its library prerequisites).
+    the steps behind ``make figures`` (run a notebook or a table when its input hashes changed, the
+    products' import closures as make prerequisites).
+:mod:`~petlab.products.reproduce`
+    ``make reproduce``: every product re-made on this machine, compared quantity by quantity.
 
 Importing this package imports none of them: each loads on first access
 (``petlab.products.report``), as the names of ``petlab`` do (:pep:`562`).
@@ -38,7 +44,7 @@ Importing this package imports none of them: each loads on first access
 
 import importlib
 
-__all__ = ["report", "claims", "certificate_claims", "certificate_tables", "atlas", "compare", "pipeline"]
+__all__ = ["report", "claims", "certificate_claims", "certificate_tables", "atlas", "compare", "pipeline", "reproduce"]
 
 
 def __getattr__(name: str):
