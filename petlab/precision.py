@@ -254,20 +254,31 @@ def violations(text: str, *, digits: int = SIGNIFICANT, roundoff: float | None =
     return out
 
 
-def last_place(token: str) -> float:
-    """Half a unit in the last written place of a number token (``"0.0257"`` → 5e-5)."""
+def last_place(token: str, digits: int | None = None) -> float:
+    """Half a unit in the last place a number token was rounded at (``"0.0257"`` → 5e-5); 0 for an integer.
+
+    ``%g`` and ``repr`` drop trailing zeros (``2.06`` may be 2.06000 rounded to 6 digits), so with
+    ``digits`` the place is the finer of the token's last digit and its ``digits``-th significant one.
+    """
     t = token.lstrip("+-−")
     mant, _, exp = t.lower().partition("e")
+    if "." not in mant and not exp:
+        return 0.0
     decimals = len(mant.partition(".")[2])
-    return 0.5 * 10.0 ** (-decimals + (int(exp) if exp else 0))
+    half = 0.5 * 10.0 ** (-decimals + (int(exp) if exp else 0))
+    v = abs(_value(token))
+    if digits is not None and v > 0 and math.isfinite(v):
+        half = min(half, 0.5 * 10.0 ** (math.floor(math.log10(v)) - digits + 1))
+    return half
 
 
-def agree(committed: str, here: str, rtol: float = MEASURED_RTOL, atol: float = 0.0) -> bool:
+def agree(committed: str, here: str, rtol: float = MEASURED_RTOL, atol: float = 0.0,
+          digits: int = SIGNIFICANT) -> bool:
     """Whether two written values are the same result: equal words, or numbers within the tolerance.
 
-    Numbers agree when ``|a − b| ≤ rtol·max(|a|, |b|) + atol`` plus half a unit in the last written
-    place of each (each side was rounded once); integers (counts) and words must be equal, and
-    ``nan`` equals ``nan``.
+    Numbers agree when ``|a − b| ≤ rtol·max(|a|, |b|) + atol`` plus half a unit in the place each was
+    rounded at (:func:`last_place` with ``digits``: each side was rounded once); integers (counts)
+    get no such slack, words must be equal, and ``nan`` equals ``nan``.
     """
     committed, here = str(committed).strip(), str(here).strip()
     if committed == here:
@@ -278,14 +289,12 @@ def agree(committed: str, here: str, rtol: float = MEASURED_RTOL, atol: float = 
         return False
     if math.isnan(a) or math.isnan(b) or math.isinf(a) or math.isinf(b):
         return a == b or (math.isnan(a) and math.isnan(b))
-    if significant_digits(committed) is None and significant_digits(here) is None and atol == 0 and rtol < 1:
-        return a == b  # counts
-    slack = last_place(committed) + last_place(here)
+    slack = last_place(committed, digits) + last_place(here, digits)
     return abs(a - b) <= rtol * max(abs(a), abs(b)) + atol + slack
 
 
-def agree_text(committed: str, here: str, rtol: float = MEASURED_RTOL) -> tuple[bool, str]:
-    """Two texts agree: the same words, and their numbers pairwise :func:`agree`.
+def agree_text(committed: str, here: str, rtol: float = MEASURED_RTOL, digits: int = TEXT_DIGITS) -> tuple[bool, str]:
+    """Two texts agree: the same words, and their numbers pairwise :func:`agree` (at ``digits``).
 
     Returns ``(agrees, first difference)`` (an empty string when they agree).
     """
@@ -295,6 +304,6 @@ def agree_text(committed: str, here: str, rtol: float = MEASURED_RTOL) -> tuple[
     if len(na) != len(nb) or words_a != words_b:
         return committed == here, "" if committed == here else "the words differ"
     for (_, _, ta), (_, _, tb) in zip(na, nb):
-        if not agree(ta, tb, rtol):
+        if not agree(ta, tb, rtol, digits=digits):
             return False, f"{ta} here {tb}"
     return True, ""

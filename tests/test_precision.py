@@ -115,13 +115,20 @@ def test_results_round_to_the_policy_digits():
     assert precision.fmt_g(278286.9) == "2.783e5" and precision.fmt_gl([1 / 3, 2]) == "[0.3333, 2]"
 
 
-@pytest.mark.parametrize("a, b, same", [
-    ("0.0257", "0.0257", True), ("0.0257", "0.02571", True), ("0.0257", "0.0258", True),  # one unit: two roundings
-    ("0.0257", "0.0259", False), ("12", "13", False), ("12", "12", True), ("nan", "nan", True), ("inf", "1e308", False),
-    ("< 1e-12", "< 1e-12", True), ("certified", "infeasible", False), ("2.37413", "2.37414", True),
+@pytest.mark.parametrize("a, b, digits, same", [
+    ("0.0257", "0.0257", 6, True), ("0.02570", "0.02571", 4, True),  # one unit in the last place: two roundings
+    ("0.0257", "0.02571", 6, False),  # %.6g dropped the zeros: 0.0257 is 0.0257000
+    ("2.06", "2.07", 6, False), ("2.37413", "2.37414", 6, True), ("12", "13", 6, False), ("12", "12", 6, True),
+    ("nan", "nan", 6, True), ("inf", "1e308", 6, False), ("< 1e-12", "< 1e-12", 6, True),
+    ("certified", "infeasible", 6, False),
 ])
-def test_two_written_values_agree_within_the_tolerance_and_the_last_place(a, b, same):
-    assert precision.agree(a, b) is same
+def test_two_written_values_agree_within_the_tolerance_and_the_last_place(a, b, digits, same):
+    assert precision.agree(a, b, digits=digits) is same
+
+
+def test_a_tolerance_of_its_own_widens_the_comparison():
+    assert precision.agree("636", "642", rtol=0.1) and not precision.agree("636", "642")
+    assert precision.agree("2.06", "2.07", rtol=0.01)
 
 
 def test_two_texts_agree_by_their_words_and_numbers():

@@ -18,8 +18,9 @@ one, quantity by quantity, at the tolerances of the precision policy (:mod:`petl
 
 The tolerance of a quantity is :data:`petlab.precision.MEASURED_RTOL` unless :data:`TOLERANCES` states
 another, measured (``benchmarks/precision_probe.py``) and explained there.  A quantity declared a
-*search outcome* (the value a stopped local search reached, which depends on the machine beyond any
-tolerance) is reported with its difference but not judged.
+*reported* (the value a stopped local search reached, the largest ratio an attack found, a solver's margin
+at its own tolerance: numbers that depend on the machine beyond any useful tolerance, while what is decided
+from them does not) is reported with its difference but not judged; its decisions are compared exactly.
 
 The report — one row per quantity: product, quantity, committed, here, verdict — is
 ``build/reproduce/LABEL/report.csv`` and ``report.md``; the exit status is 1 when a quantity differs
@@ -43,13 +44,13 @@ import sys
 import threading
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..paths import OUTPUTS_ENV, ROOT
 from ..precision import MEASURED_RTOL, agree, agree_text
 
-__all__ = ["Tolerance", "TOLERANCES", "Job", "jobs", "run_jobs", "compare_tree", "write_report", "main",
+__all__ = ["Tolerance", "TOLERANCES", "TEXT_TOLERANCES", "TEXT_TABLES", "Job", "jobs", "run_jobs", "compare_tree", "write_report", "main",
            "SCRATCH", "PDF_ATOL", "JOBS"]
 
 #: Where the products are re-made (``build/reproduce/LABEL``); untracked.
@@ -74,10 +75,8 @@ class Tolerance:
         ``fnmatch`` patterns of the file (relative to the repository) and the column (or JSON key path).
     rtol : float
         Relative tolerance (half a unit in the last written place is added by :func:`petlab.precision.agree`).
-    search : bool
-        The quantity is a search outcome: reported, not judged.
-    rows : dict
-        Only rows whose columns have these values (e.g. ``{"system": "unstable-3"}``).
+    reported : bool
+        The quantity's value depends on the machine (a search outcome, a solver's margin): reported, not judged.
     why : str
         The measurement behind it.
     """
@@ -85,44 +84,103 @@ class Tolerance:
     path: str
     column: str
     rtol: float = MEASURED_RTOL
-    search: bool = False
-    rows: dict = field(default_factory=dict)
+    reported: bool = False
     why: str = ""
 
+
+#: Why the comparison's runs have tolerances: their broadcasts are counts of decisions.
+_EVENTS_WHY = (
+    "a run's broadcasts count trigger decisions, and a threshold crossed within round-off flips one, after which "
+    "the run continues elsewhere: a rule that fires at most samples (chattering) or a loop that amplifies its "
+    "design's round-off (the unstable-3 system) moves between machines; measured: between the machine that wrote "
+    "the committed comparison and this one, 10 runs of 6600 (single-integrator, dynamic, θ = 0.03162, σ = 0.001, "
+    "broadcasting at 55 % of the samples) moved by up to 0.39 % in broadcasts and 2.4 % in disagreement; under "
+    "imitated machines the unstable-3 runs by up to 0.22 % and 3.9 %")
 
 _DESIGN = ("alpha_max", "c", "gamma", "lambda_min_P", "kappa_P", "P", "beta", "design_factor", "floor_at_design",
            "slope_min", "slope_eta_*", "slope_etadel_*", "h_eta_*", "h_etadel_*", "b_eta_*", "b_etadel_*",
            "p_etadel_*", "beta_over_open_loop", "coupling_ratio", "P_scale")
-_SDP_BOUNDS = ("rate", "lam", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement", "attack_max_ratio",
-               "attack_max_pair_ratio", "sigma_max", "sigma_bracket_high", "eta")
+_SDP_BOUNDS = ("rate", "lam", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement", "sigma_max",
+               "sigma_bracket_high", "eta", "sigma", "strategy")
+_TRADEOFF_RUNS = ("broadcasts_*", "final_*", "mean_*", "delayed_*")
 
 #: The quantities whose tolerance is not :data:`petlab.precision.MEASURED_RTOL`, with the measurement behind each
-#: (``benchmarks/precision_probe.py``: OpenBLAS's SSE, AVX and AVX2 kernels, the kernel compiled without FMA).
+#: (``benchmarks/precision_probe.py``: OpenBLAS's SSE, AVX and AVX2 kernels, the kernel compiled without FMA; and the
+#: tables the machine that wrote them committed, against this one's).
 TOLERANCES = (
-    *(Tolerance("data/atlas/atlas.csv", col, search=True, why=(
+    *(Tolerance("data/atlas/atlas.csv", col, reported=True, why=(
         "the design of a system that is not Hurwitz is a Nelder-Mead search stopped at 2000 evaluations (the design "
         "factor is an upper bound on its infimum); on the 30 random systems it stops elsewhere on another machine "
         "(up to 6 % in the design factor, more in the slopes at the grid's best (h, p, b)); its decisions "
         "(eta_exists, eta_exists_finite) and the closed-form bounds were the same on every machine imitated"))
       for col in _DESIGN),
-    *(Tolerance("data/certificates/*.csv", col, rtol=1e-3, why=(
-        "numbers of the SDP solver (Clarabel) and of quantities computed from its solution: up to 3.9e-5 relative "
-        "between the imitated machines")) for col in _SDP_BOUNDS),
-    Tolerance("data/certificates/*.csv", "margin_*", rtol=0.05, why=(
-        "the solver's margins (the smallest eigenvalues of the re-checked LMIs): up to 7.3e-3 relative between the "
-        "imitated machines; they are checked against margin_required, which is exact")),
-    *(Tolerance(p, "*", rtol=0.1, rows={"system": "unstable-3"}, why=(
-        "the unstable-3 system's closed loop amplifies the round-off of its design: over 10 s the broadcasts of a run "
-        "moved by up to 0.22 %, its disagreement by up to 3.9 % between the imitated machines"))
-      for p in ("data/comparison/runs.csv", "data/comparison/points.csv", "data/comparison/fronts.csv",
-                "data/comparison/levels.csv")),
+    *(Tolerance("data/certificates/*.csv", col, rtol=2e-3, why=(
+        "numbers of the SDP solver (Clarabel) and quantities computed from its solution (the bounds, σ_max, the η of "
+        "a target): up to 4.4e-4 relative between the machine that wrote the committed tables and this one")) for col in
+      _SDP_BOUNDS),
+    Tolerance("data/certificates/*.csv", "margin_*", reported=True, why=(
+        "the smallest eigenvalues of the re-checked LMIs, at the solver's tolerance (about 1e-7): up to 12 % apart "
+        "between two machines; what is decided from them (each at least margin_required, the status) is exact")),
+    Tolerance("data/certificates/*.csv", "message", rtol=0.25, why=(
+        "the message prints the certificate's bounds and its smallest LMI margin, which moves by up to 12 % between two "
+        "machines (see margin_*); its words (the status, the rule, the storages) are exact")),
+    Tolerance("data/certificates/*.csv", "attack_max*", reported=True, why=(
+        "the largest ratio an attack found, a search by simulation from the certificate's worst directions, which "
+        "move with its solution: 0.966 on one machine, 0.990 on another; attack_held (the bound held) is exact")),
+    *(Tolerance("data/certificates/tradeoff*.csv", col, rtol=0.15, why=(
+        "simulations at the η chosen from a certified bound (η = 0.98·D²/B₁ to 4 digits, which moves with the "
+        "solver's numbers): their broadcasts and disagreements moved by up to 5.4 % between two machines")) for col in
+      _TRADEOFF_RUNS),
+    *(Tolerance("data/comparison/*.csv", col, rtol=rtol, why=_EVENTS_WHY)
+      for col, rtol in (("broadcast*", 0.02), ("ci_*", 0.02), ("*disagreement*", 0.1), ("quality_*", 0.1),
+                        ("level", 0.1))),
+)
+
+_SDP_WHY = ("lines that print certificates: the solver's numbers (4.4e-4), its margins (12 %) and the attacks' "
+            "largest ratios (2.4 %), as measured between two machines")
+
+#: Tolerances of lines of text (notebook outputs, the report) that print the quantities above:
+#: ``(file pattern, a regular expression the committed line matches, rtol, why)``.
+TEXT_TOLERANCES = (
+    ("notebooks/13_rule_comparison.ipynb", r".", 0.1, _EVENTS_WHY),
+    ("data/reproduction/claims.csv", r"broadcasts to reach", 0.1, _EVENTS_WHY),
+    ("figures/reproduction.md", r"broadcasts to reach", 0.1, _EVENTS_WHY),
+    ("notebooks/14_certificate.ipynb", r".", 0.25, _SDP_WHY),
+    ("data/reproduction/claims.csv", r"LMI margin|certif", 0.25, _SDP_WHY),
+    ("figures/reproduction.md", r"LMI margin|certif", 0.25, _SDP_WHY),
 )
 
 
-def _tolerance(path: str, column: str, row: dict | None = None) -> Tolerance:
+def _text_rtol(path: str, line: str) -> tuple[float, str]:
+    for pattern, rx, rtol, why in TEXT_TOLERANCES:
+        if fnmatch.fnmatch(path, pattern) and re.search(rx, line):
+            return rtol, why
+    return MEASURED_RTOL, ""
+
+
+def _compare_lines(rel: str, quantity: str, a: str, b: str) -> Row:
+    """Two texts line by line (the same number of lines), each at its tolerance."""
+    la, lb = a.splitlines(), b.splitlines()
+    if len(la) != len(lb):
+        return Row(rel, quantity, f"{len(la)} lines", f"{len(lb)} lines", "differs", "the number of lines differs")
+    worst = None
+    for x, y in zip(la, lb):
+        if x == y:
+            continue
+        rtol, why = _text_rtol(rel, x)
+        ok, what = agree_text(x, y, rtol)
+        if not ok:
+            return Row(rel, quantity, x, y, "differs", what + (f" (rtol {rtol:g})" if what != "the words differ" else ""))
+        worst = worst or (x, y, rtol, why)
+    if worst is None:
+        return Row(rel, quantity, "", "", "identical")
+    x, y, rtol, why = worst
+    return Row(rel, quantity, x, y, "within tolerance", f"rtol {rtol:g}" + (f": {why}" if why else ""))
+
+
+def _tolerance(path: str, column: str) -> Tolerance:
     for t in TOLERANCES:
-        if fnmatch.fnmatch(path, t.path) and fnmatch.fnmatch(column, t.column) and \
-                all(row is not None and str(row.get(k)) == v for k, v in t.rows.items()):
+        if fnmatch.fnmatch(path, t.path) and fnmatch.fnmatch(column, t.column):
             return t
     return Tolerance(path, column)
 
@@ -247,7 +305,7 @@ class Row:
     quantity: str
     committed: str
     here: str
-    verdict: str  # identical | within tolerance | differs | missing | search outcome | not compared
+    verdict: str  # identical | within tolerance | differs | missing | reported | not compared
     note: str = ""
 
 
@@ -294,8 +352,9 @@ def compare_csv(rel: str, committed: Path, here: Path) -> list[Row]:
         for ra, rb in zip(rows_a, rows_b):
             a, b = ra[col], rb[col]
             if a != b:
-                tol = _tolerance(rel, col, ra)
-                diffs.append((not (tol.search or agree(a, b, tol.rtol)), _relative_difference(a, b), a, b, tol))
+                tol = _tolerance(rel, col)
+                same = tol.reported or agree(a, b, tol.rtol) or (not _numeric(a) and agree_text(a, b, tol.rtol)[0])
+                diffs.append((not same, _relative_difference(a, b), a, b, tol))
         if not diffs:
             out.append(Row(rel, col, "", "", "identical"))
             continue
@@ -303,8 +362,8 @@ def compare_csv(rel: str, committed: Path, here: Path) -> list[Row]:
         n_bad = sum(x[0] for x in diffs)
         if n_bad:
             verdict, note = "differs", f"{n_bad} of {len(rows_a)} cells beyond rtol {tol.rtol:g}"
-        elif tol.search:
-            verdict, note = "search outcome", (f"{len(diffs)} of {len(rows_a)} cells differ (largest relative "
+        elif tol.reported:
+            verdict, note = "reported", (f"{len(diffs)} of {len(rows_a)} cells differ (largest relative "
                                                f"difference {d:.2g}): {tol.why}")
         else:
             verdict, note = "within tolerance", (f"{len(diffs)} of {len(rows_a)} cells differ, largest relative "
@@ -341,8 +400,8 @@ def compare_json(rel: str, committed: Path, here: Path) -> list[Row]:
             out.append(Row(rel, key, _cell(va), _cell(vb), "differs", "present on one side only"))
             continue
         tol = _tolerance(rel, key)
-        ok = tol.search or agree(va, vb, tol.rtol)
-        out.append(Row(rel, key, va, vb, "differs" if not ok else "search outcome" if tol.search else "within tolerance"))
+        ok = tol.reported or agree(va, vb, tol.rtol) or agree_text(va, vb, tol.rtol)[0]
+        out.append(Row(rel, key, va, vb, "differs" if not ok else "reported" if tol.reported else "within tolerance"))
     return out or [Row(rel, "every value", "", "", "identical")]
 
 
@@ -377,36 +436,15 @@ def compare_notebook(rel: str, committed: Path, here: Path) -> list[Row]:
     a, b = _checked_outputs(committed), _checked_outputs(here)
     if len(a) != len(b):
         return [Row(rel, "cells", str(len(a)), str(len(b)), "differs", "the number of code cells differs")]
-    out = []
-    for k, (ta, tb) in enumerate(zip(a, b)):
-        if ta is None:
-            continue
-        if ta == tb:
-            out.append(Row(rel, f"cell {k}", "", "", "identical"))
-            continue
-        ok, why = agree_text(ta, tb)
-        la, lb = _first_different_line(ta, tb)
-        out.append(Row(rel, f"cell {k}", la, lb, "within tolerance" if ok else "differs", why))
-    return out
-
-
-def _first_different_line(a: str, b: str) -> tuple[str, str]:
-    for la, lb in zip(a.splitlines() + [""] * 9999, b.splitlines()):
-        if la != lb:
-            return la, lb
-    return a[:200], b[:200]
+    return [_compare_lines(rel, f"cell {k}", ta, tb) for k, (ta, tb) in enumerate(zip(a, b)) if ta is not None]
 
 
 def compare_text(rel: str, committed: Path, here: Path) -> list[Row]:
-    """Line by line: numbers at the policy's tolerance, words exactly."""
+    """Line by line: numbers at the policy's tolerance (or the line's, :data:`TEXT_TOLERANCES`), words exactly."""
     a, b = committed.read_text().splitlines(), here.read_text().splitlines()
     if len(a) != len(b):
         return [Row(rel, "lines", str(len(a)), str(len(b)), "differs", "the number of lines differs")]
-    rows = []
-    for k, (la, lb) in enumerate(zip(a, b)):
-        if la != lb:
-            ok, why = agree_text(la, lb)
-            rows.append(Row(rel, f"line {k + 1}", la, lb, "within tolerance" if ok else "differs", why))
+    rows = [_compare_lines(rel, f"line {k + 1}", la, lb) for k, (la, lb) in enumerate(zip(a, b)) if la != lb]
     return rows or [Row(rel, "every line", "", "", "identical")]
 
 
@@ -476,6 +514,8 @@ def compare_tree(out: Path, products=None) -> list[Row]:
             continue
         kind = {".csv": compare_csv, ".json": compare_json, ".ipynb": compare_notebook, ".md": compare_text,
                 ".pdf": compare_pdf}.get(Path(rel).suffix)
+        if rel in TEXT_TABLES:
+            kind = compare_text
         if kind is None:
             rows.append(Row(rel, "file", "", "", "differs", "bytes differ and no comparison is defined"))
         else:
@@ -483,6 +523,8 @@ def compare_tree(out: Path, products=None) -> list[Row]:
     return rows
 
 
+#: Tables whose cells are sentences (the report's claims): compared line by line, as text.
+TEXT_TABLES = ("data/reproduction/claims.csv",)
 FAILING = ("differs", "missing")
 
 
