@@ -6,7 +6,9 @@ every output of a notebook cell that nbval compares (``# NBVAL_CHECK_OUTPUT``; n
 reproduction report.  It reads files only: it is deterministic and the same on every machine.
 """
 
+import csv
 import json
+import re
 import subprocess
 
 import pytest
@@ -51,9 +53,23 @@ def test_every_checked_notebook_output_obeys_the_policy(path):
     assert not bad, f"{path}:\n" + "\n".join(bad)
 
 
+_HASH = re.compile(r"[0-9a-f]{8,64}")
+
+
+def _table_text(path) -> str:
+    """The text of a table, without its columns of hashes (a run's key such as 992196518947e215 reads as a number)."""
+    if not path.endswith(".csv"):
+        return (ROOT / path).read_text()
+    with open(ROOT / path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    keep = [k for k in range(len(rows[0])) if not all(_HASH.fullmatch(r[k]) for r in rows[1:] if k < len(r) and r[k])
+            or not rows[1:]]
+    return "\n".join(",".join(r[k] for k in keep if k < len(r)) for r in rows)
+
+
 @pytest.mark.parametrize("path", TABLES)
 def test_every_table_obeys_the_policy(path):
-    text = (ROOT / path).read_text()
+    text = _table_text(path)
     roundoff = None if path.startswith(SCALED) or path.endswith(".csv") and "reproduction" not in path \
         else precision.ROUNDOFF_TEXT
     bad = precision.violations(text, roundoff=roundoff)
