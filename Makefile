@@ -198,6 +198,7 @@ COMPARE_TABLES := $(addprefix data/comparison/,levels.csv fronts.csv points.csv 
 compare: data/comparison/levels.csv ## sweep every triggering rule's knobs on four systems; writes data/comparison/
 
 $(COMPARE_TABLES) &: $(PAPER) $(LOCK) $(FORCE_DEP) | $(STAMP)
+	$(if $(FORCE),rm -rf build/comparison/batches)  # FORCE=1: every batch again, not the resumable ones on disk
 	$(call table,petlab.products.compare,data/comparison,$(COMPARE_TABLES),$(PY) -m petlab.products.compare --workers 1 --progress)
 
 # -- documentation site (docs/) ------------------------------------------------------------------

@@ -341,6 +341,8 @@ def _normalised(nb: dict, inputs: dict | None = None) -> bytes:
     for cell in nb.get("cells", []):
         for out in cell.get("outputs", []):
             out.get("data", {}).pop(_WIDGET_MIME, None)
+        if cell.get("outputs"):
+            cell["outputs"] = _coalesced(cell["outputs"])
         cmd = cell.get("metadata", {})
         cmd.pop("execution", None)
         if "papermill" in cmd:
@@ -349,6 +351,21 @@ def _normalised(nb: dict, inputs: dict | None = None) -> bytes:
             if not cmd["papermill"]:
                 cmd.pop("papermill")
     return (json.dumps(nb, indent=1, sort_keys=True, ensure_ascii=False) + "\n").encode()
+
+
+def _coalesced(outputs: list) -> list:
+    """Consecutive stream outputs of the same stream as one (the kernel splits them by timing, not content)."""
+    out = []
+    for o in outputs:
+        prev = out[-1] if out else None
+        if o.get("output_type") == "stream" and prev is not None and prev.get("output_type") == "stream" \
+                and prev.get("name") == o.get("name"):
+            text = "".join(prev["text"]) if isinstance(prev["text"], list) else prev["text"]
+            text += "".join(o["text"]) if isinstance(o["text"], list) else o["text"]
+            prev["text"] = text.splitlines(keepends=True)
+        else:
+            out.append(dict(o))
+    return out
 
 
 def _write_if_changed(path: Path, data: bytes) -> bool:

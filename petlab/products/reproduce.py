@@ -114,6 +114,9 @@ TOLERANCES = (
         "(up to 6 % in the design factor, more in the slopes at the grid's best (h, p, b)); its decisions "
         "(eta_exists, eta_exists_finite) and the closed-form bounds were the same on every machine imitated"))
       for col in _DESIGN),
+    *(Tolerance("data/atlas/atlas.csv", col, rtol=1e-4, why=(
+        "κ_LMI, the optimum of an SDP (cvxpy, Clarabel), and the bound it gives: up to 5.1e-6 relative between the "
+        "machine that wrote the committed atlas and this one")) for col in ("kappa_lmi_lower", "slope_lower_bound")),
     *(Tolerance("data/certificates/*.csv", col, rtol=2e-3, why=(
         "numbers of the SDP solver (Clarabel) and quantities computed from its solution (the bounds, σ_max, the η of "
         "a target): up to 4.4e-4 relative between the machine that wrote the committed tables and this one")) for col in
