@@ -161,3 +161,28 @@ def test_the_policy_module_imports_nothing_of_petlab():
     imported |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     imported |= {"." for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level}
     assert not {m for m in imported if m == "." or m.startswith("petlab")}, imported
+
+
+# -- figure labels ---------------------------------------------------------------------------------------------
+def _texts(fig):
+    import matplotlib.text
+
+    return [t.get_text() for t in fig.findobj(matplotlib.text.Text) if t.get_text()]
+
+
+@pytest.mark.slow
+def test_the_labels_of_the_paper_figures_obey_the_policy():
+    """Every text of figures 1-7 as make figures draws them: titles, axis labels, legends, annotations, ticks."""
+    import matplotlib.pyplot as plt
+
+    from petlab import plotting
+
+    figs = plotting.paper_figures()
+    try:
+        assert {"fig1_sampling_events", "fig5_states", "fig6_broadcasts"} <= set(figs)
+        assert all(any(precision.numbers(t) for t in _texts(fig)) for fig in figs.values())  # labels with numbers
+        bad = {name: v for name, fig in figs.items() for v in precision.violations("\n".join(_texts(fig)))}
+        assert not bad, bad
+    finally:
+        for fig in figs.values():
+            plt.close(fig)

@@ -509,6 +509,9 @@ def compare_tree(out: Path, products=None) -> list[Row]:
         if rel.endswith(".png"):
             rows.append(Row(rel, "image", "", "", "not compared", "a raster of the PDF beside it, which is compared"))
             continue
+        if Path(rel).name in TIMINGS:
+            rows.append(Row(rel, "wall times", "", "", "not compared", "timings, not results (petlab.precision)"))
+            continue
         if not here.exists():
             rows.append(Row(rel, "file", "present", "missing", "missing", "the product was not made"))
             continue
@@ -526,6 +529,8 @@ def compare_tree(out: Path, products=None) -> list[Row]:
     return rows
 
 
+#: Files of wall times kept apart from the results: not compared.
+TIMINGS = ("timings.csv",)
 #: Tables whose cells are sentences (the report's claims): compared line by line, as text.
 TEXT_TABLES = ("data/reproduction/claims.csv",)
 FAILING = ("differs", "missing")
