@@ -25,6 +25,7 @@ __all__ = [
     "as_choice",
     "as_bool",
     "as_system",
+    "check_system",
 ]
 
 
@@ -319,3 +320,30 @@ def as_system(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
         B = B.reshape(-1, 1)
     B = as_matrix("B", B, shape=(n, None))
     return A, B
+
+
+def check_system(system: Any, name: str = "system"):
+    """Check that ``system`` is a :class:`petlab.MultiAgentSystem` (the argument of every simulation and certificate).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        What the user gave.
+    name : str
+        Parameter name used in the message.
+
+    Returns
+    -------
+    MultiAgentSystem
+        ``system`` itself.
+
+    Raises
+    ------
+    PetlabTypeError
+        For anything else (a wrong type, never a wrong value).
+    """
+    from .consensus import MultiAgentSystem  # consensus imports this module: imported on use
+
+    if not isinstance(system, MultiAgentSystem):
+        raise PetlabTypeError(f"{name} must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    return system

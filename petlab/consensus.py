@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar
+from ._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar, check_system
 from .design import LMIResult, feedback_gain, lmi_design, verify_lmi
 from .graph import Graph
 from .system import AgentDynamics
@@ -377,8 +377,7 @@ def simulate_continuous(system: MultiAgentSystem, x0, t) -> ContinuousResult:
     """
     import scipy.linalg as sla
 
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    check_system(system)
     x0 = as_matrix("x0", x0, shape=(system.N, system.n))
     t = as_matrix("t", t, ndim=1)
     if np.any(np.diff(t) < 0) or t[0] < 0:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import PetlabTypeError, PetlabValueError, as_scalar
+from ._validate import PetlabTypeError, PetlabValueError, as_scalar, check_system
 from .system import c2d_zoh
 
 __all__ = [
@@ -136,13 +136,6 @@ def _disagreement_lambdas(graph) -> tuple[str, np.ndarray]:
     return "grid", np.unique(np.r_[np.linspace(lam2, lmax, SPECTRUM_GRID_POINTS), lam2, lmax])
 
 
-def _check_system(system) -> None:
-    from .consensus import MultiAgentSystem
-
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
-
-
 def _loop_matrices(system, h: float) -> tuple[np.ndarray, np.ndarray]:
     """``G = e^{Ah}`` and ``c₁ΓF`` (eq:models, eq:newinputs, eq:F) for sampling period h."""
     G, Gamma = c2d_zoh(system.A, system.B, h)
@@ -186,7 +179,7 @@ def sampled_loop(system, h: float) -> SampledLoopReport:
       diverges, and ``stable`` can miss an unstable window narrower than the grid spacing).  The
       usual failure (h too large for the gain) is worst at λ_max, an end point.
     """
-    _check_system(system)
+    check_system(system)
     h = as_scalar("sampling_period", h, low=0, low_open=True)
     cache = system.__dict__.setdefault("_sampled_loop_reports", {})  # a design is immutable: once per h
     key = (h, DENSE_SPECTRUM_MAX_N, SPECTRUM_GRID_POINTS)
@@ -243,7 +236,7 @@ def largest_stable_sampling_period(system, h_hi: float, *, rtol: float = 1e-4) -
     PetlabValueError
         When no stable period is found down to ``h_hi·2⁻⁶⁰``.
     """
-    _check_system(system)
+    check_system(system)
     h_hi = as_scalar("h_hi", h_hi, low=0, low_open=True)
     rtol = as_scalar("rtol", rtol, low=0, high=1, low_open=True, high_open=True)
     _, lambdas = _disagreement_lambdas(system.graph)

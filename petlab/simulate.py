@@ -57,6 +57,7 @@ from ._validate import (
     as_int,
     as_matrix,
     as_scalar,
+    check_system,
 )
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
@@ -412,13 +413,6 @@ def _per_run(name, value, M, **limits) -> list:
     return vals * M if len(vals) == 1 else vals
 
 
-def _check_system(system):
-    from .consensus import MultiAgentSystem
-
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
-
-
 def _preflight(system, run: RunParameters, strat, allow_unstable, memory_limit, runs, record, decimate,
                record_models):
     """The pre-flight checks: the sampled loop (eq:newinputs with every agent broadcasting) and memory."""
@@ -493,7 +487,7 @@ def simulate_batch(
     EnsembleResult
     """
     t_start = time.perf_counter()
-    _check_system(system)
+    check_system(system)
     strat = get_strategy(strategy)
     if strat.continuous:
         raise PetlabValueError("simulate_batch runs sampled, event-triggered rules; use simulate() for 'continuous'")
@@ -612,7 +606,7 @@ def simulate(
     >>> res.broadcast_counts.tolist()
     [4, 2, 3, 6]
     """
-    _check_system(system)
+    check_system(system)
     strat = get_strategy(strategy)
     if strat.continuous:
         return _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, delay_bound, delays, seed,

@@ -1,0 +1,184 @@
+"""The attack: simulations of the fast kernel that try to break a certificate's envelope and its pairwise bounds.
+
+One scaffold serves every kind: the certificate supplies the storage of the first instant (whose worst
+directions give the initial states) and the delay sequences it covers (:meth:`Certificate.attack_sequences`; without
+delays one, with delays the longest, the shortest, alternating and random ones); every run is checked
+against the envelope at every instant (:meth:`Certificate.storage_trace`) and every pairwise
+``‖x_i − x_j‖²`` against the certified factor times the envelope, at the samples and between them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import PetlabTypeError, as_int
+
+__all__ = ["AttackReport", "attack_certificate", "attack_delayed"]
+
+#: Runs simulated in one call of the kernel.
+BATCH = 16
+
+
+@dataclass(eq=False)
+class AttackReport:
+    """Simulations that try to break a certificate (:func:`attack_certificate`).
+
+    Attributes
+    ----------
+    runs : int
+        Simulated runs.
+    steps : int
+        Sampling periods per run.
+    max_ratio : float
+        Largest ``V(ξ_μ) / envelope`` over every run and instant μ ≥ 2 (≤ 1: the envelope held).
+    max_pair_ratio : float
+        Largest ``‖x_i − x_j‖² / (factor(τ)·envelope)`` over pairs, runs, instants and the
+        points between samples.
+    worst : dict
+        The run and instant of ``max_ratio`` (delay sequence, initial state kind, size, μ).
+    held : bool
+        Both ratios ≤ 1 + 1e-9 (rounding).
+    """
+
+    runs: int
+    steps: int
+    max_ratio: float
+    max_pair_ratio: float
+    worst: dict
+    held: bool
+
+
+def _initial_states(cert, runs: int, seed: int) -> list:
+    """(kind, x̃(0)) pairs: the eigenvectors of the first storage's disagreement block (both signs), then random."""
+    nx = cert.loop.nx
+    w, v = np.linalg.eigh(cert.start_storage()[:nx, :nx])
+    rng = np.random.default_rng(seed)
+    out = [(f"eig{k}", v[:, k]) for k in range(nx)] + [(f"-eig{k}", -v[:, k]) for k in range(nx)]
+    while len(out) < runs:
+        out.append(("random", rng.normal(size=nx)))
+    return out[:runs]
+
+
+def _pair_ratio(res, env, factor: float, flows, factors, steps: int) -> float:
+    """Largest ``‖x_i − x_j‖² / (factor · envelope)`` at the samples and between them (exact flow)."""
+    xprev, u = res.x[:-1], res.u[:steps]
+    d = xprev[:, :, None, :] - xprev[:, None, :, :]
+    pair = np.max(np.sum(d * d, axis=-1), axis=(-1, -2))
+    out = float(np.max(pair / (factor * env)))
+    for (Phi, Gt), f in zip(flows, factors):  # x(t_{μ−1} + τ) = e^{Aτ} x(t_{μ−1}) + Γ(τ) u(t_{μ−1})
+        xs = xprev @ Phi.T + u @ Gt.T
+        d = xs[:, :, None, :] - xs[:, None, :, :]
+        pair = np.max(np.sum(d * d, axis=-1), axis=(-1, -2))
+        out = max(out, float(np.max(pair / (f * env))))
+    return out
+
+
+def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: int = 0,
+                       sizes=(1e-2, 1.0, 1e2), substeps: int = 8, seeds: int = 6) -> AttackReport:
+    """Try to break a certificate by simulation: V under the envelope at every instant, pairs between samples.
+
+    Runs of the fast kernel (:func:`petlab.simulate_batch`, the rule and parameters of the certificate;
+    a certificate with η = 0 is simulated with η = 1e-300, as the simulator needs η > 0) from initial
+    disagreements along the eigenvectors of the first storage's disagreement block (both signs) and random
+    directions, each scaled to ``V(ξ_1) = size · V_inf`` (``size · 1`` when ``V_inf = 0``) for every size,
+    under every delay sequence of :meth:`Certificate.attack_sequences`.  At every instant μ ≥ 1, ``V(ξ_μ)`` is compared
+    with ``λ^{μ−1} V(ξ_1) + (1 − λ^{μ−1}) V_inf``, and at the samples and ``substeps`` points between them
+    every pairwise ``‖x_i − x_j‖²`` with the certified factor times the envelope.
+
+    Parameters
+    ----------
+    cert : Certificate
+        A certified certificate.
+    runs : int
+        Initial directions (each simulated at every size and under every delay sequence).
+    steps : int, optional
+        Sampling periods per run; default ``min(cert.ATTACK_STEPS, ⌈3/(h·rate)⌉)``.
+    seed : int
+        Seed of the random directions.
+    sizes : sequence of float
+        ``V(ξ_1)/V_inf`` of the initial states.
+    substeps : int
+        Points per period of the between-samples check.
+    seeds : int
+        Random delay sequences (with delays).
+
+    Returns
+    -------
+    AttackReport
+    """
+    from ..simulate import simulate_batch
+    from ..system import intersample_matrices
+    from .certificate import Certificate
+
+    if not isinstance(cert, Certificate):
+        raise PetlabTypeError(f"cert must be a petlab.certificates.Certificate; got {type(cert).__name__}")
+    cert.require_certified()
+    runs, seed = as_int("runs", runs, low=1), as_int("seed", seed, low=0)
+    substeps, seeds = as_int("substeps", substeps, low=1), as_int("seeds", seeds, low=0)
+    loop, h = cert.loop, cert.sampling_period
+    if steps is None:
+        steps = int(min(cert.ATTACK_STEPS, math.ceil(3.0 / (h * cert.rate))))
+    steps = as_int("steps", steps, low=2)
+    N, n, nx = loop.N, loop.n, loop.nx
+    Wn = np.kron(loop.W, np.eye(n))
+    Pxx = cert.start_storage()[:nx, :nx]
+    unit = cert.V_inf if cert.V_inf > 0 else 1.0
+    x0s, kinds = [], []
+    for size in sizes:
+        for kind, d in _initial_states(cert, runs, seed):
+            xt = d * math.sqrt(size * unit / float(d @ Pxx @ d))
+            x0s.append((Wn @ xt).reshape(N, n))
+            kinds.append((kind, size))
+    taus = np.linspace(0.0, h, substeps + 1)[1:-1]
+    flows = [intersample_matrices(loop.system.A, loop.system.B, t) for t in taus]
+    factors = cert.intersample_factors(taus)
+    worst, max_pair, count = {"ratio": -np.inf}, 0.0, 0
+    for name, model, s in cert.attack_sequences(seeds):
+        for start in range(0, len(x0s), BATCH):
+            xs = np.array(x0s[start:start + BATCH])
+            ens = simulate_batch(loop.system, xs, sampling_period=h, horizon=steps * h, strategy=cert.rule,
+                                 eta=max(cert.eta, 1e-300), sigma=cert.sigma, b=cert.b, delays=model,
+                                 delay_bound=cert.delay_bound, seeds=[s] * len(xs), record="full",
+                                 record_models=True, allow_unstable=True)
+            for r in range(len(xs)):
+                res = ens[r]
+                count += 1
+                _, V, env = cert.storage_trace(res)
+                ratio = V[1:] / env[1:]  # μ ≥ 2 (at μ = 1 the envelope is V itself)
+                k = int(np.argmax(ratio))
+                if ratio[k] > worst["ratio"]:
+                    worst = {"ratio": float(ratio[k]), "delays": name, "start": kinds[start + r][0],
+                             "size": kinds[start + r][1], "mu": k + 2}
+                max_pair = max(max_pair, _pair_ratio(res, env, cert.pair_factor.max(), flows, factors, steps))
+    held = worst["ratio"] <= 1 + 1e-9 and max_pair <= 1 + 1e-9
+    return AttackReport(runs=count, steps=steps, max_ratio=worst["ratio"], max_pair_ratio=max_pair, worst=worst,
+                        held=bool(held))
+
+
+def attack_delayed(cert, *, starts: int = 8, seeds: int = 6, steps: int | None = None, sizes=(1e-2, 1.0, 1e2),
+                   substeps: int = 4) -> AttackReport:
+    """:func:`attack_certificate` with the defaults of a certificate with delays (``starts`` directions, 4 substeps).
+
+    Parameters
+    ----------
+    cert : DelayedCertificate
+        A certified certificate.
+    starts : int
+        Initial directions.
+    seeds : int
+        Random delay sequences per initial state.
+    steps : int, optional
+        Sampling periods per run; default ``min(3000, ⌈3/(h·rate)⌉)``.
+    sizes : sequence of float
+        ``V(ξ_1)/V_inf``.
+    substeps : int
+        Points per period of the between-samples check.
+
+    Returns
+    -------
+    AttackReport
+    """
+    return attack_certificate(cert, runs=starts, steps=steps, sizes=sizes, substeps=substeps, seeds=seeds)

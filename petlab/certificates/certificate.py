@@ -1,0 +1,401 @@
+"""The outcome of a certificate search: a verified storage function and its bounds, or why there is none.
+
+:class:`Certificate` is the one record of every kind; :class:`DelayedCertificate` extends it with the delay
+set, the dead time and one storage per mode.  Both carry the problem kind that produced them
+(:mod:`petlab.certificates.problems`), which knows the inequalities the re-check evaluates
+(:func:`petlab.certificates.verify_certificate`) and the modes a run passes through.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validate import PetlabValueError
+from .sdp import INTERSAMPLE_POINTS
+
+__all__ = ["Certificate", "DelayedCertificate", "intersample_factor"]
+
+
+def intersample_factor(loop, P: np.ndarray, selection: np.ndarray | None = None) -> tuple:
+    """``max_{τ∈[0,h]} max_{i<j} ‖C_ij(τ) T P^{-1/2}‖²``, bounded from above (not only sampled).
+
+    On a grid of :data:`INTERSAMPLE_POINTS` points the largest value is evaluated exactly; every τ
+    lies within ``δ = h/(2(K−1))`` of a grid point and ``‖dC_ij/dτ T P^{-1/2}‖ ≤ √2 e^{‖A‖h}
+    (‖A‖ ‖X T P^{-1/2}‖ + ‖B‖ ‖U T P^{-1/2}‖)`` (X, U: ``x(t_{μ−1})`` and ``u(t_{μ−1})`` from ξ; the flow of
+    eq:agents), so ``(√grid max + δ · that)²`` bounds the whole period.
+
+    Parameters
+    ----------
+    loop : Loop
+        The lifted loop.
+    P : (k, k) ndarray
+        A storage, positive definite.
+    selection : (dim, k) ndarray, optional
+        ``T_m``: the coordinates of ξ the storage is on (default all).
+
+    Returns
+    -------
+    (float, float)
+        The largest value on the grid, and the bound over the whole period.
+    """
+    w, v = np.linalg.eigh(P)
+    Pmh = (v / np.sqrt(w)) @ v.T  # P^{-1/2}
+    h, A, B = loop.h, loop.system.A, loop.system.B
+
+    def on(M):  # a matrix of ξ, on the storage's coordinates
+        return M if selection is None else M @ selection
+
+    grid = 0.0
+    n = loop.n
+    for tau_s in np.linspace(0.0, h, INTERSAMPLE_POINTS):
+        F = on(loop.flow_matrix(min(tau_s, h))) @ Pmh
+        for i in range(loop.N):
+            for j in range(i + 1, loop.N):
+                grid = max(grid, float(np.linalg.norm(F[i * n:(i + 1) * n] - F[j * n:(j + 1) * n], 2)) ** 2)
+    nA = float(np.linalg.norm(A, 2))
+    slope = math.sqrt(2) * math.exp(nA * h) * (nA * float(np.linalg.norm(on(loop.x_prev) @ Pmh, 2))
+                                               + float(np.linalg.norm(B, 2)) * float(np.linalg.norm(on(loop.u_prev) @ Pmh, 2)))
+    delta = h / (2 * (INTERSAMPLE_POINTS - 1))
+    return grid, (math.sqrt(grid) + delta * slope) ** 2
+
+
+@dataclass(eq=False)
+class Certificate:
+    """The outcome of :func:`petlab.certify`: a verified storage function, or why there is none.
+
+    Attributes
+    ----------
+    status : {"certified", "infeasible", "inconclusive"}
+        See :data:`petlab.certificates.STATUSES`.
+    message : str
+        One line: what was found.
+    strategy : str
+        The rule's name.
+    sampling_period, sigma, eta, b : float
+        The parameters certified.
+    delay_bound : float
+        d (seconds) as the rule's declaration saw it (Theorem 3's rules).
+    rate : float or None
+        κ in 1/s: ``λ = 1 − h κ``.
+    lam : float or None
+        λ of ``V(ξ_{μ+1}) ≤ λ V(ξ_μ) + c``.
+    c : float or None
+        The constant (from the multipliers and κ_i: the homogenised η).
+    V_inf : float or None
+        ``c/(1 − λ)``, the ultimate bound of V.
+    storages : tuple of ndarray or None
+        The storage ``V_m(ξ) = ξᵀT_m P_m T_mᵀξ`` of each mode, on the mode's coordinates (without delays one
+        mode: ``P`` on the whole lifted state).
+    multipliers : (rows, N) ndarray or None
+        ``τ`` (divided by h): one row per firing set of :meth:`~petlab.certificates.Loop.firing_sets`, per
+        transition with delays (zero for agents in their dead time), or one row for every firing set
+        (``regions="per-agent"`` and ``"local"``).
+    pair_factor : (N, N) ndarray or None
+        ``max_m λ_max(C_ij T_m P_m⁻¹ T_mᵀ C_ijᵀ)``: ``‖x_i − x_j‖² ≤ pair_factor[i, j] · V`` at t_{μ−1}.
+    intersample_factor : float or None
+        An upper bound of ``λ_max(C_ij(τ) P⁻¹ C_ij(τ)ᵀ)`` over pairs, modes and every τ in [0, h]: the largest
+        value on a grid of :data:`petlab.certificates.INTERSAMPLE_POINTS` points plus a Lipschitz bound of the
+        flow between grid points (rigorous, not sampled; :func:`intersample_factor`).
+    intersample_grid : float or None
+        The largest value on the grid itself.
+    pair_bound : float or None
+        Ultimate bound on ``max_{i,j} ‖x_i − x_j‖²`` at the samples.
+    intersample_bound : float or None
+        Ultimate bound on ``max_{i,j} ‖x_i(t) − x_j(t)‖²`` for all t (between samples included).
+    margins : dict
+        The re-check's margins (:class:`~petlab.certificates.Verification`).
+    solve_s : float
+        Wall time of the whole search (seconds).
+    solves : int
+        Number of SDP solves.
+    solver : str
+        The solver's name.
+    loop : Loop
+        The lifted loop certified.
+    forms : TriggerForms or None
+        The rule's quadratic forms (with delays: with no message arriving).
+    problem : Problem or None
+        The problem kind that produced the certificate (its inequalities, which the re-check evaluates).
+    slacks : ndarray or None
+        The slack matrices of ``regions="per-agent"`` (``G_1 … G_{N−1}``, ``G_N = L_0 − Σ G_i``) or ``"local"``
+        (all N, in ξ; the remainder ``L_0 − Σ G_i`` is an LMI of its own).
+    modes : int
+        Storages (one without delays).
+    lmis : int
+        Matrix inequalities the re-check covers.
+    """
+
+    status: str
+    message: str
+    strategy: str
+    sampling_period: float
+    sigma: float
+    eta: float
+    b: float
+    delay_bound: float = 0.0
+    rate: float | None = None
+    lam: float | None = None
+    c: float | None = None
+    V_inf: float | None = None
+    storages: tuple | None = field(default=None, repr=False)
+    multipliers: np.ndarray | None = field(default=None, repr=False)
+    pair_factor: np.ndarray | None = field(default=None, repr=False)
+    intersample_factor: float | None = None
+    intersample_grid: float | None = None
+    pair_bound: float | None = None
+    intersample_bound: float | None = None
+    margins: dict = field(default_factory=dict)
+    solve_s: float = 0.0
+    solves: int = 0
+    solver: str = "CLARABEL"
+    loop: object = field(default=None, repr=False)
+    forms: object = field(default=None, repr=False)
+    problem: object = field(default=None, repr=False)
+    slacks: np.ndarray | None = field(default=None, repr=False)
+    modes: int = 1
+    lmis: int = 0
+
+    #: Longest default attack run (sampling periods).
+    ATTACK_STEPS = 4000
+    #: The keys of :meth:`summary`.
+    SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate",
+                    "lam", "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound",
+                    "solve_s", "solves", "solver", "regions")
+
+    @property
+    def certified(self) -> bool:
+        """Whether the status is "certified"."""
+        return self.status == "certified"
+
+    @property
+    def regions(self) -> str:
+        """The problem kind: ``"all"`` (one LMI per firing set or transition), ``"per-agent"`` or ``"local"``."""
+        return "all" if self.problem is None else self.problem.regions
+
+    @property
+    def rule(self):
+        """The rule certified (what :func:`petlab.simulate` runs; with delays, with its dead time)."""
+        return None if self.forms is None else self.forms.rule
+
+    @property
+    def P(self) -> np.ndarray:
+        """The storage ``V(ξ) = ξᵀPξ`` on the lifted state (a certificate with one mode)."""
+        if self.storages is None:
+            return None
+        if len(self.storages) != 1:
+            raise PetlabValueError(f"the certificate has one storage per mode ({len(self.storages)}): use "
+                                   ".storages")
+        return self.storages[0]
+
+    def V(self, xi) -> np.ndarray:
+        """``ξᵀPξ`` (the certified storage) of lifted states.
+
+        Parameters
+        ----------
+        xi : (..., dim) array_like
+            Lifted states (:meth:`petlab.certificates.LiftedLoop.coordinates`).
+
+        Returns
+        -------
+        (...) ndarray
+        """
+        self.require_certified()
+        xi = np.asarray(xi, dtype=float)
+        return np.einsum("...a,ab,...b->...", xi, self.P, xi)
+
+    def envelope(self, V1, k) -> np.ndarray:
+        """``λ^k V1 + (1 − λ^k) V_inf``: the certified bound on V k steps after a state of storage V1.
+
+        Parameters
+        ----------
+        V1 : float or array_like
+            The storage at the start.
+        k : int or array_like
+            Steps since the start (≥ 0).
+
+        Returns
+        -------
+        ndarray
+        """
+        self.require_certified()
+        lk = np.power(self.lam, np.asarray(k, dtype=float))
+        return lk * np.asarray(V1, dtype=float) + (1 - lk) * self.V_inf
+
+    def storage_values(self, trace) -> np.ndarray:
+        """``V_{m_μ}(ξ_μ)`` along a run in the lifted coordinates.
+
+        Parameters
+        ----------
+        trace : LoopTrace
+            From :meth:`petlab.certificates.Loop.trace`.
+
+        Returns
+        -------
+        (K,) ndarray
+        """
+        return self.V(trace.xi)
+
+    def storage_trace(self, result) -> tuple:
+        """``V(ξ_μ)`` along a simulated run, and the certified envelope from its first value.
+
+        Parameters
+        ----------
+        result : SimulationResult
+            A run of :func:`petlab.simulate` of the certified rule with ``record="full"`` and
+            ``record_models=True`` (the own models ``y_self`` give e⁺; with delays also the links' models).
+
+        Returns
+        -------
+        mu : (K,) int ndarray
+            Instants 1 … K (ξ_μ is the state just after the broadcasts of μ − 1).
+        V : (K,) ndarray
+            ``V(ξ_μ)``.
+        envelope : (K,) ndarray
+            ``λ^{μ−1} V(ξ_1) + (1 − λ^{μ−1}) V_inf``.
+        """
+        self.require_certified()
+        V = self.storage_values(self.loop.trace(result))
+        mu = np.arange(1, len(V) + 1)
+        return mu, V, self.envelope(V[0], mu - 1)
+
+    def start_storage(self) -> np.ndarray:
+        """The storage of the first instant's mode (after the initial exchange: nothing in flight).
+
+        Returns
+        -------
+        ndarray
+        """
+        self.require_certified()
+        return self.P
+
+    def intersample_factors(self, taus) -> list:
+        """The certified factor of every pairwise ``‖x_i − x_j‖²`` at ``t_{μ−1} + τ``: ``max_ij λ_max(C_ij(τ)P⁻¹C_ij(τ)ᵀ)``.
+
+        Parameters
+        ----------
+        taus : sequence of float
+            Times in (0, h).
+
+        Returns
+        -------
+        list of float
+        """
+        self.require_certified()
+        loop = self.loop
+        Pinv = np.linalg.inv(self.P)
+        return [max(float(np.linalg.eigvalsh(C @ Pinv @ C.T)[-1]) for C in
+                    (loop.pair_matrix(i, j, t) for i in range(loop.N) for j in range(i + 1, loop.N))) for t in taus]
+
+    def attack_sequences(self, seeds: int = 6) -> list:
+        """The delay sequences an attack runs (:func:`petlab.certificates.attack_certificate`): without delays one.
+
+        Parameters
+        ----------
+        seeds : int
+            Random sequences (with delays).
+
+        Returns
+        -------
+        list of (str, DelayModel or None, int)
+            Name, delay model and seed of each sequence.
+        """
+        return [("none", None, 0)]
+
+    def summary(self) -> dict:
+        """The certificate's numbers as plain data (no arrays but the margins).
+
+        Returns
+        -------
+        dict
+        """
+        return {k: getattr(self, k) for k in self.SUMMARY_KEYS} | {"margins": dict(self.margins)}
+
+    def require_certified(self):
+        """Raise unless the certificate is certified (a storage function to evaluate).
+
+        Raises
+        ------
+        PetlabValueError
+            With the status and the message.
+        """
+        if self.status != "certified":
+            raise PetlabValueError(f"the certificate is {self.status!r} ({self.message}); it has no storage function")
+
+
+@dataclass(eq=False)
+class DelayedCertificate(Certificate):
+    """A certificate valid for every delay sequence in a set (:func:`petlab.certificates.certify_delayed`).
+
+    The fields of :class:`Certificate` mean the same (``storages``: one per mode, on the mode's
+    coordinates ``problem.selections[m]``; ``multipliers``: one row per transition).
+
+    Attributes
+    ----------
+    delays : DelaySet
+        The delay sequences covered.
+    dead_time : int
+        The rule's dead time (steps).
+    """
+
+    delays: object = None
+    dead_time: int = 0
+
+    ATTACK_STEPS = 3000
+    SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound",
+                    "dead_time", "rate", "lam", "c", "V_inf", "pair_bound", "intersample_bound", "modes", "lmis",
+                    "solve_s", "solves", "solver")
+
+    def V(self, xi, mode=None) -> np.ndarray:
+        """``V_m(ξ) = (T_mᵀξ)ᵀ P_m (T_mᵀξ)`` of one lifted state in a mode.
+
+        Parameters
+        ----------
+        xi : (dim,) array_like
+            A lifted state (:meth:`petlab.certificates.DelayedLoop.coordinates`).
+        mode : tuple
+            The network's mode (per-agent ``(clock, in-flight flags)``).
+
+        Returns
+        -------
+        float
+        """
+        self.require_certified()
+        q = self.problem.mode_index(mode)
+        y = self.problem.selections[q].T @ np.asarray(xi, dtype=float)
+        return float(y @ self.storages[q] @ y)
+
+    def storage_values(self, trace) -> np.ndarray:
+        # ``V_{m_μ}(ξ_μ)`` along a run (each instant in the mode the run is in).
+        V = np.empty(len(trace.xi))
+        for k, (x, m) in enumerate(zip(trace.xi, trace.modes)):
+            V[k] = self.V(x, m)
+        return V
+
+    def start_storage(self) -> np.ndarray:
+        # The storage of the first instant's mode (every clock 1, nothing in flight).
+        self.require_certified()
+        start = tuple((1, tuple(False for _ in flags)) for (_, flags) in self.problem.modes[0])
+        return self.storages[self.problem.mode_index(start)]
+
+    def intersample_factors(self, taus) -> list:
+        # The certified factor between samples, :attr:`intersample_factor` at every τ (a bound over modes and τ).
+        self.require_certified()
+        return [self.intersample_factor] * len(taus)
+
+    def attack_sequences(self, seeds: int = 6) -> list:
+        # The delay sequences an attack runs with delays: the longest, the shortest, alternating and random ones.
+        from ..delays import FixedDelay, RandomDelay, TraceDelay
+
+        ds, h = self.delays, self.sampling_period
+        lo, hi = ds.p_min * h, ds.p_max * h
+        out = [("longest", FixedDelay(hi), 0), ("shortest", FixedDelay(lo), 0),
+               ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode), 0)]
+        return out + [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode), 3 + s)
+                      for s in range(seeds)]
+
+    def summary(self) -> dict:
+        # The certificate's numbers as plain data.
+        return super().summary() | {"delays": self.delays.describe()}
