@@ -122,7 +122,7 @@ NBVAL := --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg --nbval-kernel
 .PHONY: test
 DOCTESTS := petlab/graph.py petlab/system.py petlab/consensus.py petlab/design.py petlab/config.py \
             petlab/strategies.py petlab/results.py petlab/simulate.py petlab/bounds.py petlab/sweep.py \
-            petlab/lifted.py petlab/certify.py petlab/delayed.py
+            $(sort $(wildcard petlab/certificates/*.py))
 
 test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
 	PETLAB_SAVE=0 $(PY) -m pytest -q -p no:cacheprovider --doctest-modules $(DOCTESTS)
@@ -213,7 +213,7 @@ mutation: $(STAMP) ## mutation score of bounds, strategies, literature, prefligh
 # `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the
 # atlas); notebook 14 draws from the committed tables.
 CERT_CSV    := data/certificates/certificates.csv
-CERT_INPUTS := petlab/products/certificate_tables.py petlab/certify.py petlab/lifted.py petlab/delayed.py petlab/_sdp.py petlab/_jit.py petlab/strategies.py petlab/literature.py \
+CERT_INPUTS := petlab/products/certificate_tables.py $(sort $(wildcard petlab/certificates/*.py)) petlab/_jit.py petlab/strategies.py petlab/literature.py \
                petlab/simulate.py petlab/kernel.py petlab/products/compare.py petlab/consensus.py petlab/system.py \
                data/paper_example.toml
 .PHONY: certify

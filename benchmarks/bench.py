@@ -333,7 +333,7 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     LMIs), ``regions="local"`` for N = 4, 6, 8, 10, 20; what is not run is recorded with the reason (``not_run``).
     """
     from petlab.products.certificate_tables import RULES, rule_strategy
-    from petlab.certify import RATE_FLOOR
+    from petlab.certificates import RATE_FLOOR
 
     cfg = petlab.load_paper_example()
     system = cfg.system()
@@ -385,7 +385,7 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
 
 
 def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
-    """Case 8: certificates with delays (:mod:`petlab.delayed`): one solve at a fixed rate, per delay setting.
+    """Case 8: certificates with delays (:mod:`petlab.certificates`): one solve at a fixed rate, per delay setting.
 
     Two agents of the paper's example (:func:`petlab.products.certificate_tables.two_agent_system`), ``theorem3-state``
     with a dead time of p_max steps at the example's σ, η and the rate its certificate without delays
@@ -393,7 +393,7 @@ def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     the paper's four agents with its delays, which the method refuses (the count is recorded).
     """
     from petlab.products.certificate_tables import DELAY_SETTINGS, two_agent_system
-    from petlab.delayed import certify_delayed, problem_size
+    from petlab.certificates import certify_delayed, problem_size
 
     cfg = petlab.load_paper_example()
     h = cfg.sampling_period
@@ -613,7 +613,7 @@ def format_table(res: dict) -> str:
         for k, why in res["certificate"].get("not_run", {}).items():
             lines.append(f"  not run: {k}: {why}")
     if "certificate_delays" in res:
-        lines.append("case 8: certificates with delays (petlab.delayed), theorem3-state, one solve at a fixed rate")
+        lines.append("case 8: certificates with delays (petlab.certificates), theorem3-state, one solve at a fixed rate")
         for r in res["certificate_delays"]["rows"]:
             t = f"{r['wall_s']:8.1f} s" if r.get("wall_s") is not None else "       -  "
             lines.append(f"  {r['system']:16s} delays={r['delays']:9s} p {r['p_min']}-{r['p_max']}  {r['modes']:6d} storages "

@@ -2,13 +2,18 @@
 Synchronization of Linear Multi-agent Systems with Communication Delays".
 
 The public API is flat: ``petlab.Graph``, ``petlab.MultiAgentSystem``, ``petlab.simulate``,
-``petlab.load_paper_example`` …, grouped below as in the documentation's API reference.
+``petlab.load_paper_example`` …, grouped below as in the documentation's API reference.  Two
+methods keep their names in a namespace of their own: the paper's bounds (``petlab.bounds``:
+``petlab.bounds.eta_condition_theorem3``, ``petlab.bounds.lambda_bar`` …) and the certificates
+(``petlab.certificates``: the subpackage of the S-procedure method; its entry points
+``petlab.certify`` and ``petlab.max_sigma`` are also here).
 Every function that implements a formula names the paper's equation label in its docstring.
 
 Importing :mod:`petlab` is cheap: each name is imported from its module on first use
 (:pep:`562`), so python-control, cvxpy, matplotlib, dask and numba load only when a function
 that needs them is called.  Plotting (:mod:`petlab.plotting`), result files
-(:mod:`petlab.io`) and the command line (:mod:`petlab.cli`) stay submodules; the products that
+(:mod:`petlab.io`) and the command line (:mod:`petlab.cli`) stay submodules; the certificate method
+is the subpackage :mod:`petlab.certificates`; the products that
 ``make`` builds (the report, the certificate tables, the atlas, the comparison, the pipeline) are
 the subpackage :mod:`petlab.products`; validators (:mod:`petlab._validate`), paths
 (:mod:`petlab.paths`) and tolerances stay importable from their modules.
@@ -48,23 +53,8 @@ _API_GROUPS: dict[str, dict[str, str]] = {
         "DelayModel": "delays", "NoDelay": "delays", "FixedDelay": "delays", "RandomDelay": "delays",
         "TraceDelay": "delays", "make_delay_model": "delays",
     },
-    "Bounds": {
-        "E_matrix": "bounds", "upsilon": "bounds", "NormIntegral": "bounds", "b_e": "bounds",
-        "lambda_bar": "bounds", "V0": "bounds", "V_M": "bounds", "zbar_theorem2": "bounds",
-        "zbar_theorem3": "bounds", "theorem3_constants": "bounds", "Theorem3Constants": "bounds",
-        "upsilon_condition": "bounds", "UpsilonCondition": "bounds",
-        "eta_condition_theorem2": "bounds", "eta_condition_theorem3": "bounds", "EtaCondition": "bounds",
-        "disagreement_bound": "bounds", "V_envelope": "bounds", "consensus_check": "bounds",
-        "consensus_check_result": "bounds", "ConsensusCheck": "bounds",
-    },
-    "Certificates": {
-        "certify": "certify", "Certificate": "certify", "verify_certificate": "certify", "Verification": "certify",
-        "attack_certificate": "certify", "AttackReport": "certify", "max_sigma": "certify", "SigmaSearch": "certify",
-        "lifted_loop": "lifted", "LiftedLoop": "lifted", "trigger_forms": "lifted", "TriggerForms": "lifted",
-        "certify_delayed": "delayed", "DelayedCertificate": "delayed", "delayed_loop": "delayed",
-        "DelayedLoop": "delayed", "attack_delayed": "delayed", "problem_size": "delayed", "delay_set": "delayed",
-        "DelaySet": "delayed", "verify_delayed": "delayed", "storage_trace": "delayed",
-    },
+    "Bounds": {},
+    "Certificates": {"certify": "certificates", "max_sigma": "certificates"},
     "Configuration": {
         "Config": "config", "load_config": "config", "load_paper_example": "config",
         "config_from_dict": "config", "run_config": "config",
@@ -81,6 +71,26 @@ _API_GROUPS: dict[str, dict[str, str]] = {
 }
 
 _MODULE_OF = {name: module for group in _API_GROUPS.values() for name, module in group.items()}
+
+#: Groups whose names live in a namespace of their own (``petlab.bounds.eta_condition_theorem3``,
+#: ``petlab.certificates.lifted_loop``): the module and its names documented on the group's page (None: its
+#: whole ``__all__``).
+_NAMESPACES: dict[str, tuple] = {
+    "Bounds": ("bounds", (
+        "E_matrix", "upsilon", "NormIntegral", "b_e", "lambda_bar", "V0", "V_M", "zbar_theorem2", "zbar_theorem3",
+        "theorem3_constants", "Theorem3Constants", "upsilon_condition", "UpsilonCondition", "eta_condition_theorem2",
+        "eta_condition_theorem3", "EtaCondition", "disagreement_bound", "V_envelope", "consensus_check",
+        "consensus_check_result", "ConsensusCheck")),
+    "Certificates": ("certificates", None),
+}
+
+
+def _namespace_names(group: str) -> tuple[str, list[str]]:
+    """``(module, names)`` of a group's namespace (:data:`_NAMESPACES`), without the names ``petlab`` exports."""
+    module, names = _NAMESPACES[group]
+    if names is None:
+        names = importlib.import_module(f".{module}", __name__).__all__
+    return module, [n for n in names if n not in _MODULE_OF]
 
 __all__ = ["__version__", *_MODULE_OF]
 

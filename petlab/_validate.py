@@ -25,7 +25,7 @@ __all__ = [
     "as_choice",
     "as_bool",
     "as_system",
-    "check_system",
+    "check_scheduler",
 ]
 
 
@@ -322,28 +322,32 @@ def as_system(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def check_system(system: Any, name: str = "system"):
-    """Check that ``system`` is a :class:`petlab.MultiAgentSystem` (the argument of every simulation and certificate).
+def check_scheduler(scheduler: Any):
+    """Check a dask scheduler argument: an address ``"tcp://host:port"`` or a connected ``distributed.Client``.
+
+    Every function that takes ``scheduler=`` checks it here, so the same bad value raises the same error
+    everywhere (a wrong type: :class:`PetlabTypeError`).
 
     Parameters
     ----------
-    system : MultiAgentSystem
+    scheduler : str or distributed.Client
         What the user gave.
-    name : str
-        Parameter name used in the message.
 
     Returns
     -------
-    MultiAgentSystem
-        ``system`` itself.
+    str or distributed.Client
+        ``scheduler`` itself.
 
     Raises
     ------
     PetlabTypeError
-        For anything else (a wrong type, never a wrong value).
+        For anything else.
     """
-    from .consensus import MultiAgentSystem  # consensus imports this module: imported on use
+    if isinstance(scheduler, str):
+        return scheduler
+    from distributed import Client  # in the lock; imported only when a scheduler is given
 
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"{name} must be a petlab.MultiAgentSystem; got {type(system).__name__}")
-    return system
+    if isinstance(scheduler, Client):
+        return scheduler
+    raise PetlabTypeError(f"scheduler must be a dask scheduler address 'tcp://host:port' or a distributed.Client; "
+                          f"got {type(scheduler).__name__}")

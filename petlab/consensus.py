@@ -12,7 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar, check_system
+from ._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar
 from .design import LMIResult, feedback_gain, lmi_design, verify_lmi
 from .graph import Graph
 from .system import AgentDynamics
@@ -24,6 +24,7 @@ __all__ = [
     "disagreement",
     "ContinuousResult",
     "simulate_continuous",
+    "check_system",
     "ZERO_EIG_RTOL",
 ]
 
@@ -243,6 +244,31 @@ class MultiAgentSystem:
         V : (...) ndarray
         """
         return lyapunov_value(x, self.graph, self.P if Q is None else Q)
+
+
+def check_system(system, name: str = "system") -> MultiAgentSystem:
+    """Check that ``system`` is a :class:`petlab.MultiAgentSystem` (the argument of every simulation and certificate).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        What the user gave.
+    name : str
+        Parameter name used in the message.
+
+    Returns
+    -------
+    MultiAgentSystem
+        ``system`` itself.
+
+    Raises
+    ------
+    PetlabTypeError
+        For anything else (a wrong type, never a wrong value).
+    """
+    if not isinstance(system, MultiAgentSystem):
+        raise PetlabTypeError(f"{name} must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    return system
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import PetlabTypeError, PetlabValueError, as_scalar, check_system
+from ._validate import PetlabTypeError, PetlabValueError, as_scalar
+from .consensus import check_system
 from .system import c2d_zoh
 
 __all__ = [

@@ -57,8 +57,8 @@ from ._validate import (
     as_int,
     as_matrix,
     as_scalar,
-    check_system,
 )
+from .consensus import check_system
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
 from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, Recording, SimulationResult, recording_bytes

@@ -263,7 +263,7 @@ class Strategy:
         Sampling periods after a broadcast during which the agent does not broadcast again
         (0: none, the paper's rules).  With a dead time of at least the longest delay in steps
         (p = ⌈d/h⌉) an agent never fires while its previous message is in flight, which the
-        certificate with delays (:mod:`petlab.delayed`) needs; set it with
+        certificate with delays (:mod:`petlab.certificates`) needs; set it with
         ``"name:dead_time=7"`` or :func:`with_dead_time`.  A deviation from the paper.
 
     Examples
@@ -371,7 +371,7 @@ def with_dead_time(strategy, steps: int) -> "Strategy":
     At instant μ agent i fires iff its trigger holds (eq:DecCond / eq:CondDelay) **and**
     ``μ − μ_last ≥ steps`` (μ_last its last broadcast, the initial exchange at μ = 0 included).
     A deviation from the paper, which has none: with ``steps ≥ p = ⌈d/h⌉`` no message of an
-    agent is in flight when it broadcasts again (:mod:`petlab.delayed`).
+    agent is in flight when it broadcasts again (:mod:`petlab.certificates`).
 
     Parameters
     ----------

@@ -82,7 +82,7 @@ def test_the_tradeoff_meets_its_target_with_a_certificate(written):
 
 
 def test_the_paper_example_with_its_delays_is_a_row_that_says_why_not():
-    """N = 4 with the paper's delays is beyond the method's reach (petlab.delayed.MAX_LMIS): the row says so, with the
+    """N = 4 with the paper's delays is beyond the method's reach (petlab.certificates.MAX_LMIS): the row says so, with the
     count, and never solves anything."""
     cfg = petlab.load_paper_example()
     t = C.certificate_table(cfg, rules=("theorem2",), delays=("paper",), attack_runs=1)
@@ -152,7 +152,7 @@ def test_report_rows_on_a_real_pair_certified_and_not(two_cfg, written):
     """A configuration where a certificate exists (h = 0.002) and one where none does (h = 1 s, infeasible at the
     rate floor): the rows' statuses flip.  (The infeasible one is certified directly: ``max_sigma`` has no lower
     end to stop at when no σ is certified.)"""
-    from petlab.certify import RATE_FLOOR, certify
+    from petlab.certificates import RATE_FLOOR, certify
 
     out, _ = written
     ok = CC.certificate_claims(C.read_certificates(out)["certificates"])
@@ -197,7 +197,7 @@ def test_cache_recomputes_only_when_the_inputs_change(tmp_path):
 
 def test_make_certify_names_its_inputs():
     inputs = _make_var("CERT_INPUTS")
-    for f in ("petlab/products/certificate_tables.py", "petlab/certify.py", "petlab/lifted.py",
+    for f in ("petlab/products/certificate_tables.py", "petlab/certificates/search.py", "petlab/certificates/loops.py",
               "data/paper_example.toml"):
         assert f in inputs
     recorded = [line.split()[1] for line in (FOLDER / "inputs.sha256").read_text().splitlines() if line]

@@ -1,4 +1,4 @@
-"""Certificates (petlab.certify): solved, re-checked in floating point, refused when they should be, attacked.
+"""Certificates (petlab.certificates): solved, re-checked in floating point, refused when they should be, attacked.
 
 Two agents of the paper's dynamics on one edge (dim ξ = 6, four firing sets) keep the SDPs small;
 the paper's example itself is certified by ``make certify`` and timed in the bench.
@@ -9,8 +9,10 @@ import pytest
 
 import petlab
 from petlab import PetlabValueError
-from petlab.certify import (RATE_FLOOR, SIGMA_FLOOR, VERIFY_RTOL, Certificate, _finish, _mirror, _Problem, _sets, _validated,
-                            attack_certificate, certify, max_sigma, verify_certificate)
+from petlab.certificates import (RATE_FLOOR, SIGMA_FLOOR, VERIFY_RTOL, Certificate, FiringSets, attack_certificate, certify,
+                                 lifted_loop, max_sigma, search_rate, verify_certificate)
+from petlab.certificates.search import lifted_problem
+from petlab.certificates.symmetry import mirror
 from petlab.strategies import Strategy, const, quad
 
 H = 0.002
@@ -60,54 +62,59 @@ def test_eta_scales_the_bound_not_the_feasibility(two):
     assert z.V_inf == 0.0
 
 
+def _problem(two, **kw):
+    prob = lifted_problem(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0)
+    return prob.loop, prob.forms, FiringSets(prob.loop, prob.forms, **kw)
+
+
 def test_the_mirror_symmetry_loses_nothing(two):
-    loop, forms, solver = _validated(two, "theorem2", H, 0.3, 1.0, 1.0, None, "CLARABEL")
-    T = _mirror(loop, forms)
-    assert T is not None and np.allclose(T @ T, np.eye(loop.dim))
-    sets = _sets(loop, forms)
+    loop, forms, half_prob = _problem(two)
+    T = mirror(loop)[0]
+    assert half_prob.mirror is not None and np.array_equal(half_prob.mirror, T)
+    assert np.allclose(T @ T, np.eye(loop.dim))
+    sets = half_prob.sets
     for S in sets:  # the relabelling maps the map of S to the map of the mirrored set
         np.testing.assert_allclose(T @ loop.step_matrix(S) @ T, loop.step_matrix(tuple(reversed(S))), atol=1e-14)
-    full = _finish(_Problem(loop, forms, sets, solver), 0.3, 0.0)
-    half = _finish(_Problem(loop, forms, sets, solver, mirror=T), 0.3, 0.0)
+    full = search_rate(FiringSets(loop, forms, mirror=False), rate=0.3)
+    half = search_rate(half_prob, rate=0.3)
     assert full.certified and half.certified  # the mirrored one verified on every firing set
     assert half.V_inf == pytest.approx(full.V_inf, rel=1e-4)
     assert half.multipliers.shape == full.multipliers.shape == (4, 2)
 
 
 def test_dropping_a_firing_set_is_refused(two, cert):
-    loop, forms, solver = _validated(two, "theorem2", H, 0.3, 1.0, 1.0, None, "CLARABEL")
-    sets = _sets(loop, forms)
+    loop, forms, every = _problem(two)
+    sets = every.sets
     empty = sets[0]
     assert not any(empty)
     # the never-firing map has spectral radius > 1: no P satisfies its LMI without the "does not fire" multipliers
     assert np.max(np.abs(np.linalg.eigvals(loop.step_matrix(empty)))) > 1
-    prob = _Problem(loop, forms, sets[1:], solver)
+    prob = FiringSets(loop, forms, sets=sets[1:], mirror=False)
     status, P, tau = prob.solve(cert.rate)
     assert status == "optimal"
     tau_full = np.vstack([np.zeros((1, loop.N)), np.maximum(tau, 0)])
     forged = Certificate(status="certified", message="", strategy=forms.strategy, sampling_period=H, sigma=0.3,
-                         eta=1.0, b=1.0, rate=cert.rate, lam=1 - H * cert.rate, c=cert.c * 10, P=(P + P.T) / 2,
-                         multipliers=tau_full, loop=loop, forms=forms)
+                         eta=1.0, b=1.0, rate=cert.rate, lam=1 - H * cert.rate, c=cert.c * 10, storages=((P + P.T) / 2,),
+                         multipliers=tau_full, loop=loop, forms=forms, problem=every)
     ver = verify_certificate(forged)
     assert not ver.ok and any("firing set {}" in f for f in ver.failures)
 
 
 def test_a_multiplier_without_its_sign_is_refused(two, cert):
-    loop, forms, solver = _validated(two, "theorem2", H, 0.3, 1.0, 1.0, None, "CLARABEL")
-    sets = _sets(loop, forms)
-    last = len(sets) - 1  # every agent fires: agent 1's "fires" multiplier left without its sign
-    prob = _Problem(loop, forms, sets, solver, free=(last, 0))
+    loop, forms, every = _problem(two)
+    last = len(every.sets) - 1  # every agent fires: agent 1's "fires" multiplier left without its sign
+    prob = FiringSets(loop, forms, free=(last, 0))
     status, P, tau = prob.solve(cert.rate)
     assert status == "optimal" and tau[last, 0] < 0  # the solver uses the freedom
     forged = Certificate(status="certified", message="", strategy=forms.strategy, sampling_period=H, sigma=0.3,
                          eta=1.0, b=1.0, rate=cert.rate, lam=1 - H * cert.rate, c=prob.c.value * H,
-                         P=(P + P.T) / 2, multipliers=tau, loop=loop, forms=forms)
+                         storages=((P + P.T) / 2,), multipliers=tau, loop=loop, forms=forms, problem=every)
     ver = verify_certificate(forged)
     assert not ver.ok and any("multiplier is negative" in f for f in ver.failures)
 
 
 def test_a_perturbed_storage_is_refused(cert):
-    forged = Certificate(**{**cert.__dict__, "P": 0.5 * cert.P})
+    forged = Certificate(**{**cert.__dict__, "storages": (0.5 * cert.P,)})
     ver = verify_certificate(forged)
     assert not ver.ok and any("does not bound the pairwise disagreement" in f for f in ver.failures)
 
@@ -163,8 +170,8 @@ def test_the_attack_breaks_a_forged_envelope(cert):
 
 
 def test_delays_go_to_the_delayed_certificate(two):
-    """With delays certify() answers with petlab.delayed (a rule without a dead time is refused with one line)."""
-    from petlab.delayed import DelayedCertificate
+    """With delays certify() answers with a certificate with delays (a rule without a dead time is refused with one line)."""
+    from petlab.certificates import DelayedCertificate
 
     with pytest.raises(PetlabValueError, match=r"dead time of 0 steps.*needs at least 2"):
         certify(two, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, delays=0.004)
@@ -190,7 +197,7 @@ def test_max_sigma_ends_when_no_sigma_is_certified(two):
 # ------------------------------------------------------------------------------------------------
 def test_the_rate_search_finds_the_smallest_bound_nearby(two, cert):
     # the golden section stops within SEARCH_RTOL: rates 30 % either side do not do better by more than that
-    from petlab.certify import SEARCH_RTOL
+    from petlab.certificates import SEARCH_RTOL
 
     assert cert.solves <= 10
     for f in (0.7, 1.3):
@@ -211,7 +218,7 @@ def test_per_agent_regions_are_rechecked_on_every_firing_set(per_agent):
     slacks = 3 if cert.regions == "per-agent" else 4  # "local": the remainder L_0 − Σ G_i is an LMI of its own
     assert cert.multipliers.shape == (1, 4) and cert.slacks.shape == (slacks, 14, 14)
     # the same multipliers on every firing set, as a regions="all" certificate: every one of the 16 full LMIs holds
-    full = Certificate(**{**cert.__dict__, "regions": "all", "slacks": None,
+    full = Certificate(**{**cert.__dict__, "problem": FiringSets(cert.loop, cert.forms), "slacks": None,
                           "multipliers": np.repeat(cert.multipliers, 16, axis=0)})
     ver = verify_certificate(full)
     assert ver.ok and ver.margins["lmi"] >= VERIFY_RTOL
@@ -226,18 +233,16 @@ def test_per_agent_regions_are_rechecked_on_every_firing_set(per_agent):
 
 
 def test_per_agent_regions_reduced_recheck_and_its_refusals(per_agent, monkeypatch):
-    import importlib
+    import petlab.certificates.reduced as R
 
-    C = importlib.import_module("petlab.certify")  # the module (petlab.certify is also the function)
-
-    monkeypatch.setattr(C, "VERIFY_ALL_MAX_N", 2)  # as for N > 12: the 2N reduced LMIs themselves
+    monkeypatch.setattr(R, "VERIFY_ALL_MAX_N", 2)  # as for N > 12: the 2N reduced LMIs themselves
     cert = per_agent
     ver = verify_certificate(cert)
     assert ver.ok and ver.margins["lmi"] >= VERIFY_RTOL
     P = cert.P.copy()
     P[8, 10] = P[10, 8] = 1e-3  # couple the model errors of agents 1 and 2: the LMI is no longer affine in S
     assert any("couples the model errors" in f for f in verify_certificate(Certificate(**{**cert.__dict__,
-                                                                                           "P": P})).failures)
+                                                                                           "storages": (P,)})).failures)
     bump = np.zeros((14, 14))
     bump[0, 0] = 1e3  # (a multiple of I moved between two slacks leaves every L(s) as it was: not a forgery)
     G = cert.slacks.copy()
@@ -267,12 +272,12 @@ def test_regions_is_validated(two):
 
 
 def test_tree_coordinates_make_a_path_banded(paper_system):
-    from petlab.certify import _tree_coordinates
+    from petlab.certificates.reduced import tree_coordinates
 
     six = petlab.MultiAgentSystem((paper_system.A, paper_system.B), petlab.path_graph(6), P=paper_system.P,
                                   alpha=paper_system.alpha)
-    loop = petlab.lifted_loop(six, H)
-    T, block = _tree_coordinates(loop)
+    loop = lifted_loop(six, H)
+    T, block = tree_coordinates(loop)
     assert T.shape == (loop.dim, loop.dim) and np.linalg.cond(T) < 1e3 and block.max() == 2 * 6 - 2
     M = T @ loop.step_matrix((False,) * 6) @ np.linalg.inv(T)
     big = np.abs(M) > 1e-13 * np.abs(M).max()

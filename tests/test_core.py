@@ -282,7 +282,7 @@ def test_sparse_lambda_bar():
 
     big = petlab.ring_graph(1002)  # large N: λ̄ = ρ(𝒜)² λmax(PBBᵀP) with ρ = 2 exactly, from eigsh
     s = petlab.MultiAgentSystem((PAPER_A, PAPER_B), big, P=PAPER_P, alpha=0.1)
-    assert petlab.lambda_bar(s) == pytest.approx(4.0 * np.linalg.eigvalsh(s.PBBP)[-1], rel=1e-10)
+    assert petlab.bounds.lambda_bar(s) == pytest.approx(4.0 * np.linalg.eigvalsh(s.PBBP)[-1], rel=1e-10)
 
 
 def test_frames(paper_config):

@@ -1,12 +1,13 @@
-"""The lifted loop with messages in flight (petlab.delayed) against the kernel, and its certificates."""
+"""The lifted loop with messages in flight (petlab.certificates) against the kernel, and its certificates."""
 
 import numpy as np
 import pytest
 
 import petlab
-from petlab.delayed import _network, certify_delayed, delay_set, delayed_loop, problem_size, verify_delayed
-from petlab.lifted import quadratic_forms
-from petlab.strategies import RuleContext, get_strategy
+from petlab.certificates import (DelaySet, attack_delayed, certify_delayed, delay_set, delayed_loop, problem_size,
+                                 trigger_forms, verify_certificate)
+from petlab.certificates.modes import network
+from petlab.strategies import get_strategy
 
 
 @pytest.fixture(scope="module")
@@ -31,24 +32,24 @@ def test_one_lifted_step_is_one_kernel_step(two, paper_system, which, mode):
     p = 3
     rule = get_strategy(f"relative:models=1,dead_time={p}")
     loop = delayed_loop(system, 0.002, 0.002 * p, mode=mode)
-    modes, trans = _network(loop)
+    modes, trans = network(loop)
     index = {m: k for k, m in enumerate(modes)}
     known = {(a, tuple(ar), tuple(f), tuple(d)) for a, _, ar, f, d, _ in trans}
-    ctx = RuleContext(system=system, x0=np.zeros((system.N, system.n)), h=0.002, eta=0.05, sigma=0.05, b=1.0,
-                      delay_bound=0.002 * p, p=p, G=loop.base.G, lambda_bar=petlab.lambda_bar(system))
     seen_sets, seen_arrivals, checked = set(), set(), 0
     for seed in range(3):
         res = _run(system, rule, p, mode, seed)
         tr = loop.trace(res)
-        xi = tr["xi"]
+        xi = tr.xi
         scale = np.abs(xi).max()
         for k in range(len(xi) - 1):
-            arr, fired, dly = tr["arrived"][k], tr["fired"][k], tr["delayed"][k]
+            arr, fired, dly = tr.transitions[k]
+            assert np.array_equal(fired, tr.fired[k])
             M = np.eye(loop.dim) + loop.step_delta(arr, fired, dly)
             assert np.abs(M @ xi[k] - xi[k + 1]).max() < 1e-10 * scale, k
-            m = tr["modes"][k]
+            m = tr.modes[k]
             assert (index[m], tuple(arr), tuple(fired), tuple(dly)) in known
-            Q, kap = quadratic_forms(rule, ctx, loop.vectors(arr), system.N, system.n, loop.dim)
+            f = trigger_forms(loop, rule, sigma=0.05, eta=0.05, b=1.0, delay_bound=0.002 * p, arrived=arr)
+            Q, kap = f.Q, f.kappa
             for i in range(system.N):
                 if m[i][0] >= loop.dead_time:
                     assert (xi[k] @ Q[i] @ xi[k] > kap[i]) == fired[i]
@@ -71,10 +72,10 @@ def test_problem_sizes(two, paper_system):
 
 
 def test_delay_sets():
-    assert delay_set(0.014, 0.002) == petlab.delayed.DelaySet(0, 7, "same")
+    assert delay_set(0.014, 0.002) == DelaySet(0, 7, "same")
     assert delay_set((0.004, 0.0141), 0.002).p_max == 8
     assert delay_set(petlab.RandomDelay([0.010, 0.014], mode="per-neighbour"), 0.002) == \
-        petlab.delayed.DelaySet(5, 7, "per-neighbour")
+        DelaySet(5, 7, "per-neighbour")
     with pytest.raises(petlab.PetlabValueError, match="delays=None"):
         delay_set(0.0, 0.002)
 
@@ -83,21 +84,20 @@ def test_a_certificate_with_delays_is_verified_and_the_verifier_refuses_a_broken
     cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
                            eta=1.0, rate=0.1)
     assert cert.status == "certified", cert.message
-    assert verify_delayed(cert).ok and cert.margins["lmi"] >= 1e-9
+    assert verify_certificate(cert).ok and cert.margins["lmi"] >= 1e-9
     assert cert.modes == 16 and cert.lmis == 81
     # one storage changed: the re-check refuses
     import copy
 
     broken = copy.copy(cert)
-    broken.P = [P.copy() for P in cert.P]
-    broken.P[3] = broken.P[3] * 0.5
-    assert not verify_delayed(broken).ok
+    broken.storages = tuple(P * 0.5 if k == 3 else P.copy() for k, P in enumerate(cert.storages))
+    assert not verify_certificate(broken).ok
     # a multiplier's sign flipped
     bad = copy.copy(cert)
     bad.multipliers = cert.multipliers.copy()
     r, i = np.argwhere(cert.multipliers > 0)[0]
     bad.multipliers[r, i] = -cert.multipliers[r, i]
-    assert not verify_delayed(bad).ok
+    assert not verify_certificate(bad).ok
 
 
 def test_a_rule_without_the_dead_time_is_refused(two):
@@ -108,8 +108,6 @@ def test_a_rule_without_the_dead_time_is_refused(two):
 def test_the_attack_does_not_break_a_certificate_with_delays(two):
     """Worst directions of the storage × longest / shortest / alternating / random delays, V and every pair
     under the envelope; the envelope is also touched (the attack is not vacuous: its largest ratio > 0.5)."""
-    from petlab.delayed import attack_delayed
-
     cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
                            eta=1.0, rate=0.1)
     rep = attack_delayed(cert, starts=2, seeds=2, steps=600, sizes=(1.0, 100.0))
@@ -121,8 +119,6 @@ def test_the_attack_breaks_a_forged_certificate_with_delays(two):
     """A rate fifty times the certified one (the envelope decays too fast): the attack finds V above it."""
     import copy
 
-    from petlab.delayed import attack_delayed
-
     cert = certify_delayed(two, "theorem3-state:dead_time=2", sampling_period=0.002, delays=0.004, sigma=0.5,
                            eta=1.0, rate=0.1)
     forged = copy.copy(cert)
@@ -131,29 +127,28 @@ def test_the_attack_breaks_a_forged_certificate_with_delays(two):
     assert not rep.held and rep.max_ratio > 1
 
 
-def test_the_mirror_symmetry_loses_nothing(two, monkeypatch):
+def test_the_mirror_symmetry_loses_nothing(two):
     """With the relabelling 1 ↔ 2 half the storages and LMIs are solved; the certificate (re-checked on every
     transition) has the same V_inf as the one without the symmetry."""
-    import petlab.delayed as D
+    from petlab.certificates import Delayed, search_rate
 
-    kw = dict(sampling_period=0.002, delays=0.004, sigma=0.5, eta=1.0, rate=0.1)
-    sym = certify_delayed(two, "theorem3-state:dead_time=2", **kw)
+    kw = dict(sampling_period=0.002, delays=0.004, sigma=0.5, eta=1.0)
+    sym = certify_delayed(two, "theorem3-state:dead_time=2", rate=0.1, **kw)
     assert sym.problem.sym is not None and len(sym.problem.rep_rows) < sym.lmis
-    monkeypatch.setattr(D._Delayed.__init__, "__defaults__", (False,))
-    full = certify_delayed(two, "theorem3-state:dead_time=2", **kw)
+    full = search_rate(Delayed(sym.loop, sym.forms, mirror=False), rate=0.1)
     assert full.problem.sym is None and len(full.problem.rep_rows) == full.lmis
-    assert sym.certified and full.certified and verify_delayed(sym).ok
+    assert sym.certified and full.certified and verify_certificate(sym).ok
     assert sym.V_inf == pytest.approx(full.V_inf, rel=1e-4)
 
 
 def test_max_sigma_with_delays(two):
-    """σ_max with delays of 0–1 step: each σ certified by petlab.delayed (not the loop without delays)."""
-    from petlab.delayed import DelayedCertificate
+    """σ_max with delays of 0–1 step: each σ certified with the delays (not the loop without delays)."""
+    from petlab.certificates import DelayedCertificate
 
     s = petlab.max_sigma(two, "theorem3-state:dead_time=1", sampling_period=0.002, eta=1.0, delays=0.002,
                          delay_bound=0.002, tol=0.2)
     assert s.sigma_max is not None and isinstance(s.certificate, DelayedCertificate) and s.certificate.certified
-    assert s.certificate.delays.p_max == 1 and verify_delayed(s.certificate).ok
+    assert s.certificate.delays.p_max == 1 and verify_certificate(s.certificate).ok
 
 
 def test_reduced_regions_are_refused_with_delays(two):

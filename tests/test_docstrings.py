@@ -1,6 +1,7 @@
 """Docstrings held to a standard (in the style of python-control's ``docstrings_test.py``).
 
-For every name in ``petlab.__all__`` (and the public methods of the exported classes):
+For every name in ``petlab.__all__`` and in the namespaces of ``petlab._NAMESPACES`` (``petlab.bounds``,
+``petlab.certificates``), and the public methods of the exported classes:
 
 * a numpydoc docstring with a one-line summary;
 * a function documents every parameter of its signature under Parameters, documents no
@@ -17,6 +18,7 @@ docstring says which issue asked for it.
 from __future__ import annotations
 
 import ast
+import importlib
 import inspect
 import re
 import textwrap
@@ -164,6 +166,13 @@ def _exported():
         obj = getattr(petlab, name)
         if inspect.isclass(obj) or inspect.isfunction(obj):
             yield name, obj
+    for group in petlab._NAMESPACES:
+        ns, names = petlab._namespace_names(group)
+        module = importlib.import_module(f"petlab.{ns}")
+        for name in names:
+            obj = getattr(module, name)
+            if inspect.isclass(obj) or inspect.isfunction(obj):
+                yield f"{ns}.{name}", obj
 
 
 def _params():
@@ -273,7 +282,9 @@ def test_all_lists_the_domain_not_the_plumbing():
     assert not exported & {"as_matrix", "as_int", "as_scalar", "as_system", "ROOT", "DATA", "PAPER_EXAMPLE",
                            "QUAD_EPSREL", "LMI_MARGIN", "CTRB_RTOL", "ZERO_EIG_RTOL", "quad_form"}
     assert {"simulate", "Graph", "MultiAgentSystem", "lmi_design", "run_config", "run_sweep", "Theorem3",
-            "RandomDelay", "eta_condition_theorem3", "PetlabTypeError"} <= exported
+            "RandomDelay", "certify", "max_sigma", "PetlabTypeError"} <= exported
+    assert len(exported - {"__version__"}) <= 80  # the rest lives in the namespaces of petlab._NAMESPACES
+    assert not exported & {"lifted_loop", "Certificate", "eta_condition_theorem3", "lambda_bar"}
     assert len(exported) == len(petlab.__all__)  # no name twice
     grouped = [n for group in petlab._API_GROUPS.values() for n in group]
     assert sorted(grouped) == sorted(exported - {"__version__"})
@@ -305,3 +316,17 @@ def test_import_petlab_loads_no_heavy_dependency():
         "print([m for m in heavy if m in sys.modules])"
     )
     assert out == "[]"
+
+
+def test_the_namespaces_hold_what_moved_and_every_name_imports():
+    import petlab.bounds
+    import petlab.certificates
+
+    assert {"eta_condition_theorem3", "lambda_bar", "consensus_check_result"} <= set(petlab.bounds.__all__)
+    assert {"lifted_loop", "delayed_loop", "trigger_forms", "Certificate", "DelayedCertificate", "verify_certificate",
+            "attack_certificate", "problem_size", "FiringSets", "Delayed"} <= set(petlab.certificates.__all__)
+    assert petlab.certify is petlab.certificates.certify and petlab.max_sigma is petlab.certificates.max_sigma
+    for group in petlab._NAMESPACES:
+        ns, names = petlab._namespace_names(group)
+        module = importlib.import_module(f"petlab.{ns}")
+        assert names and all(hasattr(module, n) for n in names) and set(names) <= set(module.__all__), ns

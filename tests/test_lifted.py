@@ -1,4 +1,4 @@
-"""The lifted closed loop (petlab.lifted) against the stepping kernel: one lifted step is one kernel step.
+"""The lifted closed loop (petlab.certificates.lifted_loop) against the stepping kernel: one lifted step is one kernel step.
 
 Arbitrary firing sets are forced through the kernel with the ``periodic`` rule and blackouts (an agent
 that is blacked out at t_μ does not broadcast there), so every firing set is checked from states the
@@ -11,7 +11,7 @@ import pytest
 
 import petlab
 from petlab import PetlabValueError
-from petlab.lifted import lifted_loop, trigger_forms
+from petlab.certificates import lifted_loop, trigger_forms
 from petlab.strategies import Strategy, const, internal, norm, quad
 
 H = 0.002

@@ -92,7 +92,8 @@ def test_the_products_subpackage_is_followed_to_the_core():
             "petlab.products.atlas", "petlab.products.compare", "petlab.products.certificate_claims"} <= deps
     lib = {p.relative_to(ROOT).as_posix() for p in pipeline.library_modules(NB["07_reproduction_report"])}
     assert {"petlab/products/__init__.py", "petlab/products/report.py", "petlab/products/certificate_tables.py",
-            "petlab/bounds.py", "petlab/certify.py"} <= lib  # certificate_tables imports certify inside functions
+            "petlab/bounds.py", "petlab/certificates/__init__.py", "petlab/certificates/search.py"} <= lib
+    # (certificate_tables imports petlab.certificates inside functions)
     assert "petlab/products/pipeline.py" not in lib
 
 

@@ -187,7 +187,7 @@ def test_etadel_column_agrees_with_a_second_derivation(d, eta):
     row = sweep.run_one(spec)
     cfg = petlab.load_paper_example()
     system = cfg.system()
-    k3 = petlab.theorem3_constants(system, cfg.x0, 0.002, d, 1.0, eta)
+    k3 = petlab.bounds.theorem3_constants(system, cfg.x0, 0.002, d, 1.0, eta)
     assert row["etadel_rhs"] == pytest.approx(np.max(_etadel_rhs_from_theorem3_constants(system, k3)), rel=1e-12)
     assert row["upsilon"] == pytest.approx(k3.Upsilon.value, rel=1e-12)
     assert row["be_upsilon_max"] == pytest.approx(np.max(k3.b_e) * k3.Upsilon.value, rel=1e-12)

@@ -1,10 +1,11 @@
 """Sphinx extension of petlab's documentation: pages generated from the package at build time.
 
 * ``docs/api/<group>.rst``: one page per group of ``petlab.__all__`` (the groups of
-  ``petlab._API_GROUPS``), each object documented with autodoc + numpydoc.  The tracked
-  files hold only a title; their body is generated here, so a name added to ``__all__``
-  appears without editing a page, and a group without a page (or a page without a group)
-  fails the build.
+  ``petlab._API_GROUPS``), each object documented with autodoc + numpydoc; a group with a
+  namespace of its own (``petlab._NAMESPACES``: ``petlab.bounds``, ``petlab.certificates``)
+  also documents every name of that namespace's ``__all__``.  The tracked files hold only a
+  title; their body is generated here, so a name added to ``__all__`` appears without editing
+  a page, and a group without a page (or a page without a group) fails the build.
 * ``docs/paper-to-code.md``: every equation label of the paper that the code cites, with the
   functions whose docstrings cite it, the notebooks that check it and the rows of the
   reproduction report that mention it.
@@ -53,20 +54,54 @@ def _kind(obj) -> str:
     return "autodata"
 
 
-def group_page(group: str) -> str:
-    """reST body of one API group page."""
+def _namespace(group: str):
+    """``(dotted name, names)`` of a group's own namespace (the names ``petlab`` does not export), or None."""
     import petlab
 
-    names = list(_groups()[group])
-    lines = [PROLOG, ".. currentmodule:: petlab", "", ".. autosummary::", ""]
+    if group not in petlab._NAMESPACES:
+        return None
+    ns, names = petlab._namespace_names(group)
+    return f"petlab.{ns}", names
+
+
+def _objects(module, names: list) -> list:
+    """reST of the objects ``names`` of ``module`` (classes with their members)."""
+    lines = [f".. currentmodule:: {module.__name__}", "", ".. autosummary::", ""]
     lines += [f"   {n}" for n in names] + [""]
     for n in names:
-        kind = _kind(getattr(petlab, n))
+        kind = _kind(getattr(module, n))
         lines.append(f".. {kind}:: {n}")
         if kind == "autoclass":
             lines.append("   :members:")
         lines.append("")
+    return lines
+
+
+def group_page(group: str) -> str:
+    """reST body of one API group page (and of its namespace, if it has one)."""
+    import petlab
+
+    names = list(_groups()[group])
+    lines = [PROLOG] + (_objects(petlab, names) if names else [])
+    ns = _namespace(group)
+    if ns is not None:
+        dotted, members = ns
+        title = f"The namespace ``{dotted}``"
+        lines += [title, "-" * len(title), "", f".. automodule:: {dotted}", "   :no-index:", ""]
+        lines += _objects(importlib.import_module(dotted), members)
     return "\n".join(lines)
+
+
+def _namespace_members() -> set:
+    """Every object documented on a group page under a namespace (``petlab.certificates.Loop``): by id."""
+    import petlab
+
+    out = set()
+    for group in petlab._NAMESPACES:
+        dotted, members = _namespace(group)
+        module = importlib.import_module(dotted)
+        out |= {id(getattr(module, n)) for n in members}
+    return out
 
 
 def _modules() -> list[str]:
@@ -84,11 +119,20 @@ def modules_page() -> str:
     import petlab
 
     lines = [PROLOG]
+    spaced = _namespace_members()  # documented on their group's page
     for mod in _modules():
         full = f"petlab.{mod}"
         module = importlib.import_module(full)
         rest = [n for n in getattr(module, "__all__", ())
-                if n not in petlab._MODULE_OF and not inspect.ismodule(getattr(module, n))]  # a package's modules
+                if n not in petlab._MODULE_OF and not inspect.ismodule(getattr(module, n))  # a package's modules
+                and id(getattr(module, n)) not in spaced]
+        if mod in (m for m, _ in petlab._NAMESPACES.values()):  # the group's page shows the module's docstring
+            lines += [f".. _module-{full}:", "", full, "-" * len(full), "",
+                      f"The namespace of the group page {{doc}}`{slug(_group_of(mod))}`; its other members:", "",
+                      f".. currentmodule:: {full}", ""]
+            lines += [f".. {_kind(getattr(module, name))}:: {name}" + ("\n   :members:" if inspect.isclass(
+                getattr(module, name)) else "") + "\n" for name in rest]
+            continue
         lines += [f".. _module-{full}:", "", full, "-" * len(full), "", f".. automodule:: {full}"]
         if mod in petlab._MODULE_OF:
             # petlab.simulate is also the function's name: the module is not indexed, its members are
@@ -143,9 +187,9 @@ def citations() -> dict[str, list[tuple[str, str]]]:
     """
     import petlab
 
-    flat = {}  # id(object) -> exported flat name
-    for name, module in petlab._MODULE_OF.items():
-        flat[id(getattr(petlab, name))] = f"petlab.{name}"
+    flat = {}  # id(object) -> the name a group page documents it under (the first: petlab.<name>)
+    for prefix, name, value in reversed(_documented()):
+        flat[id(value)] = f"{prefix}.{name}"
     found: dict[str, list[tuple[str, str]]] = defaultdict(list)
 
     def note(doc, name, kind):
@@ -270,19 +314,36 @@ def _lookup(path: str):
     return None
 
 
-def documented_name(obj) -> str | None:
-    """The name under which the site documents ``obj``: ``petlab.<name>`` or ``petlab.<Class>.<member>``."""
+def _group_of(ns: str) -> str:
     import petlab
 
+    return next(g for g, (m, _) in petlab._NAMESPACES.items() if m == ns)
+
+
+@functools.lru_cache(maxsize=1)
+def _documented() -> tuple:
+    """``(prefix, name, object)`` of every object a group page documents: ``petlab.<name>`` and the namespaces'."""
+    import petlab
+
+    out = [("petlab", name, getattr(petlab, name)) for name in petlab._MODULE_OF]
+    for group in petlab._NAMESPACES:
+        dotted, members = _namespace(group)
+        module = importlib.import_module(dotted)
+        out += [(dotted, n, getattr(module, n)) for n in members]
+    return tuple(out)
+
+
+def documented_name(obj) -> str | None:
+    """The name under which the site documents ``obj``: ``petlab.<name>``, ``petlab.<Class>.<member>``, or the same
+    under a namespace (``petlab.certificates.Loop.trace``)."""
     obj = getattr(obj, "__func__", obj)  # a classmethod looked up on its class is a new bound method
-    for name in petlab._MODULE_OF:
-        value = getattr(petlab, name)
+    for prefix, name, value in _documented():
         if value is obj:
-            return f"petlab.{name}"
+            return f"{prefix}.{name}"
         if inspect.isclass(value):
             for mname, member in _documented_members(value).items():
                 if member is obj or vars(value)[mname] is obj:
-                    return f"petlab.{name}.{mname}"
+                    return f"{prefix}.{name}.{mname}"
     return None
 
 

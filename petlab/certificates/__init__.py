@@ -33,7 +33,7 @@ Examples
 
 from .attack import AttackReport, attack_certificate, attack_delayed
 from .certificate import Certificate, DelayedCertificate, intersample_factor
-from .forms import LIFTED_VECTORS, TriggerForms, trigger_forms
+from .forms import LIFTED_VECTORS, TriggerForms, delayed_trigger_forms, trigger_forms
 from .loops import DelayedLoop, LiftedLoop, Loop, LoopTrace, Replay, delayed_loop, lifted_loop
 from .modes import DelaySet, Transition, delay_set, problem_size
 from .problems import MAX_LMIS, Delayed, FiringSets, Problem
@@ -49,7 +49,7 @@ __all__ = [
     "verify_certificate", "Verification", "attack_certificate", "attack_delayed", "AttackReport",
     # the loop and the rule
     "Loop", "LiftedLoop", "DelayedLoop", "lifted_loop", "delayed_loop", "LoopTrace", "Replay", "TriggerForms",
-    "trigger_forms", "DelaySet", "delay_set", "problem_size", "Transition",
+    "trigger_forms", "delayed_trigger_forms", "DelaySet", "delay_set", "problem_size", "Transition",
     # the problem kinds and the searches
     "Problem", "FiringSets", "PerAgent", "Local", "Delayed", "search_rate", "sigma_search", "intersample_factor",
     # numbers

@@ -147,11 +147,10 @@ def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: 
                 res = ens[r]
                 count += 1
                 _, V, env = cert.storage_trace(res)
-                ratio = V[1:] / env[1:]  # μ ≥ 2 (at μ = 1 the envelope is V itself)
-                k = int(np.argmax(ratio))
-                if ratio[k] > worst["ratio"]:
-                    worst = {"ratio": float(ratio[k]), "delays": name, "start": kinds[start + r][0],
-                             "size": kinds[start + r][1], "mu": k + 2}
+                ratio, mu = cert.largest_ratio(V, env)
+                if ratio > worst["ratio"]:
+                    worst = {"ratio": ratio, "delays": name, "start": kinds[start + r][0], "size": kinds[start + r][1],
+                             "mu": mu}
                 max_pair = max(max_pair, _pair_ratio(res, env, cert.pair_factor.max(), flows, factors, steps))
     held = worst["ratio"] <= 1 + 1e-9 and max_pair <= 1 + 1e-9
     return AttackReport(runs=count, steps=steps, max_ratio=worst["ratio"], max_pair_ratio=max_pair, worst=worst,

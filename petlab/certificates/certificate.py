@@ -261,6 +261,41 @@ class Certificate:
         mu = np.arange(1, len(V) + 1)
         return mu, V, self.envelope(V[0], mu - 1)
 
+    def envelope_ratio(self, result) -> tuple:
+        """The largest ``V(ξ_μ) / envelope`` along a run, over μ ≥ 2 (at μ = 1 the envelope is V itself).
+
+        Parameters
+        ----------
+        result : SimulationResult
+            As :meth:`storage_trace`.
+
+        Returns
+        -------
+        ratio : float
+            ≤ 1 (up to rounding) wherever the certificate holds.
+        mu : int
+            The instant of the largest ratio.
+        """
+        _, V, env = self.storage_trace(result)
+        return self.largest_ratio(V, env)
+
+    @staticmethod
+    def largest_ratio(V, envelope) -> tuple:
+        """``(max_{μ≥2} V_μ / envelope_μ, its μ)`` of a storage trace (:meth:`storage_trace`).
+
+        Parameters
+        ----------
+        V, envelope : (K,) ndarray
+            The storage and the envelope at μ = 1 … K.
+
+        Returns
+        -------
+        (float, int)
+        """
+        ratio = V[1:] / envelope[1:]
+        k = int(np.argmax(ratio))
+        return float(ratio[k]), k + 2
+
     def start_storage(self) -> np.ndarray:
         """The storage of the first instant's mode (after the initial exchange: nothing in flight).
 
@@ -334,6 +369,12 @@ class DelayedCertificate(Certificate):
 
     Attributes
     ----------
+    status, message, strategy, sampling_period, sigma, eta, b, delay_bound, rate, lam, c, V_inf
+        As :class:`Certificate`.
+    storages, multipliers, pair_factor, intersample_factor, intersample_grid, pair_bound, intersample_bound
+        As :class:`Certificate` (one storage per mode, one row of multipliers per transition).
+    margins, solve_s, solves, solver, loop, forms, problem, slacks, modes, lmis
+        As :class:`Certificate`.
     delays : DelaySet
         The delay sequences covered.
     dead_time : int

@@ -20,7 +20,7 @@ import numpy as np
 from .._validate import PetlabTypeError, PetlabValueError, as_matrix, as_scalar
 from .loops import Loop
 
-__all__ = ["TriggerForms", "trigger_forms", "LIFTED_VECTORS"]
+__all__ = ["TriggerForms", "trigger_forms", "delayed_trigger_forms", "LIFTED_VECTORS"]
 
 #: The vectors of :data:`petlab.strategies.VECTORS` a trigger may use here (as in the kernel).
 LIFTED_VECTORS = ("e", "z", "z_breve", "e_breve")
@@ -173,6 +173,47 @@ def trigger_forms(loop: Loop, strategy, *, sigma: float, eta: float, b: float = 
     Q, kappa = _quadratic_forms(strat, ctx, loop.vectors(arrived), N, n, loop.dim)
     return TriggerForms(strategy=strat.name, Q=Q, kappa=kappa, always=bool(strat.always), sigma=sigma, eta=eta, b=b,
                         rule=strat, delay_bound=delay_bound)
+
+
+def delayed_trigger_forms(loop, strategy, *, sigma: float, eta: float, b: float = 1.0, delay_bound: float = 0.0,
+                          arrivals=None) -> dict:
+    """The trigger's forms for every set of arrivals of a loop with messages in flight (eq:CondDelay, eq:zidelay).
+
+    Parameters
+    ----------
+    loop : DelayedLoop
+        From :func:`petlab.certificates.delayed_loop`.
+    strategy : str or Strategy
+        As :func:`trigger_forms`.
+    sigma, eta, b, delay_bound : float
+        As :func:`trigger_forms`.
+    arrivals : iterable of tuple of bool, optional
+        The sets of arrivals wanted (default: every subset of the channels, 2^C).
+
+    Returns
+    -------
+    dict of tuple of bool to TriggerForms
+        One entry per set of arrivals (``key[c]``: channel c's message arrives at t_μ); the forms differ
+        only in ``z``, which sees the arrivals.
+
+    Examples
+    --------
+    >>> import petlab
+    >>> from petlab.certificates import delayed_loop, delayed_trigger_forms
+    >>> loop = delayed_loop(petlab.load_paper_example().system(), 0.002, 0.006)
+    >>> forms = delayed_trigger_forms(loop, "theorem2", sigma=0.5, eta=10.85)
+    >>> len(forms), forms[(False,) * loop.C].Q.shape
+    (16, (4, 22, 22))
+    """
+    from itertools import product
+
+    keys = product((False, True), repeat=loop.C) if arrivals is None else arrivals
+    out = {}
+    for key in keys:
+        key = tuple(bool(a) for a in key)
+        if key not in out:
+            out[key] = trigger_forms(loop, strategy, sigma=sigma, eta=eta, b=b, delay_bound=delay_bound, arrived=key)
+    return out
 
 
 def _quadratic_forms(strat, ctx, vectors: dict, N: int, n: int, dim: int) -> tuple:

@@ -67,7 +67,8 @@ from itertools import product
 
 import numpy as np
 
-from .._validate import PetlabTypeError, PetlabValueError, as_int, as_scalar, check_system
+from .._validate import PetlabTypeError, PetlabValueError, as_int, as_scalar
+from ..consensus import check_system
 from .modes import DelaySet, delay_set
 
 __all__ = ["Loop", "LiftedLoop", "DelayedLoop", "LoopTrace", "Replay", "lifted_loop", "delayed_loop"]
@@ -133,6 +134,8 @@ class Replay:
         Decisions where ``ξᵀQ_iξ > κ_i`` and the kernel differ.
     broadcasts : int
         Broadcasts in the run after the initial exchange.
+    arrivals : int
+        Messages that arrived after a positive delay (0 without delays).
     """
 
     steps: int
@@ -140,6 +143,7 @@ class Replay:
     decisions: int
     disagreements: int
     broadcasts: int
+    arrivals: int = 0
 
     @property
     def agrees(self) -> bool:
@@ -346,16 +350,16 @@ class Loop:
     def replay(self, result, forms=None) -> Replay:
         """Replay a kernel run on the lifted loop: every step against the map of its transition.
 
-        With ``forms`` (from :func:`petlab.certificates.trigger_forms`; with delays, a dict from the
-        arrivals to the forms) every firing decision of a free agent is compared with the sign of
-        ``ξᵀQ_iξ − κ_i`` too.
+        With ``forms`` (from :func:`petlab.certificates.trigger_forms`; with delays, from
+        :func:`petlab.certificates.delayed_trigger_forms`) every firing decision of a free agent is compared
+        with the sign of ``ξᵀQ_iξ − κ_i`` too.
 
         Parameters
         ----------
         result : SimulationResult
             A run with ``record="full"`` and ``record_models=True``.
-        forms : TriggerForms or callable, optional
-            The rule's forms, or a function of the arrivals giving them (with delays).
+        forms : TriggerForms or dict, optional
+            The rule's forms; with delays, one per set of arrivals (a dict keyed by tuples of bool).
 
         Returns
         -------
@@ -370,13 +374,14 @@ class Loop:
         decisions = wrong = 0
         if forms is not None:
             for k in range(len(xi)):
-                f = forms(tr.transitions[k][0]) if callable(forms) else forms
+                f = forms[tuple(bool(a) for a in tr.transitions[k][0])] if isinstance(forms, dict) else forms
                 free = self._free(tr.modes[k])
                 fires = f.fires(xi[k])
                 decisions += int(free.sum())
                 wrong += int(np.sum(free & (fires != tr.fired[k])))
+        arrivals = sum(int(np.sum(t[0])) for t in tr.transitions) if self.C else 0
         return Replay(steps=len(xi) - 1, step_error=err, decisions=decisions, disagreements=wrong,
-                      broadcasts=int(np.asarray(result.triggered)[1:].sum()))
+                      broadcasts=int(np.asarray(result.triggered)[1:].sum()), arrivals=arrivals)
 
     def _free(self, mode) -> np.ndarray:
         """The agents past their dead time in a mode (every agent without delays)."""
@@ -407,6 +412,8 @@ class LiftedLoop(Loop):
 
     Attributes
     ----------
+    system, h, G, Gamma, GmI, K, W, x_prev, u_prev
+        As :class:`Loop`.
     x_now, e_post : ndarray
         ``x(t_μ)`` without its common part and ``e⁺(t_{μ−1})`` as matrices times ξ_μ.
     trigger_vectors : dict of str to (Nn, dim) ndarray
@@ -520,6 +527,8 @@ class DelayedLoop(Loop):
 
     Attributes
     ----------
+    system, h, G, Gamma, GmI, K, W, x_prev, u_prev
+        As :class:`Loop` (``x_prev`` and ``u_prev`` on the whole ξ, channels included).
     delays : DelaySet
         The delays covered.
     dead_time : int

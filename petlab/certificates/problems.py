@@ -657,20 +657,16 @@ class Delayed(Problem):
     multiplier_layout = "one row per transition"
 
     def __init__(self, loop, forms, solver: str = "CLARABEL", *, mirror: bool = True):
-        from .forms import trigger_forms
+        from .forms import delayed_trigger_forms
         from .modes import inflight, network, selection
 
         super().__init__(loop, forms, solver)
         self.modes, self.trans = network(loop)
         self._index = {m: k for k, m in enumerate(self.modes)}
         self._selections = [selection(loop, inflight(loop, m)) for m in self.modes]
-        self.forms_at = {}
-        for tr in self.trans:
-            key = tuple(bool(a) for a in tr.arrived)
-            if key not in self.forms_at:
-                f = trigger_forms(loop, forms.rule, sigma=forms.sigma, eta=forms.eta, b=forms.b,
-                                  delay_bound=forms.delay_bound, arrived=tr.arrived)
-                self.forms_at[key] = (f.Q, f.kappa)
+        every = delayed_trigger_forms(loop, forms.rule, sigma=forms.sigma, eta=forms.eta, b=forms.b,
+                                      delay_bound=forms.delay_bound, arrivals=(tr.arrived for tr in self.trans))
+        self.forms_at = {key: (f.Q, f.kappa) for key, f in every.items()}  # the arrivals that occur, in order
         self.sym = self._mirror() if mirror else None
         trans_map = self.sym[1] if self.sym else list(range(len(self.trans)))
         self.rep_rows = [r for r in range(len(self.trans)) if trans_map[r] >= r]

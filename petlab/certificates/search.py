@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import PetlabValueError, as_choice, as_scalar, check_system
+from .._validate import PetlabValueError, as_choice, as_scalar
+from ..consensus import check_system
 from .sdp import RATE_FLOOR, RATE_START, SEARCH_RTOL, SIGMA_FLOOR, check_solver
 
 __all__ = ["certify", "certify_delayed", "search_rate", "max_sigma", "sigma_search", "SigmaSearch",

@@ -9,7 +9,7 @@ example of :func:`petlab.load_paper_example` and the rules of :data:`RULES`:
     certificate at that η (:func:`petlab.max_sigma`); each row has the certificate's status,
     message, rate, λ, V_inf, the ultimate bounds on the pairwise disagreement (at the samples and
     between them), the margins of the floating-point re-check, and the attack's largest
-    V/envelope and pair/bound ratios (:func:`petlab.attack_certificate`).  ``delays`` is ``none``
+    V/envelope and pair/bound ratios (:func:`petlab.certificates.attack_certificate`).  ``delays`` is ``none``
     (the delay-free loop) or ``paper`` (the example's delay set, p = 7): a row the certificate
     method does not cover yet has the status ``not covered`` and the method's one-line reason.
 ``tradeoff_points.csv``
@@ -116,7 +116,7 @@ def _delays_argument(cfg, delays: str):
 
 
 def _with_dead_time(spec: str, cfg, delays: str) -> str:
-    """The rule with a dead time of p = ⌈d/h⌉ steps when the setting has delays (:mod:`petlab.delayed` needs it)."""
+    """The rule with a dead time of p = ⌈d/h⌉ steps when the setting has delays (:mod:`petlab.certificates` needs it with delays)."""
     if delays == "none":
         return spec
     from ..delays import seconds_to_steps
@@ -152,12 +152,12 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
 
     For each rule (η of the example; its σ, or half the σ_max without delays when the example's σ
     has no certificate) the certificate without delays (its rate searched), then
-    with each delay setting of :data:`DELAY_SETTINGS` (:func:`petlab.delayed.certify_delayed`, the
+    with each delay setting of :data:`DELAY_SETTINGS` (:func:`petlab.certificates.certify_delayed`, the
     rule with a dead time of p_max steps) at the rate found without delays, else a tenth of it, else
-    :data:`petlab.certify.RATE_FLOOR` (a full rate search costs ten solves of a minute or more each);
+    :data:`petlab.certificates.RATE_FLOOR` (a full rate search costs ten solves of a minute or more each);
     ``sigma_max_with_delays`` is the σ_max without delays when it is certified with the delays too (one
     solve at the floor rate; NaN: it is not, and the σ_max with delays is not searched further, each σ
-    costing minutes); each certificate is attacked (:func:`petlab.delayed.attack_delayed`: worst directions, longest,
+    costing minutes); each certificate is attacked (:func:`petlab.certificates.attack_delayed`: worst directions, longest,
     shortest, alternating and random delay sequences).
 
     Parameters
@@ -177,7 +177,7 @@ def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 
     """
     import pandas as pd
 
-    from ..certify import RATE_FLOOR, attack_certificate, certify, max_sigma
+    from ..certificates import RATE_FLOOR, attack_certificate, certify, max_sigma
     from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
@@ -237,8 +237,8 @@ def _spawned_map(func, cases, workers: int) -> list:
 def _delayed_case(case) -> dict:
     """One row of ``certificates_delays.csv`` with delays (a worker's job): certify at the rate without delays, a
     tenth of it, or RATE_FLOOR, then attack."""
-    from ..certify import RATE_FLOOR
-    from ..delayed import attack_delayed, certify_delayed, delay_set
+    from ..certificates import RATE_FLOOR
+    from ..certificates import attack_delayed, certify_delayed, delay_set
 
     cfg, rule, spec, sigma, dl, d, r0, starts, seeds, smax = case
     h = cfg.sampling_period
@@ -288,7 +288,7 @@ def _nan(v):
 
 def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, search=None,
                     attack_s: float = 0.0) -> dict:
-    """One row of ``certificates.csv`` from a :class:`petlab.Certificate` (and its attack and σ search).
+    """One row of ``certificates.csv`` from a :class:`petlab.certificates.Certificate` (and its attack and σ search).
 
     Parameters
     ----------
@@ -337,7 +337,7 @@ def _not_covered_row(cfg, rule: str, delays: str, case: str, sigma: float, eta: 
 
 
 def _attacked(cert, attack_runs: int):
-    from ..certify import attack_certificate
+    from ..certificates import attack_certificate
 
     if not cert.certified:
         return None, 0.0
@@ -372,7 +372,7 @@ def certificate_table(cfg=None, *, rules=RULES, delays=("none", "paper"), attack
     """
     import pandas as pd
 
-    from ..certify import certify, max_sigma
+    from ..certificates import certify, max_sigma
     from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
@@ -454,7 +454,7 @@ def tradeoff_tables(cert_table, cfg=None, *, rules=RULES, targets=TARGETS, fract
     """
     import pandas as pd
 
-    from ..certify import certify
+    from ..certificates import certify
     from ..config import load_paper_example
 
     cfg = load_paper_example() if cfg is None else cfg
