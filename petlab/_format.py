@@ -54,6 +54,3 @@ def fmt_gl(xs, sig: int = 4) -> str:
     """
     return "[" + ", ".join(fmt_g(x, sig) for x in np.ravel(xs)) + "]"
 
-
-#: Short names used inside the package.
-_g, _gl = fmt_g, fmt_gl

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # numpy and the simulator load only when a run is written (the pipeline imports this module)
     from .simulate import SimulationResult
 
-__all__ = ["atomic_write", "write_bytes_atomic", "provenance", "write_run", "EVENTS_HEADER", "package_versions",
+__all__ = ["atomic_write", "json_default", "write_bytes_atomic", "provenance", "write_run", "EVENTS_HEADER", "package_versions",
            "INPUTS_ENV"]
 
 EVENTS_HEADER = ("sender", "receiver", "event_step", "event_time", "delay_steps", "arrival_step")
@@ -142,7 +142,23 @@ def provenance(out=None) -> dict:
     return prov
 
 
-def _json_default(o):
+def json_default(o):
+    """What :func:`json.dumps` writes for numpy arrays and scalars and for tuples (its ``default=``).
+
+    Parameters
+    ----------
+    o : object
+        A value :mod:`json` does not know.
+
+    Returns
+    -------
+    list, float, int or bool
+
+    Raises
+    ------
+    TypeError
+        For anything else (as :func:`json.dumps` expects).
+    """
     import numpy as np
 
     if isinstance(o, np.ndarray):
@@ -207,7 +223,7 @@ def write_run(result: SimulationResult, out_dir, extra_meta: dict | None = None)
         ),
     }
     meta["files"] = {name: hashlib.sha256(blob).hexdigest() for name, blob in data.items()}
-    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
+    text = json.dumps(meta, indent=2, sort_keys=True, default=json_default) + "\n"
 
     out.mkdir(parents=True, exist_ok=True)
     for name, blob in data.items():

@@ -38,6 +38,7 @@ from .io import write_bytes_atomic
 
 __all__ = [
     "save_figure",
+    "subplots",
     "FIGURE_FORMATS",
     "PAPER_FIGURES",
     "EXPLANATORY_FIGURES",
@@ -127,11 +128,24 @@ def save_figure(fig, name: str, folder: Path | str, formats=FIGURE_FORMATS, dpi:
     return out
 
 
-def _subplots(*args, fig=None, **kwargs):
+def subplots(*args, fig=None, **kwargs):
     """``plt.subplots`` in the house style; with ``fig`` (a Figure pyplot does not manage), the same axes on it.
 
     A given ``fig`` is cleared and resized, so a widget can redraw the same Figure: pyplot never
     sees it, so the inline backend cannot publish it on its own (into the wrong output area).
+
+    Parameters
+    ----------
+    *args
+        ``nrows, ncols`` as :func:`matplotlib.pyplot.subplots`.
+    fig : matplotlib.figure.Figure, optional
+        A Figure to draw on again.
+    **kwargs
+        As :func:`matplotlib.pyplot.subplots` (``figsize``, ``sharex``, …).
+
+    Returns
+    -------
+    (Figure, Axes or array of Axes)
     """
     with matplotlib.rc_context(_STYLE):
         if fig is None:
@@ -166,7 +180,7 @@ def plot_states(result, title: str | None = None, *, fig=None):
     matplotlib.figure.Figure
     """
     N, n = result.x.shape[1:]
-    fig, axes = _subplots(n, 1, sharex=True, squeeze=False, figsize=(6.4, 1.9 * n + 0.6), fig=fig)
+    fig, axes = subplots(n, 1, sharex=True, squeeze=False, figsize=(6.4, 1.9 * n + 0.6), fig=fig)
     k = _stride(len(result.t))
     for d in range(n):
         ax = axes[d, 0]
@@ -201,7 +215,7 @@ def plot_broadcasts(result, t_max: float | None = None, title: str | None = None
     """
     N = result.x.shape[1]
     t_end = float(result.t[-1]) if t_max is None else as_scalar("t_max", t_max, low=0, low_open=True)
-    fig, ax = _subplots(figsize=(6.4, 0.55 * N + 1.3), fig=fig)
+    fig, ax = subplots(figsize=(6.4, 0.55 * N + 1.3), fig=fig)
     for i in range(N):
         ev = result.event_times(i + 1)
         ev = ev[ev <= t_end + 1e-12]
@@ -238,7 +252,7 @@ def plot_lyapunov(result, eta: float | None = None, title: str | None = None):
     s = result.system
     V = result.V
     k = _stride(len(result.t))
-    fig, ax = _subplots(figsize=(6.4, 3.2))
+    fig, ax = subplots(figsize=(6.4, 3.2))
     ax.semilogy(result.t[::k], V[::k], label="$V(t)$")
     if eta is None and result.strategy == "continuous":
         ax.semilogy(result.t[::k], V[0] * np.exp(-s.beta * result.t[::k]), "k--", label=r"$V(0)e^{-\beta t}$")
@@ -273,7 +287,7 @@ def plot_tradeoff(results, title: str | None = None, *, fig=None):
     matplotlib.figure.Figure
     """
     items = list(results.items() if isinstance(results, dict) else [(r.strategy, r) for r in results])
-    fig, ax = _subplots(figsize=(6.4, 3.6), fig=fig)
+    fig, ax = subplots(figsize=(6.4, 3.6), fig=fig)
     totals = [int(r.broadcast_counts.sum()) for _, r in items if r.strategy != "continuous"]
     for k, (name, r) in enumerate(items):
         dis = float(r.disagreement[-1])
@@ -334,7 +348,7 @@ def plot_certificate_tradeoff(tradeoff, fronts, system: str = "paper", *, measur
     """
     if measure not in ("final_disagreement", "mean_disagreement"):
         raise PetlabValueError(f"measure must be 'final_disagreement' or 'mean_disagreement'; got {measure!r}")
-    fig, (ax, ax2) = _subplots(1, 2, figsize=(10.4, 4.0), fig=fig)
+    fig, (ax, ax2) = subplots(1, 2, figsize=(10.4, 4.0), fig=fig)
     f = fronts[(fronts["system"] == system) & (fronts["measure"] == measure)]
     for k, (rule, g) in enumerate(f.groupby("rule", sort=True)):
         g = g.sort_values("order")
@@ -429,7 +443,7 @@ def plot_sampling_events(result, agent: int, first_event: int = 1, n_events: int
     a, b = max(mu0 - 2, 0), min(mu1 + 2, result.steps)
     td, xd = _window(result, a * h, b * h, substeps)
     mus = np.arange(a, b + 1)
-    fig, ax = _subplots(figsize=(6.4, 3.4))
+    fig, ax = subplots(figsize=(6.4, 3.4))
     ax.plot(td, xd[:, i, component], color="C0", label=f"$x_{{{i + 1}}}(t)$")
     ax.plot(result.t[mus], result.y_self[mus, i, component], "s", color="C1", markersize=4,
             label=f"$y_{{{i + 1}}}(t_\\mu)$")
@@ -487,7 +501,7 @@ def plot_discretisation_errors(result, agent: int, neighbour: int, step: int, co
     k = _link(result, j, i)
     h, A = result.h, result.system.A
     td, xd = _window(result, (mu - 2) * h, (mu + 1) * h, substeps)
-    fig, (ax1, ax2) = _subplots(1, 2, figsize=(6.8, 3.2))
+    fig, (ax1, ax2) = subplots(1, 2, figsize=(6.8, 3.2))
     ax1.plot(td, xd[:, i, component], color="C0", label=f"$x_{{{i + 1}}}(t)$")
     for m in (mu - 2, mu - 1, mu, mu + 1):
         ax1.plot(result.t[m], result.x[m, i, component], "o", color="C0", markersize=4)
@@ -573,7 +587,7 @@ def plot_delayed_models(result, agent: int, event: int, neighbours=None, compone
     td, xd = _window(result, a * h, b * h, substeps)
     mus = np.arange(a, b + 1)
     t = result.t[mus]
-    fig, (ax1, ax2) = _subplots(2, 1, sharex=True, figsize=(6.4, 4.8))
+    fig, (ax1, ax2) = subplots(2, 1, sharex=True, figsize=(6.4, 4.8))
     ax1.plot(td, xd[:, i, component], color="C0", label=f"$x_{{{i + 1}}}(t)$")
     ax1.plot(t, result.y_self[mus, i, component], "s", color="k", markersize=5, mfc="none",
              label=f"$y_{{{i + 1}{i + 1}}}$")
@@ -805,7 +819,7 @@ def write_figure_meta(entries: dict, folder: Path | str) -> Path:
     pathlib.Path
         The written ``meta.json``.
     """
-    from .io import _json_default, provenance
+    from .io import json_default, provenance
 
     path = Path(folder) / "meta.json"
     meta = json.loads(path.read_text()) if path.is_file() else {}
@@ -815,7 +829,7 @@ def write_figure_meta(entries: dict, folder: Path | str) -> Path:
     figs = meta.setdefault("figures", {})
     figs.update(entries)
     meta["figures"] = dict(sorted(figs.items()))
-    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default, allow_nan=True) + "\n"
+    text = json.dumps(meta, indent=2, sort_keys=True, default=json_default, allow_nan=True) + "\n"
     write_bytes_atomic(path, text.encode())
     return path
 

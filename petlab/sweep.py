@@ -77,10 +77,11 @@ from ._validate import (
     as_int,
     as_matrix,
     as_scalar,
+    check_scheduler,
 )
 from .config import SCHEMA, Config, config_from_dict, load_config, run_config
 from .delays import seconds_to_steps
-from .io import _json_default
+from .io import json_default
 from .simulate import simulate_batch
 from .strategies import Theorem3, get_strategy
 
@@ -189,7 +190,7 @@ class SweepGrid:
                 cfg, labels = self._resolve(point, k)
             except PetlabError as exc:  # a refused point is a failed row, not the end of the sweep
                 what = {"format": SWEEP_FORMAT, "point": point, "base": self.base.to_dict()}
-                key = hashlib.sha256(json.dumps(what, sort_keys=True, default=_json_default).encode()).hexdigest()[:16]
+                key = hashlib.sha256(json.dumps(what, sort_keys=True, default=json_default).encode()).hexdigest()[:16]
                 specs.append({"run": k, "key": key, "labels": {"graph": point.get("graph", "base"), "x0": ""},
                               "config": None, "point": point, "error": str(exc).replace("\n", " ")})
                 continue
@@ -406,7 +407,7 @@ def load_grid(path) -> SweepGrid:
 def run_key(config_dict: dict) -> str:
     """Stable key of a run: SHA-256 (first 16 hex digits) of its resolved configuration as sorted JSON."""
     what = {"format": SWEEP_FORMAT, "config": config_dict}
-    text = json.dumps(what, sort_keys=True, default=_json_default)
+    text = json.dumps(what, sort_keys=True, default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -456,7 +457,7 @@ def batch_key(spec: dict) -> str:
     """What the runs of one batch share: the configuration without η, σ, b, the seed and x0."""
     if spec.get("config") is None:
         return f"failed-{spec['key']}"
-    shared = json.loads(json.dumps(spec["config"], default=_json_default))
+    shared = json.loads(json.dumps(spec["config"], default=json_default))
     for table, key in _PER_RUN_KEYS:
         shared.get(table, {}).pop(key, None)
     return hashlib.sha256(json.dumps(shared, sort_keys=True).encode()).hexdigest()[:16]
@@ -622,7 +623,7 @@ def _write_run(out: Path, spec: dict, row: dict) -> None:
     # the stored row is the one the table is built from, so a resumed and a fresh sweep agree
     row = dict(row, run=spec["run"])
     text = json.dumps({"key": spec["key"], "config": spec["config"], "labels": spec["labels"], "row": row},
-                      sort_keys=True, default=_json_default) + "\n"
+                      sort_keys=True, default=json_default) + "\n"
     write_bytes_atomic(_run_file(out, spec["key"]), text.encode())
 
 
@@ -798,15 +799,10 @@ def _run_sweep_locked(grid, out, specs, scheduler, workers, resume, progress, on
     if scheduler is not None:
         from distributed import Client
 
-        if isinstance(scheduler, Client):
+        if isinstance(check_scheduler(scheduler), Client):
             client = scheduler
-        elif isinstance(scheduler, str):
-            client, own_client = Client(scheduler, set_as_default=False), True
         else:
-            raise PetlabTypeError(
-                f"scheduler must be a dask scheduler address 'tcp://host:port' or a distributed.Client; "
-                f"got {type(scheduler).__name__}"
-            )
+            client, own_client = Client(scheduler, set_as_default=False), True
         executor = f"dask {getattr(client.scheduler, 'address', 'cluster')}"
     else:
         executor = "in-process" if workers == 1 or len(make_batches(todo, workers)) <= 1 else f"local processes ({workers})"
@@ -828,7 +824,7 @@ def _run_sweep_locked(grid, out, specs, scheduler, workers, resume, progress, on
         for spec, row in it:
             if spec.get("config") is not None:
                 _write_run(out, spec, row)
-            rows[spec["run"]] = json.loads(json.dumps(dict(row, run=spec["run"]), default=_json_default))
+            rows[spec["run"]] = json.loads(json.dumps(dict(row, run=spec["run"]), default=json_default))
             if bar is not None:
                 bar.update(1)
             if on_result is not None:
@@ -869,7 +865,7 @@ def _write_outputs(out: Path, grid: SweepGrid, specs: list[dict], table) -> None
         "format": SWEEP_FORMAT,
         "provenance": provenance(out),
     }
-    text = json.dumps(meta, indent=2, sort_keys=True, default=_json_default) + "\n"
+    text = json.dumps(meta, indent=2, sort_keys=True, default=json_default) + "\n"
     write_bytes_atomic(out / "meta.json", text.encode())
 
 

@@ -347,3 +347,39 @@ def test_cli_unknown_strategy_is_one_error_line(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     (line,) = r.stderr.strip().splitlines()
     assert line.startswith("petlab: error: unknown run.strategy 'nope'; allowed: 'theorem2'")
+
+
+# ------------------------------------------------------------------------------------------------
+# one error type per kind of bad input: a wrong type is a PetlabTypeError, a wrong value a PetlabValueError,
+# whichever entry point receives it
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("value", [3, 2.5, ["tcp://127.0.0.1:1"], object()])
+def test_a_scheduler_of_the_wrong_type_is_a_type_error(value):
+    from petlab._validate import check_scheduler
+
+    with pytest.raises(TE, match="scheduler must be a dask scheduler address 'tcp://host:port' or a distributed.Client"):
+        check_scheduler(value)
+    assert check_scheduler("tcp://127.0.0.1:1") == "tcp://127.0.0.1:1"  # an address is only parsed by dask
+
+
+@pytest.mark.parametrize("entry", ["simulate", "simulate_batch", "certify", "lifted_loop", "simulate_continuous"])
+@pytest.mark.parametrize("system", ["two agents", 3, None])
+def test_a_system_of_the_wrong_type_is_the_same_type_error_everywhere(entry, system):
+    call = {"simulate": lambda: petlab.simulate(system, PAPER_X0, sampling_period=0.002, horizon=0.01, eta=1.0),
+            "simulate_batch": lambda: petlab.simulate_batch(system, PAPER_X0, sampling_period=0.002, horizon=0.01,
+                                                            eta=1.0),
+            "certify": lambda: petlab.certify(system, "theorem2", sampling_period=0.002, sigma=0.3, eta=1.0),
+            "lifted_loop": lambda: petlab.certificates.lifted_loop(system, 0.002),
+            "simulate_continuous": lambda: petlab.simulate_continuous(system, PAPER_X0, [0.0, 0.1])}[entry]
+    with pytest.raises(TE, match=rf"^system must be a petlab.MultiAgentSystem; got {type(system).__name__}$"):
+        call()
+
+
+@pytest.mark.parametrize("value, error", [(3, TE), (["theorem2"], TE), ("nope", VE)])
+def test_a_bad_strategy_is_the_same_error_in_the_simulator_and_the_certificate(value, error):
+    two = petlab.MultiAgentSystem(petlab.AgentDynamics(PAPER_A, PAPER_B), petlab.path_graph(2), P=PAPER_P, alpha=0.1)
+    with pytest.raises(error) as sim:
+        petlab.simulate(two, PAPER_X0[:2], sampling_period=0.002, horizon=0.01, eta=1.0, strategy=value)
+    with pytest.raises(error) as cert:
+        petlab.certify(two, value, sampling_period=0.002, sigma=0.3, eta=1.0)
+    assert str(sim.value) == str(cert.value)

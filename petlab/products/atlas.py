@@ -49,7 +49,7 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 
 from .. import bounds
-from .._format import _g, _gl
+from .._format import fmt_g as _g, fmt_gl as _gl
 from .._validate import PetlabValueError
 from .claims import claim_group
 from ..design import LMI_MARGIN, max_alpha

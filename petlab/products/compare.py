@@ -810,7 +810,7 @@ def plot_fronts(fronts, system: str, measure: str = "mean_disagreement", ax=None
     -------
     matplotlib.figure.Figure
     """
-    from ..plotting import _subplots
+    from ..plotting import subplots as _subplots
 
     if ax is None:
         fig, ax = _subplots(figsize=(5.2, 3.8))

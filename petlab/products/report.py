@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import bounds
-from .._format import _g, _gl
+from .._format import fmt_g as _g, fmt_gl as _gl
 from .claims import STATUS_LEGEND, STATUSES, Claim, Outcome, claim, registered
 from ..config import Config, load_paper_example, run_config
 from ..consensus import simulate_continuous
