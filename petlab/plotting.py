@@ -48,6 +48,7 @@ __all__ = [
     "plot_lyapunov",
     "plot_tradeoff",
     "plot_certificate_tradeoff",
+    "plot_storage_trace",
     "plot_sampling_events",
     "plot_discretisation_errors",
     "plot_delayed_models",
@@ -309,6 +310,42 @@ def plot_tradeoff(results, title: str | None = None, *, fig=None):
     ax.set_xlabel("broadcasts, all agents (initial exchange included)")
     ax.set_ylabel("final disagreement")
     ax.set_title(title or "Communication against disagreement")
+    fig.tight_layout()
+    return fig
+
+
+def plot_storage_trace(cert, result, title: str | None = None, *, fig=None):
+    """A certificate's storage along a simulated run against its certified envelope (log scale).
+
+    ``V(ξ_μ)`` (with delays ``V_{m_μ}(ξ_μ)``, the storage of the mode the run is in) at
+    ``t_{μ−1}``, the envelope ``λ^{μ−1} V(ξ_1) + (1 − λ^{μ−1}) V_∞`` and V_∞
+    (:meth:`petlab.certificates.Certificate.storage_trace`).
+
+    Parameters
+    ----------
+    cert : Certificate
+        A certified certificate (:func:`petlab.certify`).
+    result : SimulationResult
+        A run of the certified rule with ``record="full"`` and ``record_models=True``.
+    title : str, optional
+        Default: the rule, σ and η.
+    fig : matplotlib.figure.Figure, optional
+        Draw onto this figure (cleared).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    mu, V, env = cert.storage_trace(result)
+    t = (mu - 1) * cert.sampling_period
+    fig, ax = subplots(figsize=(6.4, 3.4), fig=fig)
+    ax.semilogy(t, V, lw=1, label="V(ξ_μ) of the run" + (", mode-dependent storage" if cert.modes > 1 else ""))
+    ax.semilogy(t, env, "--", lw=1.2, label="certified envelope")
+    ax.axhline(cert.V_inf, color="grey", ls=":", lw=1, label="V_∞")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("V")
+    ax.set_title(title or f"{cert.strategy}, σ = {cert.sigma:.3g}, η = {cert.eta:g}")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
