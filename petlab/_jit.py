@@ -9,7 +9,8 @@ import math
 import numba as nb
 import numpy as np
 
-from ._kernel_codes import DONE, EXACT_DISAGREEMENT_N, REFRESH_EVERY, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER, PAUSED
+from ._kernel_codes import (DONE, EXACT_DISAGREEMENT_N, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER,
+                            PAUSED, REFRESH_EVERY)
 
 njit = nb.njit(cache=True, nogil=True, error_model="numpy")
 
@@ -175,16 +176,77 @@ def form_sums(r, mu, unit_w, model_identity, Mpow, in_ptr, in_lnk, w, yn, last_s
 
 
 @njit
-def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
-            in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv,
-            d_kind, d_vec, d_mat, d_coef, t_kind, t_vec, t_mat, t_coef, f_kind, f_vec, f_mat, f_coef,
-            xi_decay, always, dead, same_delay, loss_q, p_bound, tail_start, dis_every,
-            bo_agent, bo_mu0, bo_mu1,
-            dbuf, dpos, dlen, lbuf, lpos, llen,
-            x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_slot, bk_sent, bk_val, inflight, xi,
-            fire, mus, phases, status, info,
-            count, last_ev, min_gap, n_lost, n_above, n_supp, dfinal, dmax, dtail,
-            rec_every, X, VV, DIS, Pq, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len):
+def run_one(r, mu_stop, lim, model, topo, rule, chan, draws, st, rec):
+    """Advance run r from where it stopped (``st.mus[r]``, ``st.phases[r]``) to its end, ``mu_stop`` or a stop.
+
+    Every sampling instant t_μ, in the order of :mod:`petlab.simulate`'s docstring (the oracle's order):
+
+    0. *record* the sampled state: x, V of eq:LyapV (Q = P), the disagreement ``max_ij ‖x_i − x_j‖`` (every
+       ``dis_every``-th instant above :data:`~petlab._kernel_codes.EXACT_DISAGREEMENT_N` agents);
+    1. *arrivals* (μ ≥ 1): each message whose arrival step is μ restarts its link's model,
+       ``y_ji ← M^{μ−s} x_j(t_s)`` (eq:yij_prop; a message older than the one last applied on its link is
+       dropped), and the receiver's sum Σ_j a_ij y_ji follows;
+    2. *trigger*: per agent the vectors e_i, z_i, z̆_i, ĕ_i (eq:eii, eq:zidelay, eq:curzidelay, eq:DExiyj), δ_i and
+       the threshold from the rule's declared terms, and the decision ``δ_i > threshold_i`` (eq:DecCond,
+       eq:CondDelay; at μ = 0 every agent: the initial exchange) unless within the dead time or blacked out;
+    3. *broadcasts*: an agent that fires resets its own model, ``y_ii ← x_i``, and sends x_i on each out-link with
+       one delay per broadcast (or per receiver) and one loss draw per message from the run's buffers; a zero delay
+       is applied at once, the others are queued in a ring of buckets by arrival step (one slot per link and bucket:
+       of two messages arriving at the same step the newer is kept); the models are recorded;
+    4. *inputs* ``u_i = c₁F Σ_j a_ij (x_i − y_ji)`` (eq:newinputs) with the models after phase 3, and the rule's
+       internal variable is advanced;
+    5. *exact step* ``x ← G x + Γ u`` (eq:agents, G = e^{Ah}), ``y_ii ← M y_ii`` (eq:models), and the receivers'
+       sums move by M (every REFRESH_EVERY-th instant, and at every instant when M = I, they are formed afresh from
+       the models, so that rounding cannot accumulate in them).
+
+    The phases stay in this one compiled body: as numba functions of their own (called or inlined) they cost 1.4–3.6
+    times the kernel's time on the paper's example (the argument groups' arrays are bound and reference-counted at
+    every call), against a 3 % budget.
+
+    Parameters
+    ----------
+    r : int
+        The run: the index into the leading axis of every array.
+    mu_stop : int
+        Pause at the start of this instant (status PAUSED; the driver's progress bar), unless 0 or already there.
+    lim : RunLimits
+        ``steps`` (the last instant), the tail window's first instant, the disagreement's stride.
+    model : Model
+        G, Γ, c₁F, M (G, or I for ZOH), the table M^k, whether M = I.
+    topo : Topology
+        The graph's links: in-links, weights, degrees, out-links, each link's sender and receiver.
+    rule : Rule
+        The declared terms of δ_i, of the threshold and of the internal forcing; the decay, always, the dead time.
+    chan : Channels
+        One delay per broadcast or per receiver, the loss probability, the delay bound, the blackouts.
+    draws : Draws
+        The run's buffered delay and loss draws (positions advance as they are used).
+    st : State
+        The state arrays; on return ``st.status[r]`` says why (DONE; PAUSED; NEED_DRAWS or NEED_SPACE: the driver
+        refills or grows the buffers and calls again; NONFINITE_STATE or NONFINITE_TRIGGER with ``st.info[r]`` the
+        instant and agent), ``st.mus[r]`` and ``st.phases[r]`` where the run resumes.
+    rec : Record
+        The recording arrays (empty ones record nothing).
+
+    Notes
+    -----
+    For n = 2 (the paper's agents) the per-agent arithmetic is unrolled with the matrices in registers, in the
+    same order of operations as the general loops, so both paths give the same bits.  The call never allocates
+    per instant and never calls Python.
+    """
+    # -- the argument groups, unpacked once per call (kernel.py and _kernel_codes.py document each array) -------
+    steps, tail_start, dis_every = lim
+    G, Gam, K, Mm, Mpow, model_identity = model
+    in_ptr, in_lnk, w, deg, out_ptr, out_lnk, snd, rcv = topo
+    d_kind, d_vec, d_mat, d_coef = rule.delta
+    t_kind, t_vec, t_mat, t_coef = rule.threshold
+    f_kind, f_vec, f_mat, f_coef = rule.forcing
+    xi_decay, always, dead = rule.xi_decay, rule.always, rule.dead
+    same_delay, loss_q, p_bound, bo_agent, bo_mu0, bo_mu1 = chan
+    dbuf, dpos, dlen, lbuf, lpos, llen = draws
+    (x, xprev, ys, ysprev, yn, aggprev, aggbuf, zbuf, last_send, bk_len, bk_link, bk_slot, bk_sent, bk_val, inflight, xi,
+     fire, mus, phases, status, info, count, last_ev, min_gap, n_lost, n_above, n_supp, dfinal, dmax, dtail) = st
+    rec_every, X, VV, DIS, Pq, U, DEL, THR, Z, TRIG, SUPP, YS, YN, ev, ev_len, msg, msg_len = rec
     N, n = x.shape[1], x.shape[2]
     m = Gam.shape[1]
     E2 = yn.shape[1]
@@ -231,7 +293,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
                 phases[r] = 0
                 status[r] = PAUSED
                 return
-            # -- record the sampled state ---------------------------------------------
+            # -- 0. record the sampled state ------------------------------------------
             recorded = rec_every > 0 and (mu % rec_every == 0 or mu == steps)
             idx = 0
             if recorded:
@@ -485,7 +547,7 @@ def run_one(r, steps, mu_stop, G, Gam, K, Mm, Mpow, model_identity,
             phases[r] = 2
             status[r] = DONE
             return
-        # -- 4. inputs and internal variables; 5. exact step ---------------------------------
+        # -- 4. inputs and internal variables; 5. exact step -----------------------------------
         bad = -1
         for i in range(N):
             if two and not has_internal:

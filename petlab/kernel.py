@@ -48,7 +48,8 @@ import threading
 
 import numpy as np
 
-# the status codes and constants live in a module of their own, shared with the compiled functions (_jit)
+# the status codes, constants and argument groups live in a module of their own, shared with the compiled
+# functions (_jit); re-exported here for the driver
 from ._kernel_codes import (
     DONE,
     EXACT_DISAGREEMENT_N,
@@ -58,9 +59,21 @@ from ._kernel_codes import (
     NONFINITE_TRIGGER,
     PAUSED,
     REFRESH_EVERY,
+    STATE_ORDER,
+    Channels,
+    Draws,
+    Model,
+    Record,
+    Rule,
+    RunLimits,
+    State,
+    Terms,
+    Topology,
 )
 
-__all__ = ["run", "powers", "allocate_state", "rebucket", "DONE", "NEED_DRAWS", "NEED_SPACE", "NONFINITE_STATE", "NONFINITE_TRIGGER", "PAUSED"]
+__all__ = ["run", "powers", "allocate_state", "rebucket", "DONE", "NEED_DRAWS", "NEED_SPACE", "NONFINITE_STATE",
+           "NONFINITE_TRIGGER", "PAUSED", "EXACT_DISAGREEMENT_N", "REFRESH_EVERY", "STATE_ORDER", "RunLimits", "Model",
+           "Topology", "Terms", "Rule", "Channels", "Draws", "State", "Record"]
 
 
 _compiled: dict = {}
@@ -79,6 +92,10 @@ def compiled() -> dict:
 
 def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
     """Advance the runs ``runs`` (indices into the leading axis of the state arrays in ``args``).
+
+    ``args`` are the arguments of :func:`petlab._jit.run_one` after the run index: ``mu_stop`` and the groups
+    :class:`RunLimits`, :class:`Model`, :class:`Topology`, :class:`Rule`, :class:`Channels`, :class:`Draws`,
+    :class:`State`, :class:`Record`.
 
     With ``parallel`` the runs are split over one thread per CPU; the compiled step loop releases
     the GIL (``nogil``) and the threads write disjoint runs of the same arrays.  Runs are called
@@ -148,12 +165,6 @@ def allocate_state(x0s: np.ndarray, links, QB: int, xi0: np.ndarray) -> dict:
         min_gap=np.full((M, N), np.iinfo(np.int64).max, dtype=np.int64), n_lost=z(M, dtype=np.int64),
         n_above=z(M, dtype=np.int64), n_supp=z(M, dtype=np.int64), dfinal=z(M), dmax=z(M), dtail=z(M),
     )
-
-
-#: The state arrays in the kernel's argument order (after the draw buffers).
-STATE_ORDER = ("x", "xprev", "ys", "ysprev", "yn", "aggprev", "aggbuf", "zbuf", "last_send", "bk_len", "bk_link",
-               "bk_slot", "bk_sent", "bk_val", "inflight", "xi", "fire", "mus", "phases", "status", "info", "count",
-               "last_ev", "min_gap", "n_lost", "n_above", "n_supp", "dfinal", "dmax", "dtail")
 
 
 def rebucket(st: dict, QB: int) -> None:

@@ -324,21 +324,21 @@ class _Run:
         self.rec = Recording(record, M, run.steps, N, n, system.dynamics.m, L.E2, decimate, record_models, system.P)
         self.consts = (np.ascontiguousarray(G), np.ascontiguousarray(Gam), np.ascontiguousarray(system.c1 * system.F),
                        self.Mm)
-        self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
-        self.terms = (*d, *t, *f, np.ascontiguousarray(decay))
-        self.loss_q = np.full(M, run.faults.loss_probability)
-        self.dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
-        self.tail_start = run.steps - max(1, (run.steps + 1) // 10) + 1
-        self.bo = blackout_arrays(run.faults.blackouts, h, run.steps)
-        self.dead = dead_time_of(strat)
+        self.topo = _k.Topology(L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
+        self.rule = _k.Rule(_k.Terms(*d), _k.Terms(*t), _k.Terms(*f), np.ascontiguousarray(decay), bool(strat.always),
+                            dead_time_of(strat))
+        dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
+        self.limits = _k.RunLimits(run.steps, run.steps - max(1, (run.steps + 1) // 10) + 1, dis_every)
+        self.channels = _k.Channels(self.same, np.full(M, run.faults.loss_probability), run.p_bound,
+                                    *blackout_arrays(run.faults.blackouts, h, run.steps))
 
     def _args(self, mu_stop):
+        """The kernel's arguments after the run index (:func:`petlab._jit.run_one`), afresh: the driver may have
+        replaced an array (more draws, a longer event list, more arrival buckets, a longer table of M^k)."""
         st = self.state
-        return (
-            self.run.steps, mu_stop, *self.consts, self.table, bool(not self.strat.propagate_models), *self.topo,
-            *self.terms, bool(self.strat.always), self.dead, self.same, self.loss_q, self.run.p_bound, self.tail_start,
-            self.dis_every, *self.bo, *self.draws.arrays(), *(st[k] for k in _k.STATE_ORDER), *self.rec.kernel_args(),
-        )
+        model = _k.Model(*self.consts, self.table, bool(not self.strat.propagate_models))
+        return (mu_stop, self.limits, model, self.topo, self.rule, self.channels, _k.Draws(*self.draws.arrays()),
+                _k.State(*(st[k] for k in _k.STATE_ORDER)), _k.Record(*self.rec.kernel_args()))
 
     def go(self, progress: bool = False):
         st, steps = self.state, self.run.steps
@@ -521,7 +521,7 @@ def simulate_batch(
         "faults": dataclasses.asdict(run.faults), **_dead_param(strat), "record": record, "decimate": decimate, "runs": M,
     }
     engine = _Run(system, strat, run, x0s, seeds_list, etas, sigmas, bs, record, decimate, record_models)
-    params["disagreement_every"] = engine.dis_every
+    params["disagreement_every"] = engine.limits.dis_every
     engine.go(progress)
     return engine.collect(params, time.perf_counter() - t_start)
 
