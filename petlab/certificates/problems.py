@@ -92,6 +92,22 @@ def firing_set_lmis(loop, forms, sets, P, tau):
         yield SProcedureLMI(f"firing set {set_name(S)}", core, P, nP, terms)
 
 
+def _symmetric_basis(bases) -> np.ndarray:
+    """A basis ``P_k`` of the symmetric matrices of the form ``U Y Uᵀ`` (U: each of ``bases``).
+
+    With ``P = Σ_k x_k P_k`` every LMI is one affine expression of x with numeric coefficients (a few cvxpy atoms
+    each: compiled in a fraction of the time the matrix expressions take).
+    """
+    Pb = []
+    for U in bases:
+        r = U.shape[1]
+        for a_ in range(r):
+            for b_ in range(a_, r):
+                E = np.outer(U[:, a_], U[:, b_])
+                Pb.append(E + E.T if a_ != b_ else E)
+    return np.array(Pb)
+
+
 @dataclass(frozen=True)
 class _Value:
     value: object
@@ -478,7 +494,8 @@ class FiringSets(Problem):
     """
 
     def __init__(self, loop, forms, solver: str = "CLARABEL", *, sets=None, mirror: bool = True, free=None):
-        from .symmetry import forms_invariant, mirror as mirror_of
+        from .symmetry import forms_invariant
+        from .symmetry import mirror as mirror_of
 
         super().__init__(loop, forms, solver)
         self.sets = ([tuple([True] * loop.N)] if forms.always else loop.firing_sets()) if sets is None else list(sets)
@@ -508,18 +525,7 @@ class FiringSets(Problem):
             bases = [np.eye(dim)]
             self._rep = list(range(len(sets)))
             pairs = loop.pair_matrices
-        # P = Σ_k x_k P_k over a basis of the symmetric matrices of the form U Y Uᵀ (U: the bases): every LMI is then
-        # one affine expression of x with numeric coefficients (a few cvxpy atoms each: compiled in a fraction of
-        # the time the matrix expressions take)
-        Pb = []
-        for U in bases:
-            r = U.shape[1]
-            for a_ in range(r):
-                for b_ in range(a_, r):
-                    E = np.outer(U[:, a_], U[:, b_])
-                    Pb.append(E + E.T if a_ != b_ else E)
-        Pb = np.array(Pb)
-        self._Pbasis = Pb
+        self._Pbasis = Pb = _symmetric_basis(bases)
         x = self._x = cp.Variable(len(Pb))
         self.kappa = cp.Parameter(nonneg=True)
         self.tau = tau = cp.Variable((len(self._rep), N))

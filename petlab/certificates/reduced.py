@@ -108,6 +108,64 @@ def tree_coordinates(loop) -> tuple:
     return np.array(rows), np.array(block)
 
 
+class _TreeMaps:
+    """The loop's maps in :func:`tree_coordinates` (the rounding residue below 1e-13 of each largest entry dropped),
+    the block of every coordinate, the model-error blocks, and the banded pattern of P̂ (:class:`Local`)."""
+
+    def __init__(self, loop):
+        N, n, dim = loop.N, loop.n, loop.dim
+        T, block = tree_coordinates(loop)
+        Ti = np.linalg.inv(T)
+
+        def chop(X):
+            X = np.asarray(X, dtype=float)
+            return np.where(np.abs(X) > 1e-13 * max(np.abs(X).max(), 1e-300), X, 0.0)
+
+        self.T, self.block = T, block
+        self.D = D = chop(T @ loop.step_delta(tuple([False] * N)) @ Ti)
+        self.M = np.eye(dim) + D
+        self.Q = None  # forms() sets them
+        self.nb = nb = int(block.max()) + 1
+        self.onehot = onehot = np.zeros((dim, nb))
+        onehot[np.arange(dim), block] = 1.0
+        self.e_blocks = e_blocks = [int(block[np.flatnonzero(T[:, loop.nx + i * n])[0]]) for i in range(N)]
+        self.pos = pos = np.arange(nb)
+        is_e = np.isin(pos, e_blocks)
+        self.Ppat = Ppat = (np.abs(pos[:, None] - pos[None, :]) <= LOCAL_BANDWIDTH) & ~(
+            is_e[:, None] & is_e[None, :] & (pos[:, None] != pos[None, :]))
+        self.full = (onehot @ Ppat @ onehot.T) > 0
+        self._Ti = Ti
+        self._chop = chop
+
+    def forms(self, Q):
+        """The trigger's forms in the tree coordinates."""
+        self.Q = [self._chop(self._Ti.T @ q @ self._Ti) for q in Q]
+        return self
+
+    def bpat(self, X):
+        """The block pattern of a matrix."""
+        return (self.onehot.T @ (np.abs(X) > 0) @ self.onehot) > 0
+
+
+def _window_lmis(tm, L0pat, m, cons, scatter):
+    """``L_0 − Σ G_i`` as a sum of matrices ``H_c ⪯ −mI`` on consecutive windows of blocks as wide as L_0's band
+    (appended to ``cons``); returns ``scatter + Σ_c E_c H_c E_cᵀ``."""
+    import cvxpy as cp
+    import scipy.sparse as sps
+
+    dim, nb, block = len(tm.block), tm.nb, tm.block
+    ii, jj = np.nonzero(L0pat)
+    w = int(np.max(np.abs(ii - jj))) if len(ii) else 0
+    for k in range(max(1, nb - w)):
+        Cb = np.arange(k, min(nb, k + w + 1))
+        C = np.flatnonzero(np.isin(block, Cb))
+        H = cp.Variable((len(C), len(C)), symmetric=True)
+        E = sps.csc_matrix((np.ones(len(C)), (C, np.arange(len(C)))), shape=(dim, len(C)))
+        cons.append(H << -m * np.eye(len(C)))
+        scatter = scatter + E @ H @ E.T
+    return scatter
+
+
 class PerAgent(Problem):
     """The reduced SDP of ``regions="per-agent"``: 2N LMIs instead of one per firing set (module notes).
 
@@ -150,7 +208,7 @@ class PerAgent(Problem):
         import cvxpy as cp
 
         loop, forms = self.loop, self.forms
-        N, n, nx, dim, h = loop.N, loop.n, loop.nx, loop.dim, loop.h
+        N, n, nx, dim = loop.N, loop.n, loop.nx, loop.dim
         Pxx = cp.Variable((nx, nx), symmetric=True)
         Pxe = cp.Variable((nx, N * n))
         blocks = [cp.Variable((n, n), symmetric=True) for _ in range(N)]
@@ -265,32 +323,11 @@ class Local(PerAgent):
         import scipy.sparse as sps
 
         loop, forms = self.loop, self.forms
-        N, n, dim, h = loop.N, loop.n, loop.dim, loop.h
-        T, block = tree_coordinates(loop)
-        Ti = np.linalg.inv(T)
-        self.T = T
-
-        def chop(X):
-            X = np.asarray(X, dtype=float)
-            return np.where(np.abs(X) > 1e-13 * max(np.abs(X).max(), 1e-300), X, 0.0)
-
-        D = chop(T @ loop.step_delta(tuple([False] * N)) @ Ti)
-        M = np.eye(dim) + D
-        Q = [chop(Ti.T @ q @ Ti) for q in forms.Q]
-        nb = int(block.max()) + 1
-        onehot = np.zeros((dim, nb))
-        onehot[np.arange(dim), block] = 1.0
-
-        def bpat(X):  # block pattern of a matrix
-            return (onehot.T @ (np.abs(X) > 0) @ onehot) > 0
-
-        e_blocks = [int(block[np.flatnonzero(T[:, loop.nx + i * n])[0]]) for i in range(N)]
-        pos = np.arange(nb)
-        is_e = np.isin(pos, e_blocks)
-        Ppat = (np.abs(pos[:, None] - pos[None, :]) <= LOCAL_BANDWIDTH) & ~(is_e[:, None] & is_e[None, :] &
-                                                                             (pos[:, None] != pos[None, :]))
+        N, dim, h = loop.N, loop.dim, loop.h
+        tm = _TreeMaps(loop).forms(forms.Q)
+        self.T = tm.T
+        D, M, Q, block, e_blocks, full = tm.D, tm.M, tm.Q, tm.block, tm.e_blocks, tm.full
         # P̂ from its free entries (the pattern's upper triangle): P̂ = reshape(B p)
-        full = (onehot @ Ppat @ onehot.T) > 0
         iu = [(a, b) for a in range(dim) for b in range(a, dim) if full[a, b]]
         r, c, v = [], [], []
         for k, (a, b) in enumerate(iu):
@@ -308,28 +345,47 @@ class Local(PerAgent):
         Ds, Ms = sps.csr_matrix(D), sps.csr_matrix(M)
         m = LOCAL_SOLVER_MARGIN * t * (_agent_margin_scale(loop) + self.kappa)
         L0 = (Ds.T @ Ph @ Ds + Ds.T @ Ph + Ph @ Ds) / h + self.kappa * Ph
-        L0pat = bpat(np.abs(D).T @ full @ np.abs(D) + full)
+        L0pat = tm.bpat(np.abs(D).T @ full @ np.abs(D) + full)
         for i in range(N):
             L0 = L0 - tau[i] * Q[i]
-            L0pat |= bpat(Q[i])
+            L0pat |= tm.bpat(Q[i])
         d_rows = np.flatnonzero(~np.isin(block, e_blocks))
         Ed = np.zeros((len(d_rows), dim))
         Ed[np.arange(len(d_rows)), d_rows] = 1.0
         cons = [cp.sum(p[[k for k, (a, b) in enumerate(iu) if a == b]]) <= t, self.c >= np.abs(forms.kappa) @ tau]
         # the normalisation on its own band (a sum of windowed LMIs would be cheaper; one LMI of size dim is fine)
         cons.append(Ph - (N - 1) * Ed.T @ Ed >> LOCAL_SOLVER_MARGIN * t * np.eye(dim))
+        scatter = _window_lmis(tm, L0pat, m, cons, self._slack_lmis(tm, Ph, Ms, tau, m, cons))
+        ii, jj = np.nonzero(L0pat)
+        w = int(np.max(np.abs(ii - jj))) if len(ii) else 0
+        cover = (tm.onehot @ (L0pat | (np.abs(tm.pos[:, None] - tm.pos[None, :]) <= w)) @ tm.onehot.T) > 0
+        rows = np.flatnonzero(cover.ravel())
+        Sel = sps.csc_matrix((np.ones(len(rows)), (np.arange(len(rows)), rows)), shape=(len(rows), dim * dim))
+        cons.append(Sel @ cp.vec(L0 - scatter, order="C") == 0)
+        # every entry outside the windows must vanish in L0 by structure (L0's band is w)
+        objective = self.c if self.has_constant else t * 1e-6
+        return cp.Problem(cp.Minimize(objective), cons)
+
+    def _slack_lmis(self, tm, Ph, Ms, tau, m, cons):
+        """Agent i's slack G_i on the blocks L_i touches: ``G_i ⪯ −mI`` and ``G_i + L_i ⪯ −mI`` (appended to
+        ``cons``); returns ``Σ_i E_i G_i E_iᵀ``."""
+        import cvxpy as cp
+        import scipy.sparse as sps
+
+        loop = self.loop
+        dim, h, block, e_blocks, M, Q = loop.dim, loop.h, tm.block, tm.e_blocks, tm.M, tm.Q
         scatter = 0
         self.G, self._J = [], []
-        for i in range(N):
+        for i in range(loop.N):
             Pi = np.zeros(dim)
             Pi[block == e_blocks[i]] = 1.0
             Pi = sps.diags(Pi)
             Y = Pi @ Ph + Ph @ Pi - Pi @ Ph @ Pi
             Li = -(Ms.T @ Y @ Ms) / h + 2 * tau[i] * Q[i]
-            Ypat = np.zeros((nb, nb), dtype=bool)
-            Ypat[e_blocks[i], :] = Ppat[e_blocks[i], :]
+            Ypat = np.zeros((tm.nb, tm.nb), dtype=bool)
+            Ypat[e_blocks[i], :] = tm.Ppat[e_blocks[i], :]
             Ypat |= Ypat.T
-            Lpat = bpat(np.abs(M).T @ (onehot @ Ypat @ onehot.T) @ np.abs(M)) | bpat(Q[i])
+            Lpat = tm.bpat(np.abs(M).T @ (tm.onehot @ Ypat @ tm.onehot.T) @ np.abs(M)) | tm.bpat(Q[i])
             Jb = np.flatnonzero(Lpat.any(axis=0))
             J = np.flatnonzero(np.isin(block, Jb))
             G = cp.Variable((len(J), len(J)), symmetric=True)
@@ -339,22 +395,7 @@ class Local(PerAgent):
             scatter = scatter + E @ G @ E.T
             self.G.append(G)
             self._J.append(J)
-        ii, jj = np.nonzero(L0pat)
-        w = int(np.max(np.abs(ii - jj))) if len(ii) else 0
-        for k in range(max(1, nb - w)):
-            Cb = np.arange(k, min(nb, k + w + 1))
-            C = np.flatnonzero(np.isin(block, Cb))
-            H = cp.Variable((len(C), len(C)), symmetric=True)
-            E = sps.csc_matrix((np.ones(len(C)), (C, np.arange(len(C)))), shape=(dim, len(C)))
-            cons.append(H << -m * np.eye(len(C)))
-            scatter = scatter + E @ H @ E.T
-        cover = (onehot @ (L0pat | (np.abs(pos[:, None] - pos[None, :]) <= w)) @ onehot.T) > 0
-        rows = np.flatnonzero(cover.ravel())
-        Sel = sps.csc_matrix((np.ones(len(rows)), (np.arange(len(rows)), rows)), shape=(len(rows), dim * dim))
-        cons.append(Sel @ cp.vec(L0 - scatter, order="C") == 0)
-        # every entry outside the windows must vanish in L0 by structure (L0's band is w)
-        objective = self.c if self.has_constant else t * 1e-6
-        return cp.Problem(cp.Minimize(objective), cons)
+        return scatter
 
     def solution(self, kappa: float):
         # ``(P in ξ, multipliers)`` (``P = TᵀP̂T``) and the slacks in ξ kept for :meth:`slacks`, or None.
