@@ -124,7 +124,8 @@ DOCTESTS := petlab/graph.py petlab/system.py petlab/consensus.py petlab/design.p
             petlab/strategies.py petlab/results.py petlab/simulate.py petlab/bounds.py petlab/sweep.py \
             $(sort $(wildcard petlab/certificates/*.py))
 
-test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
+test: $(STAMP) ## ruff (pyflakes and imports), every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
+	$(BIN)/ruff check --no-cache .
 	PETLAB_SAVE=0 $(PY) -m pytest -q -p no:cacheprovider --doctest-modules $(DOCTESTS)
 	PETLAB_SAVE=0 $(PY) -m pytest -q $(NBVAL) tests $(NOTEBOOKS)
 

@@ -129,7 +129,7 @@ def solve_ivp_simulate(system, x0, *, sampling_period, horizon, strategy, eta, s
     TRIG = np.zeros((steps + 1, N), dtype=bool)
     TRIG[0] = True
     keys = list(yn)
-    prev = None
+    prev = ysp_prop = ynp_prop = None  # the models at the end of the previous period (set by its step)
 
     def rhs(_t, s, u):
         S = s.reshape(-1, n)
@@ -332,8 +332,8 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     agents: ``regions="all"`` for N = 4 and 6 (2^N LMIs), ``regions="per-agent"`` for N = 4, 6, 8, 10 (2N
     LMIs), ``regions="local"`` for N = 4, 6, 8, 10, 20; what is not run is recorded with the reason (``not_run``).
     """
-    from petlab.products.certificate_tables import RULES, rule_strategy
     from petlab.certificates import RATE_FLOOR
+    from petlab.products.certificate_tables import RULES, rule_strategy
 
     cfg = petlab.load_paper_example()
     system = cfg.system()
@@ -392,8 +392,8 @@ def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
     has, for every delay in [0, 0.014] s (p = 0…7) and for the paper's set {0.010, 0.012, 0.014} s; then
     the paper's four agents with its delays, which the method refuses (the count is recorded).
     """
-    from petlab.products.certificate_tables import DELAY_SETTINGS, two_agent_system
     from petlab.certificates import certify_delayed, problem_size
+    from petlab.products.certificate_tables import DELAY_SETTINGS, two_agent_system
 
     cfg = petlab.load_paper_example()
     h = cfg.sampling_period

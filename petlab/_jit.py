@@ -9,8 +9,16 @@ import math
 import numba as nb
 import numpy as np
 
-from ._kernel_codes import (DONE, EXACT_DISAGREEMENT_N, NEED_DRAWS, NEED_SPACE, NONFINITE_STATE, NONFINITE_TRIGGER,
-                            PAUSED, REFRESH_EVERY)
+from ._kernel_codes import (
+    DONE,
+    EXACT_DISAGREEMENT_N,
+    NEED_DRAWS,
+    NEED_SPACE,
+    NONFINITE_STATE,
+    NONFINITE_TRIGGER,
+    PAUSED,
+    REFRESH_EVERY,
+)
 
 njit = nb.njit(cache=True, nogil=True, error_model="numpy")
 

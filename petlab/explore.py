@@ -17,7 +17,6 @@ drawn once after it, with the latest values (the latest control state wins).
 
 from __future__ import annotations
 
-import io
 import os
 import threading
 import time

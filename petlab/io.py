@@ -143,12 +143,12 @@ def provenance(out=None) -> dict:
 
 
 def json_default(o):
-    """What :func:`json.dumps` writes for numpy arrays and scalars and for tuples (its ``default=``).
+    """What ``json.dumps`` writes for numpy arrays and scalars and for tuples (its ``default=``).
 
     Parameters
     ----------
     o : object
-        A value :mod:`json` does not know.
+        A value the ``json`` module does not know.
 
     Returns
     -------
@@ -157,7 +157,7 @@ def json_default(o):
     Raises
     ------
     TypeError
-        For anything else (as :func:`json.dumps` expects).
+        For anything else (as ``json.dumps`` expects).
     """
     import numpy as np
 

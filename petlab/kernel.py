@@ -93,7 +93,7 @@ def compiled() -> dict:
 def run(runs: np.ndarray, args: tuple, parallel: bool) -> None:
     """Advance the runs ``runs`` (indices into the leading axis of the state arrays in ``args``).
 
-    ``args`` are the arguments of :func:`petlab._jit.run_one` after the run index: ``mu_stop`` and the groups
+    ``args`` are the arguments of the compiled ``petlab._jit.run_one`` after the run index: ``mu_stop`` and the groups
     :class:`RunLimits`, :class:`Model`, :class:`Topology`, :class:`Rule`, :class:`Channels`, :class:`Draws`,
     :class:`State`, :class:`Record`.
 

@@ -138,11 +138,11 @@ def subplots(*args, fig=None, **kwargs):
     Parameters
     ----------
     *args
-        ``nrows, ncols`` as :func:`matplotlib.pyplot.subplots`.
+        ``nrows, ncols`` as ``matplotlib.pyplot.subplots``.
     fig : matplotlib.figure.Figure, optional
         A Figure to draw on again.
     **kwargs
-        As :func:`matplotlib.pyplot.subplots` (``figsize``, ``sharex``, …).
+        As ``matplotlib.pyplot.subplots`` (``figsize``, ``sharex``, …).
 
     Returns
     -------

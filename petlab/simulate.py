@@ -61,7 +61,7 @@ from ._validate import (
 from .consensus import check_system
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
-from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, Recording, SimulationResult, recording_bytes
+from .results import MESSAGE_FIELDS, RECORD_MODES, EnsembleResult, Recording, SimulationResult, recording_bytes
 from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, dead_time_of, get_strategy
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]

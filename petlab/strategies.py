@@ -72,7 +72,7 @@ __all__ = [
     "Periodic",
     "ZOH",
     "Continuous",
-    "STRATEGY_NAMES",
+    "STRATEGY_NAMES",  # noqa: F822 (computed on access: the module's __getattr__)
     "get_strategy",
     "register_strategy",
     "quad_form",

@@ -629,9 +629,8 @@ def _write_run(out: Path, spec: dict, row: dict) -> None:
 
 def _local_executor(workers: int):
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     import threading
+    from concurrent.futures import ProcessPoolExecutor
 
     # fork is cheap (no re-import of petlab in each worker) but unsafe when other threads exist
     # (a dask client, a Jupyter kernel): a lock held at fork time stays locked in the child; spawn then
@@ -766,7 +765,6 @@ def run_sweep(
     >>> res.table["eta"].tolist()
     [2.0, 10.85]
     """
-    import pandas as pd
 
     if not isinstance(grid, SweepGrid):
         grid = load_grid(grid)

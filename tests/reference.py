@@ -21,9 +21,8 @@ this file does not know raises.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
-
 import scipy.integrate as sint
+import scipy.linalg as sla
 
 from petlab.delays import make_delay_model
 from petlab.strategies import RuleContext, Strategy
@@ -371,7 +370,7 @@ def eta_reference(system, x0, h, b, d=None, *, include_lambda_bar=False):
     t1 = theorem1_reference(system, x0)
     A, B, P = (np.asarray(M, dtype=float) for M in (system.A, system.B, system.P))
     c1 = 2 * float(system.c)
-    N, n, Ni = t1.N, t1.n, t1.Ni.astype(float)
+    N, Ni = t1.N, t1.Ni.astype(float)
     nPBBP = _spectral_norm(P @ B @ B.T @ P)
     be = np.sqrt(Ni * N * (N - 1) * (b / 2 + 1 / (2 * b)))
     L2 = t1.lambda_max_L**2 / t1.lambda_min_Lhat  # z̄_i²/V_M of eq:zibar

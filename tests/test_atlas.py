@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from petlab import Graph, MultiAgentSystem, bounds
-from petlab.design import riccati_design
 from petlab._validate import PetlabValueError
+from petlab.design import riccati_design
 from petlab.parallel import map_cases
 from petlab.products import atlas
 

@@ -17,14 +17,21 @@ go to ``build/screenshots/`` for a person to look at.  Without Chromium the modu
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import statistics
 import time
 
 import pytest
-from browser_harness import (ROOT, SCREENSHOTS, ExplorerPage, jupyter_api, jupyterlab_server, launch_browser,
-                             new_page, require_chromium)
+from browser_harness import (
+    ROOT,
+    SCREENSHOTS,
+    ExplorerPage,
+    jupyter_api,
+    jupyterlab_server,
+    launch_browser,
+    new_page,
+    require_chromium,
+)
 
 require_chromium()
 pytestmark = pytest.mark.browser

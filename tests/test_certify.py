@@ -9,8 +9,19 @@ import pytest
 
 import petlab
 from petlab import PetlabValueError
-from petlab.certificates import (RATE_FLOOR, SIGMA_FLOOR, VERIFY_RTOL, Certificate, FiringSets, attack_certificate, certify,
-                                 lifted_loop, max_sigma, search_rate, verify_certificate)
+from petlab.certificates import (
+    RATE_FLOOR,
+    SIGMA_FLOOR,
+    VERIFY_RTOL,
+    Certificate,
+    FiringSets,
+    attack_certificate,
+    certify,
+    lifted_loop,
+    max_sigma,
+    search_rate,
+    verify_certificate,
+)
 from petlab.certificates.search import lifted_problem
 from petlab.certificates.symmetry import mirror
 from petlab.strategies import Strategy, const, quad

@@ -12,7 +12,7 @@ import pytest
 from reference import reference_simulate
 
 import petlab
-from petlab.strategies import Internal, Strategy, const, internal, quad
+from petlab.strategies import Internal, Strategy, internal, quad
 
 BUILT_IN = ["theorem2", "theorem3", "theorem3-state", "periodic", "zoh", "zoh-theorem2"]
 RTOL = 1e-10
@@ -157,8 +157,9 @@ def test_faults_and_delays_above_the_bound_match_the_oracle(paper_system):
 def test_other_delay_models(paper_system, delays, monkeypatch):
     """No delay and a fixed delay (drawn ahead), a trace asked broadcast by broadcast, and a trace whose
     delays exceed every bound seen so far (the arrival buckets grow during the run)."""
-    import petlab.kernel as kernel
     from conftest import PAPER_X0
+
+    import petlab.kernel as kernel
 
     grown = []
     rebucket = kernel.rebucket
@@ -340,8 +341,9 @@ def test_models_older_than_the_power_table_are_bridged(paper_system, monkeypatch
     table cut to its minimum (64 entries) most gaps between two messages on a link are longer than
     the table, and the run must still equal the oracle, with recorded models that follow
     y_ji(t_μ) = G y_ji(t_{μ−1}) between arrivals (eq:models)."""
-    import petlab.kernel as kernel
     from conftest import PAPER_X0
+
+    import petlab.kernel as kernel
 
     monkeypatch.setattr(kernel, "POWER_TABLE_FLOATS", 1)
     kw = dict(sampling_period=0.002, horizon=2.0, strategy="theorem3-state", eta=10.85, delay_bound=0.014,
@@ -394,6 +396,7 @@ def test_a_dead_time_matches_the_oracle(paper_system, mode):
     ``"name:dead_time=25"``) = the oracle told the dead time by its own argument: events identical, states
     to 1e-10; no agent broadcasts twice within 25 steps, and without it agents do (the case exercises it)."""
     from conftest import PAPER_X0
+
     from petlab.strategies import with_dead_time
 
     kw = dict(sampling_period=0.002, horizon=1.0, eta=0.05, sigma=0.002, delay_bound=0.014,

@@ -4,8 +4,16 @@ import numpy as np
 import pytest
 
 import petlab
-from petlab.certificates import (DelaySet, attack_delayed, certify_delayed, delay_set, delayed_loop, problem_size,
-                                 trigger_forms, verify_certificate)
+from petlab.certificates import (
+    DelaySet,
+    attack_delayed,
+    certify_delayed,
+    delay_set,
+    delayed_loop,
+    problem_size,
+    trigger_forms,
+    verify_certificate,
+)
 from petlab.certificates.modes import network
 from petlab.strategies import get_strategy
 

@@ -18,9 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SITE = ROOT / "build" / "docs"
 sys.path.insert(0, str(ROOT / "docs"))
 
-from check_links import broken_links  # noqa: E402
-
 from browser_harness import SCREENSHOTS, launch_browser, new_page, require_chromium  # noqa: E402  (the shared harness)
+from check_links import broken_links  # noqa: E402
 
 
 def _build_site() -> subprocess.CompletedProcess:

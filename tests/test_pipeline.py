@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from petlab.products import pipeline
 from petlab.paths import NOTEBOOKS, ROOT
+from petlab.products import pipeline
 
 NB = {p.stem: p for p in pipeline.notebook_paths()}
 

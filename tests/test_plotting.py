@@ -89,7 +89,7 @@ def test_discretisation_error_arrows_are_sample_differences(runs):
     fig = plotting.plot_discretisation_errors(r, 4, 3, 40)
     arrows = [a for a in fig.axes[0].texts if a.arrow_patch is not None]
     (arr,) = arrows
-    (x0, y0), (x1, y1) = arr.xy, arr.xyann
+    (_, y0), (_, y1) = arr.xy, arr.xyann
     assert np.isclose(y0 - y1, r.x[39, 3, 0] - r.x[40, 3, 0])
 
 

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from test_fuzz import to_toml  # the suite's small TOML writer (conftest puts tests/ on the path)
 
 import petlab
 from petlab import preflight
 from petlab.cli import main
 from petlab.config import config_from_dict, run_config
 from petlab.system import c2d_zoh
-from test_fuzz import to_toml  # the suite's small TOML writer (conftest puts tests/ on the path)
 
 VE = petlab.PetlabValueError
 

@@ -49,8 +49,8 @@ def test_terms_are_frozen():
 
 def test_theorem3_rules_need_p_at_least_one_and_accept_p_equal_one(paper_system):
     import pytest
-
     from conftest import PAPER_X0
+
     from petlab import PetlabValueError
     from petlab.strategies import RuleContext
 
@@ -65,9 +65,9 @@ def test_theorem3_rules_need_p_at_least_one_and_accept_p_equal_one(paper_system)
 
 def test_a_batch_of_the_printed_rule_with_different_initial_states_equals_its_single_runs(paper_system):
     """theorem3's constant terms depend on V(0): a batch must build them per run (depends_on_x0)."""
-    import petlab
     from conftest import PAPER_X0
 
+    import petlab
     from petlab.strategies import Theorem3, Theorem3State
 
     assert Theorem3.depends_on_x0 is True and Theorem3State.depends_on_x0 is False
@@ -95,8 +95,8 @@ def test_register_strategy_refuses_bad_names():
 def test_the_cached_theorem3_constants_follow_strict(paper_system):
     """RuleContext caches Theorem 3's constants; asking again with the other ``strict`` recomputes them."""
     import pytest
-
     from conftest import PAPER_X0
+
     from petlab import PetlabValueError
     from petlab.strategies import RuleContext
 
@@ -145,9 +145,9 @@ def test_zoh_names_follow_their_base():
 def test_the_printed_rule_refuses_a_delay_bound_beyond_its_condition(paper_system):
     """theorem3's constants are taken strictly: Υ ≥ 1/b_e is an error, not NaN thresholds."""
     import pytest
+    from conftest import PAPER_X0
 
     import petlab
-    from conftest import PAPER_X0
 
     with pytest.raises(petlab.PetlabValueError, match="Theorem 3 needs Upsilon < 1/b_e"):
         petlab.simulate(paper_system, PAPER_X0, sampling_period=0.002, horizon=0.01, eta=10.85, strategy="theorem3",
@@ -156,9 +156,10 @@ def test_the_printed_rule_refuses_a_delay_bound_beyond_its_condition(paper_syste
 
 def test_theorem2_with_b_other_than_one_equals_the_oracle(paper_system):
     """eq:kekz's coefficients carry b and 1/b in different places: with b = 1 a swap would not show."""
-    import petlab
     from conftest import PAPER_X0
     from reference import reference_simulate
+
+    import petlab
 
     for strategy in ("theorem2", "theorem3-state"):
         kw = dict(sampling_period=0.002, horizon=0.2, eta=10.85, b=0.4, strategy=strategy, delay_bound=0.006,

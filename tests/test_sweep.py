@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -224,7 +224,6 @@ _REAL_RUN_BATCH = sweep.run_batch
 
 def _dies_at_d_0008(batch):
     """A worker that dies (as if killed) on the batches with delay_bound = 0.008 (module level: picklable)."""
-    import os
 
     if batch[0]["config"]["trigger"]["delay_bound"] == 0.008:
         os._exit(9)
@@ -457,5 +456,5 @@ def test_without_wall_times_the_written_table_is_byte_identical(tmp_path):
                                  "grid": {"eta": [5.0, 10.85]}})
     a = sweep.run_sweep(grid, tmp_path / "a", workers=1, wall_times=False)
     b = sweep.run_sweep(grid, tmp_path / "b", workers=1, wall_times=False)
-    assert "wall_s" not in a.table.columns
+    assert "wall_s" not in a.table.columns and "wall_s" not in b.table.columns
     assert (tmp_path / "a" / "sweep.csv").read_bytes() == (tmp_path / "b" / "sweep.csv").read_bytes()

@@ -87,7 +87,7 @@ def group_page(group: str) -> str:
     if ns is not None:
         dotted, members = ns
         title = f"The namespace ``{dotted}``"
-        lines += [title, "-" * len(title), "", f".. automodule:: {dotted}", "   :no-index:", ""]
+        lines += [title, "-" * len(title), "", f".. automodule:: {dotted}", ""]
         lines += _objects(importlib.import_module(dotted), members)
     return "\n".join(lines)
 
@@ -185,7 +185,6 @@ def citations() -> dict[str, list[tuple[str, str]]]:
 
     ``kind`` is ``"module"``, ``"object"`` (documented: linked) or ``"text"`` (not documented).
     """
-    import petlab
 
     flat = {}  # id(object) -> the name a group page documents it under (the first: petlab.<name>)
     for prefix, name, value in reversed(_documented()):

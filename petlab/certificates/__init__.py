@@ -38,9 +38,20 @@ from .loops import DelayedLoop, LiftedLoop, Loop, LoopTrace, Replay, delayed_loo
 from .modes import DelaySet, Transition, delay_set, problem_size
 from .problems import MAX_LMIS, Delayed, FiringSets, Problem
 from .reduced import LOCAL_BANDWIDTH, LOCAL_SOLVER_MARGIN, VERIFY_ALL_MAX_N, Local, PerAgent
-from .sdp import (C_ROUND_UP, INTERSAMPLE_POINTS, RATE_FLOOR, RATE_START, SEARCH_RTOL, SIGMA_FLOOR, SOLVER_MARGIN,
-                  SOLVER_OPTIONS, SOLVERS, STATUSES, VERIFY_RTOL)
-from .search import (REGIONS, SigmaSearch, certify, certify_delayed, max_sigma, search_rate, sigma_search)
+from .sdp import (
+                  C_ROUND_UP,
+                  INTERSAMPLE_POINTS,
+                  RATE_FLOOR,
+                  RATE_START,
+                  SEARCH_RTOL,
+                  SIGMA_FLOOR,
+                  SOLVER_MARGIN,
+                  SOLVER_OPTIONS,
+                  SOLVERS,
+                  STATUSES,
+                  VERIFY_RTOL,
+)
+from .search import REGIONS, SigmaSearch, certify, certify_delayed, max_sigma, search_rate, sigma_search
 from .verify import Verification, verify_certificate
 
 __all__ = [

@@ -237,8 +237,7 @@ def _spawned_map(func, cases, workers: int) -> list:
 def _delayed_case(case) -> dict:
     """One row of ``certificates_delays.csv`` with delays (a worker's job): certify at the rate without delays, a
     tenth of it, or RATE_FLOOR, then attack."""
-    from ..certificates import RATE_FLOOR
-    from ..certificates import attack_delayed, certify_delayed, delay_set
+    from ..certificates import RATE_FLOOR, attack_delayed, certify_delayed, delay_set
 
     cfg, rule, spec, sigma, dl, d, r0, starts, seeds, smax = case
     h = cfg.sampling_period
