@@ -19,9 +19,24 @@ from importlib import resources
 from pathlib import Path
 
 # ROOT, DATA, FIGURES and NOTEBOOKS are module attributes computed on access (__getattr__ below)
-__all__ = ["PAPER_EXAMPLE", "package_file", "checkout", "in_repository"]
+__all__ = ["PAPER_EXAMPLE", "package_file", "checkout", "in_repository", "writes_allowed", "SAVE_ENV"]
+
+#: The environment variable that, set to "0", keeps a notebook run from writing any file (the test suite sets it).
+SAVE_ENV = "PETLAB_SAVE"
 
 _REPOSITORY = {"ROOT": (), "DATA": ("data",), "FIGURES": ("figures",), "NOTEBOOKS": ("notebooks",)}
+
+
+def writes_allowed() -> bool:
+    """Whether a notebook run may write its products (figures, tables): unless ``PETLAB_SAVE=0`` (:data:`SAVE_ENV`).
+
+    Returns
+    -------
+    bool
+    """
+    import os
+
+    return os.environ.get(SAVE_ENV, "1") != "0"
 
 
 def package_file(name: str) -> Path:
