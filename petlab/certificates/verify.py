@@ -93,6 +93,15 @@ class SProcedureLMI:
         L = (L + L.T) / 2
         return float(np.linalg.eigvalsh(L)[-1]), scale, need
 
+    def detail(self) -> str:
+        """What a failure line adds (nothing: the label names the transition).
+
+        Returns
+        -------
+        str
+        """
+        return ""
+
 
 @dataclass(frozen=True)
 class SplitLMI:
@@ -138,8 +147,8 @@ class SplitLMI:
         """
         return [max(float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats) for _, mats in self.pieces]
 
-    def worst(self) -> str:
-        """The piece with the largest bound and its matrices' largest eigenvalues, as a line.
+    def detail(self) -> str:
+        """The piece with the largest bound and its matrices' largest eigenvalues, for a failure line.
 
         Returns
         -------
@@ -147,7 +156,7 @@ class SplitLMI:
         """
         tops = [[float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats] for _, mats in self.pieces]
         k = int(np.argmax([max(t) for t in tops]))
-        return f"{self.pieces[k][0]} ({', '.join(f'{t:.3g}' for t in tops[k])})"
+        return f" (the largest: {self.pieces[k][0]} ({', '.join(f'{t:.3g}' for t in tops[k])}))"
 
 
 @dataclass(frozen=True)
@@ -221,8 +230,7 @@ def recheck(lmis, storages, pairs, *, rate: float, c_per_h: float, multipliers, 
         m = -top / scale
         lmi_margin = min(lmi_margin, m)
         if m < VERIFY_RTOL:
-            detail = f" (the largest: {q.worst()})" if isinstance(q, SplitLMI) else ""
-            failures.append(f"{q.label}: largest eigenvalue {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}{detail}")
+            failures.append(f"{q.label}: largest eigenvalue {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}{q.detail()}")
         if c_per_h < need:
             failures.append(f"{q.label}: c/h = {c_per_h:.6g} < {need:.6g} (the homogenised constant)")
     pmin = bmin = np.inf
