@@ -9,7 +9,18 @@ against the ``periodic`` and ``continuous`` baselines at the same h and d.
 Redraws update the existing artists (``set_data``, ``set_segments``, ``set_text``) of one Figure on its
 own Agg canvas, which is encoded once to PNG and put into an ``ipywidgets.Image``: no figure is built
 after the first.  Redraws run in one worker thread, one at a time; changes made during a redraw are
-drawn once after it, with the latest values (the latest control state wins).
+drawn once after it, with the latest values (the latest control state wins).  The run is recorded
+decimated to the points drawn (``record="states"``), and a redraw that only brings a certificate
+reuses the last run.
+
+Is what the explorer shows guaranteed?  For the current rule, σ, η, b, h and delays the explorer asks
+:mod:`petlab._certifier` (the certificate method of :func:`petlab.certify` behind one adapter) for the
+certificate's status, the certified ultimate bound on ``max_ij ‖x_i − x_j‖`` (a band around the agents'
+mean on the states' panel, a line on the trade-off panel) and σ_max; solves run in a worker process,
+one at a time, the latest request first, and the picture says "certifying…" until the answer comes;
+a redraw never waits for a solve.  Moving η rescales a certified bound without a solve when the rule's
+constants are proportional to η.  A target on the ultimate disagreement gives the certified (σ, η)
+with the fewest broadcasts (the trade-off of ``make certify``), and a button moves the controls there.
 
 ``petlab.explore`` runs in JupyterLab, in Voilà (``make app``) and anywhere ipywidgets render; it needs
 ``ipywidgets`` (the ``notebooks`` extra).
@@ -24,6 +35,7 @@ import time
 
 import numpy as np
 
+from ._certifier import RELATIVE_MODELS
 from ._validate import PetlabError, PetlabTypeError, PetlabValueError
 
 __all__ = ["explore", "Explorer", "CONTROLS"]
@@ -32,9 +44,11 @@ __all__ = ["explore", "Explorer", "CONTROLS"]
 CONTROLS = {"eta": "eta", "sigma": "sigma", "b": "b", "h": "sampling_period", "d": "delay_bound",
             "strategy": "strategy", "horizon": "horizon", "seed": "seed"}
 _MAX_POINTS = 1500  # per state line: the picture is ~450 px wide
+_CERTIFIED = "#2e8b57"  # the certified bound's colour (band, line, verdict)
 
 
-def explore(config_or_system=None, *, x0=None, sampling_period=None, eta=None, dpi: int = 80, **values):
+def explore(config_or_system=None, *, x0=None, sampling_period=None, eta=None, dpi: int = 80, certify: bool = True,
+            certificates="auto", **values):
     """The explorer widget for a configuration or a system (default: the paper's example).
 
     Parameters
@@ -49,6 +63,13 @@ def explore(config_or_system=None, *, x0=None, sampling_period=None, eta=None, d
         h and η (for a system; for a configuration they override its values).
     dpi : int, optional
         Resolution of the picture (80: about 880 × 420 pixels).
+    certify : bool, optional
+        Show the certificate of each setting (:func:`petlab.certify`, computed in a worker process) and the
+        design from a target; False: the runs only.
+    certificates : path, "auto" or None, optional
+        A folder of ``make certify``'s tables (``data/certificates``) whose rows for the paper's example
+        are known without a solve; ``"auto"``: that folder of the petlab checkout around the current
+        folder, if there is one.
     **values
         Initial values of the controls (:data:`petlab.explore.CONTROLS`: ``eta``, ``sigma``, ``b``, ``h``, ``d``,
         ``strategy``, ``horizon``, ``seed``).
@@ -67,7 +88,7 @@ def explore(config_or_system=None, *, x0=None, sampling_period=None, eta=None, d
     cfg = _as_config(config_or_system, x0=x0, sampling_period=sampling_period, eta=eta)
     if cfg.delay_bound == 0 and "strategy" not in values and cfg.source == "explore(system)":
         values["strategy"] = "theorem2"  # a system comes without delays: Theorem 2's rule is the paper's for them
-    return Explorer(cfg, dpi=dpi, **values)
+    return Explorer(cfg, dpi=dpi, certify=certify, certificates=certificates, **values)
 
 
 def _as_config(obj, *, x0=None, sampling_period=None, eta=None):
@@ -147,6 +168,7 @@ class _Picture:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
+        from matplotlib.patches import Polygon
 
         from .plotting import _STYLE
 
@@ -170,7 +192,7 @@ class _Picture:
                 self.state_axes[0].legend(handles=[ln for ln in self.lines[0]], ncol=min(N, 4), loc="upper right",
                                           fontsize=7)
             self.state_axes[-1].set_xlabel("t (s)", labelpad=1)
-            self.state_axes[0].set_title(f"States of the {N} agents")
+            self.state_axes[0].set_title(f"States of the {N} agents", loc="left")
             self.events = LineCollection([], linewidths=0.8, **live)
             self.ax_events.add_collection(self.events)
             self.ax_events.set_yticks(range(1, N + 1) if N <= 12 else [1, N],
@@ -187,28 +209,48 @@ class _Picture:
             self.point_periodic, = ax.plot([], [], "s", color="0.35", ms=6, **live)
             self.line_continuous, = ax.plot([0, 1], [1, 1], color="0.4", ls="--", lw=1,
                                             transform=ax.get_yaxis_transform(), **live)
+            # the certified ultimate bound: on the trade-off panel a line at D, on the states a band around the mean
+            self.line_bound, = ax.plot([0, 1], [1, 1], color=_CERTIFIED, lw=1.6, transform=ax.get_yaxis_transform(),
+                                       visible=False, **live)
             ax.set_xlabel("broadcasts, all agents", labelpad=1)
-            ax.set_ylabel("final disagreement")
+            ax.set_ylabel("final max‖x_i − x_j‖")
             ax.set_title("Communication against disagreement")
+            self.bands = [Polygon(np.zeros((4, 2)), closed=True, facecolor=_CERTIFIED, alpha=0.16, lw=0,
+                                  visible=False, zorder=0.5, **live) for _ in self.state_axes]
+            for band, sax in zip(self.bands, self.state_axes):
+                sax.add_patch(band)
+            # one short text (Agg renders glyph by glyph: a few ms for a short line): the certificate's verdict
+            self.verdict = self.state_axes[0].text(1.0, 1.03, "", transform=self.state_axes[0].transAxes, va="bottom",
+                                                   ha="right", fontsize=8.5, fontweight="bold", **live)
             fig.subplots_adjust(left=0.07, right=0.98, top=0.92, bottom=0.12)
         self.fig, self.N = fig, N
-        # texts are not animated: Agg renders a text glyph by glyph (tens of ms each), so the texts that
+        # texts are not animated (but the verdict): Agg renders a text glyph by glyph, so the texts that
         # change (the legend naming the rule, the ticks) are in the background, drawn when they change
-        self.animated = [*[ln for lines in self.lines for ln in lines], self.events, self.line_continuous,
-                         self.point_periodic, self.point_run]
+        self.animated = [*self.bands, *[ln for lines in self.lines for ln in lines], self.events, self.line_continuous,
+                         self.line_bound, self.point_periodic, self.point_run, self.verdict]
         self._limits, self._background = None, None
 
-    def update(self, r, periodic, continuous) -> None:
-        k = max(1, int(np.ceil(len(r.t) / _MAX_POINTS)))
-        t = r.t[::k]
-        t_end = float(r.t[-1])
+    def update(self, r, periodic, continuous, verdict: str = "", bound: float | None = None) -> None:
+        """Put run ``r`` (recorded at most :data:`_MAX_POINTS` instants), the baselines and the certificate in place.
+
+        ``bound`` is the certified ultimate bound D on ``max_ij ‖x_i − x_j‖`` (None: none).  The band is the
+        mean ± (N − 1)/N · D in each coordinate: ``‖x_i − x̄‖ ≤ (1/N) Σ_j ‖x_i − x_j‖ ≤ (N − 1)/N · D``, so every
+        agent ends in it.
+        """
+        t = r.t
+        t_end = float(t[-1])
         limits = [(0.0, t_end), (-0.01 * t_end, t_end)]
-        for lines in self.lines:
-            d = self.lines.index(lines)
-            xs = r.x[::k, :, d]
+        half = None if bound is None else (self.N - 1) / self.N * bound
+        for d, lines in enumerate(self.lines):
+            xs = r.x[:, :, d]
             for i, line in enumerate(lines):
                 line.set_data(t, xs[:, i])
             limits.append(_nice_limits(float(np.min(xs)), float(np.max(xs))))
+            band = self.bands[d]
+            band.set_visible(half is not None)
+            if half is not None:
+                mean = xs.mean(axis=1)
+                band.set_xy(np.concatenate([np.c_[t, mean + half], np.c_[t[::-1], mean[::-1] - half]]))
         segments, colors = [], []
         for i in range(self.N):
             ev = r.event_times(i + 1)
@@ -222,19 +264,27 @@ class _Picture:
         self.point_run.set_data([total], [dis])
         self.point_periodic.set_data([p_total], [p_dis])
         self.line_continuous.set_ydata([c_dis, c_dis])
-        positive = [y for y in (dis, p_dis, c_dis) if y > 0] or [1.0]
+        self.line_bound.set_visible(bound is not None)
+        if bound is not None:
+            self.line_bound.set_ydata([bound, bound])
+        self.verdict.set_text(verdict)
+        self.verdict.set_color(_CERTIFIED if bound is not None else "0.25")
+        positive = [y for y in (dis, p_dis, c_dis, bound) if y is not None and y > 0] or [1.0]
         limits += [_decades(max(min(total, p_total), 1), max(total, p_total, 1)), _decades(min(positive), max(positive))]
-        limits.append(r.strategy)
-        if limits != self._limits:  # new ticks or a new rule: render the background again
-            self.ax_trade.legend([self.point_run, self.point_periodic, self.line_continuous],
-                                 [r.strategy, "periodic", "continuous (ideal)"], loc="upper right", fontsize=7,
-                                 framealpha=0.85)
+        limits += [r.strategy, bound is not None]
+        if limits != self._limits:  # new ticks, a new rule or a bound (the legend): render the background again
+            handles, labels = [self.point_run, self.point_periodic, self.line_continuous], [r.strategy, "periodic",
+                                                                                          "continuous (ideal)"]
+            if bound is not None:
+                handles.append(self.line_bound)
+                labels.append("certified ultimate bound")
+            self.ax_trade.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85)
             for ax, lim in zip(self.state_axes, limits[2:]):
                 ax.set_xlim(*limits[0])
                 ax.set_ylim(*lim)
             self.ax_events.set_xlim(*limits[1])
-            self.ax_trade.set_xlim(*limits[-3])
-            self.ax_trade.set_ylim(*limits[-2])
+            self.ax_trade.set_xlim(*limits[-4])
+            self.ax_trade.set_ylim(*limits[-3])
             self.fig.canvas.draw()  # animated artists are left out
             self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
             self._limits = limits
@@ -288,15 +338,22 @@ class Explorer(_widget_base().VBox):
         The picture (PNG), redrawn in place.
     status : ipywidgets.HTML
         One line: the run's broadcasts and disagreement, the values drawn, the redraw's times.
+    certificate : ipywidgets.HTML
+        The certificate of the setting drawn (status, bound, σ_max) and the design for the target.
+    design_controls : dict of str to ipywidgets.Widget
+        ``target`` (D on the ultimate ``max_ij ‖x_i − x_j‖``) and ``apply`` (moves σ and η to the design).
+    certifier : petlab._certifier.Certifier or None
+        The certificates (cache, solver queue); None when the explorer was made with ``certify=False``.
     result : SimulationResult
         The run drawn last.
     timings : list of dict
-        Per redraw: ``simulation_s``, ``draw_s`` (artists, render, PNG) and ``total_s``.
+        Per redraw: ``simulation_s`` (0 when the run was reused), ``draw_s`` (artists, render, PNG, sending),
+        ``total_s``.
     redraws : int
         How many pictures were drawn.
     """
 
-    def __init__(self, cfg, *, dpi: int = 80, **values):
+    def __init__(self, cfg, *, dpi: int = 80, certify: bool = True, certificates="auto", **values):
         import ipywidgets as w
 
         unknown = sorted(set(values) - set(CONTROLS))
@@ -314,14 +371,17 @@ class Explorer(_widget_base().VBox):
         d_unit = d0 if d0 > 0 else 5 * h0
         eta_step = _grid_step(eta0, start["eta"])
         strategies = [s for s in STRATEGY_NAMES if s != "dfj"] if start["strategy"] != "dfj" else list(STRATEGY_NAMES)
+        strategies.insert(strategies.index("relative") + 1, RELATIVE_MODELS)  # the relative rule with models: certifiable
         if start["strategy"] not in strategies:
             strategies.append(start["strategy"])
+        sigma_step = _grid_step(0.05, start["sigma"])
         self.controls = {
             # η is a linear slider: a log one would snap the file's value (10.85)
             "eta": w.FloatSlider(value=start["eta"], min=eta_step * max(1, round(eta0 / 20 / eta_step)),
                                  max=eta_step * round(max(eta0, start["eta"]) * 5 / eta_step), step=eta_step,
-                                 description="η", readout_format=f".{max(0, -int(np.floor(np.log10(eta_step))))}f", **slider),
-            "sigma": w.FloatSlider(value=start["sigma"], min=0.05, max=0.95, step=0.05, description="σ", **slider),
+                                 description="η", readout_format=_readout(eta_step), **slider),
+            "sigma": w.FloatSlider(value=start["sigma"], min=0.05, max=0.95, step=sigma_step, description="σ",
+                                   readout_format=_readout(sigma_step), **slider),
             "b": w.SelectionSlider(options=_options([0.1, 0.3, 1.0, 3.0, 10.0], start["b"]), value=start["b"],
                                    description="b", **slider),
             "h": w.SelectionSlider(options=_options([h0 * f for f in (0.5, 1, 2.5, 5, 10)], start["h"]),
@@ -335,21 +395,37 @@ class Explorer(_widget_base().VBox):
         }
         self.image = w.Image(format="png", layout=w.Layout(width="auto"))
         self.status = w.HTML()
+        self.certificate = w.HTML()
         self.image.add_class("petlab-explore-image")
         self.status.add_class("petlab-explore-status")
+        self.certificate.add_class("petlab-explore-certificate")
+        self.design_controls = {
+            "target": w.SelectionSlider(options=_DESIGN_TARGETS, value=1.0, description="target D", **slider),
+            "apply": w.Button(description="move σ, η to the design", disabled=True, layout=w.Layout(width="16em"),
+                              tooltip="set σ and η to the certified setting with the fewest broadcasts for D"),
+        }
+        self.design_controls["apply"].add_class("petlab-explore-apply")
         self._picture = _Picture(cfg.agents, cfg.A.shape[0], dpi)
         self._busy, self._pending, self._idle = threading.Lock(), threading.Event(), threading.Event()
         self._idle.set()
         self.timings, self.redraws, self.result, self.error = [], 0, None, None
-        self._baseline_runs = {}
+        self._baseline_runs, self._run, self._design = {}, None, None
+        self._certify, self._seeds, self.certifier = certify, certificates, None
         column = list(self.controls.values())
-        super().__init__([w.HBox([w.VBox(column[:4]), w.VBox(column[4:])]), self.status, self.image])
+        rows = [w.HBox([w.VBox(column[:4]), w.VBox(column[4:])]), self.status]
+        if certify:
+            rows += [w.HBox([self.design_controls["target"], self.design_controls["apply"]]), self.certificate]
+        super().__init__([*rows, self.image])
         self.add_class("petlab-explore")
         self._draw()
         if self.error is not None:
             raise self.error
         for control in self.controls.values():
             control.observe(self._on_change, names="value")
+        self.design_controls["target"].observe(self._on_change, names="value")
+        self.design_controls["apply"].on_click(self.apply_design)
+        if certify:  # the first picture is on its way: certificates from now on (the worker starts with the first solve)
+            self._on_change()
 
     def _repr_mimebundle_(self, **kwargs):
         bundle = super()._repr_mimebundle_(**kwargs)
@@ -375,7 +451,8 @@ class Explorer(_widget_base().VBox):
         else:
             delays = dict(delay_fixed=d, delay_bound=d)
         return self.config.replace(eta=v["eta"], sigma=v["sigma"], b=v["b"], sampling_period=v["h"],
-                                   strategy=v["strategy"], horizon=v["horizon"], seed=int(v["seed"]), **delays)
+                                   strategy=_simulated(v["strategy"], v["eta"]), horizon=v["horizon"],
+                                   seed=int(v["seed"]), **delays)
 
     def _baselines(self, h, d, b, horizon, seed):
         """The periodic and continuous runs at these h, d, b, horizon and seed (kept for the last few)."""
@@ -387,20 +464,31 @@ class Explorer(_widget_base().VBox):
                                 "strategy": "periodic", "eta": self.config.eta, "sigma": self.config.sigma})
             if len(self._baseline_runs) >= 8:
                 self._baseline_runs.pop(next(iter(self._baseline_runs)))
-            self._baseline_runs[key] = (run_config(c), run_config(c, strategy="continuous"))
+            self._baseline_runs[key] = (run_config(c, **_recorded(c)), run_config(c, strategy="continuous"))
         return self._baseline_runs[key]
 
-    def _draw(self) -> None:
+    def _simulated_run(self, v: dict):
+        """The run of the controls ``v`` (the last one again when only a certificate changed)."""
         from .config import run_config
 
+        key = tuple(sorted(v.items()))
+        if self._run is not None and self._run[0] == key:
+            return self._run[1], self._run[2], False
+        cfg = self.configure(v)
+        r = run_config(cfg, **_recorded(cfg))
+        self._run = (key, r, cfg)
+        return r, cfg, True
+
+    def _draw(self) -> None:
         v = self.values()
         t0 = time.perf_counter()
         try:
-            r = run_config(self.configure(v))
+            r, cfg, fresh = self._simulated_run(v)
             t1 = time.perf_counter()
             periodic, continuous = self._baselines(v["h"], v["d"], v["b"], v["horizon"], int(v["seed"]))
             t2 = time.perf_counter()
-            self._picture.update(r, periodic, continuous)
+            cert = self._certificate(v, cfg)
+            self._picture.update(r, periodic, continuous, *cert)
             png = self._picture.png()
         except PetlabError as exc:  # e.g. a sampling period at which the sampled loop diverges: say so
             self.error = exc
@@ -411,16 +499,82 @@ class Explorer(_widget_base().VBox):
         t3 = time.perf_counter()
         self.redraws += 1
         self.result = r
-        self.timings.append({"simulation_s": t1 - t0, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0})
+        sim = (t1 - t0) if fresh else 0.0
+        self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0,
+                             "changed_at": self._changed_at, "sent_at": time.time()})
         self.status.value = "<pre>" + _html(
-            f"{v['strategy']}: broadcasts {r.broadcast_counts.tolist()}, min inter-event "
+            f"{r.strategy}: broadcasts {r.broadcast_counts.tolist()}, min inter-event "
             f"{np.round(r.min_inter_event_time, 3).tolist()} s, final disagreement {r.disagreement[-1]:.2f}\n"
             f"[η = {v['eta']:g}, σ = {v['sigma']:g}, b = {v['b']:g}, h = {v['h']:g} s, d = {v['d']:g} s, "
             f"horizon = {v['horizon']:g} s, seed {v['seed']}; redraw {self.redraws} in {(t3 - t0) * 1e3:.0f} ms, "
-            f"simulation {(t1 - t0) * 1e3:.0f} ms]") + "</pre>"
+            f"simulation {sim * 1e3:.0f} ms]") + "</pre>"
+        if self._certify:
+            self.certificate.value = self._certificate_html
+
+    # -- the certificate of the setting drawn --------------------------------------------------------
+    def _request(self, v: dict, cfg):
+        from ._certifier import Request
+
+        delays = None if cfg.delay_bound == 0 else (
+            None if cfg.delay_set is None else tuple(cfg.delay_set), cfg.delay_fixed, cfg.delay_mode)
+        return Request(v["strategy"], float(v["sigma"]), float(v["eta"]), float(v["b"]), float(v["h"]), float(v["d"]),
+                       delays=delays, model=None if delays is None else cfg.delay_model())
+
+    def _certificate(self, v: dict, cfg) -> tuple:
+        """(verdict text, bound or None) for the picture; the certificate line's HTML for the widget."""
+        if not self._certify:
+            return "", None
+        if self.certifier is None:  # the first redraw (the picture first): the cache and the seeds come next
+            if self.redraws == 0:
+                self._certificate_html = _certificate_html(None, None, None, None, 0, None)
+                return "", None
+            from ._certifier import Certifier
+
+            self.certifier = Certifier(self._system(), on_result=self._on_certificate, seeds=_seed_folder(self._seeds))
+        c = self.certifier
+        req = self._request(v, cfg)
+        cert, smax = c.certificate(req), c.sigma_max(req)
+        target = float(self.design_controls["target"].value)
+        self._design = c.design(cfg, req, target)
+        apply = self.design_controls["apply"]
+        apply.disabled = not (self._design is not None and self._design.status == "found")
+        self._certificate_html = _certificate_html(req, cert, smax, self._design, len(c.started), c.queue.running)
+        if cert is None:
+            return _CERTIFYING_TEXT, None
+        bound = cert.ultimate
+        if bound is not None:
+            return f"certified: ultimately max‖x_i − x_j‖ ≤ {bound:.3g} (band)", bound
+        return f"{cert.status}: no certified bound", None
+
+    def _system(self):
+        return self.config.system()
+
+    def _on_certificate(self, kind, result) -> None:
+        """A certificate, σ_max or design arrived for the setting shown: draw it (the run is reused)."""
+        self._on_change()
+
+    def apply_design(self, button=None) -> None:
+        """Move σ and η to the design for the target (the certified setting with the fewest broadcasts)."""
+        d = self._design
+        if d is None or d.status != "found":
+            return
+        with self.hold_trait_notifications():
+            _fit(self.controls["sigma"], d.sigma)
+            _fit(self.controls["eta"], d.eta)
+            if self.controls["strategy"].value != d.rule:
+                self.controls["strategy"].value = d.rule
+
+    def close(self) -> None:
+        """Close the widget and stop the certificates' worker process."""
+        if self.certifier is not None:
+            self.certifier.close()
+        super().close()
 
     # -- one redraw at a time, the latest state wins --------------------------------------------------
+    _changed_at = None
+
     def _on_change(self, change=None) -> None:
+        self._changed_at = time.time()
         self._pending.set()
         if self._busy.acquire(blocking=False):
             self._idle.clear()
@@ -438,13 +592,120 @@ class Explorer(_widget_base().VBox):
         else:
             self._idle.set()
 
-    def wait(self, timeout: float = 60.0) -> bool:
-        """Block until no redraw is running or pending; False if ``timeout`` seconds passed first."""
+    def wait(self, timeout: float = 60.0, certificates: bool = False) -> bool:
+        """Block until no redraw is running or pending; False if ``timeout`` seconds passed first.
+
+        With ``certificates=True`` also until no solve runs or waits and the last answer is drawn.
+        """
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self._idle.wait(timeout=0.05) and not self._pending.is_set() and not self._busy.locked():
-                return True
+                if not certificates or self.certifier is None:
+                    return True
+                if self.certifier.queue.wait(timeout=max(0.0, deadline - time.monotonic())):
+                    time.sleep(0.02)  # the answer's redraw is scheduled by the dispatcher thread
+                    if self._idle.is_set() and not self._pending.is_set() and self.certifier.queue.idle():
+                        return True
         return False
+
+
+_CERTIFYING_TEXT = "certifying…"
+#: The targets offered on the ultimate disagreement (those of ``make certify``'s trade-off among them).
+_DESIGN_TARGETS = (0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0)
+_DOCS = "certify-own-system"
+
+
+def _simulated(rule: str, eta: float) -> str:
+    from ._certifier import RELATIVE_MODELS, rule_spec
+
+    return rule_spec(rule, eta) if rule == RELATIVE_MODELS else rule
+
+
+def _recorded(cfg) -> dict:
+    """Record the run at most at :data:`_MAX_POINTS` instants (what the picture draws; events and counts are whole)."""
+    steps = int(round(cfg.horizon / cfg.sampling_period)) + 1
+    return {"record": "states", "decimate": max(1, int(np.ceil(steps / _MAX_POINTS)))}
+
+
+def _seed_folder(certificates):
+    if certificates != "auto":
+        return certificates
+    from .paths import checkout
+
+    root = checkout()
+    folder = None if root is None else root / "data" / "certificates"
+    return folder if folder is not None and folder.is_dir() else None
+
+
+def _readout(step: float) -> str:
+    return f".{max(0, -int(np.floor(np.log10(step) + 1e-9)))}f"
+
+
+def _fit(slider, value: float) -> None:
+    """Set a FloatSlider to ``value`` exactly: its range widened and its step refined so that value is on its grid."""
+    value = float(value)
+    lo, hi = min(slider.min, value), max(slider.max, value)
+    step = min(slider.step, _grid_step(value, lo, slider.step))
+    lo = step * np.floor(lo / step + 1e-9)
+    slider.min, slider.max = (float(f"{lo:.12g}") if lo > 0 else step), float(f"{hi:.12g}")
+    slider.step, slider.readout_format = step, _readout(step)
+    slider.value = value
+
+
+def _certificate_html(req, cert, smax, design, started: int, running) -> str:
+    """The certificate's line: status (``data-status``), bound (``data-bound``), σ_max, the design; the solves started."""
+    from ._certifier import NOT_COVERED
+
+    if req is None:
+        status, text = "certifying", f"<b>Certificate</b>: {_CERTIFYING_TEXT}"
+        bound, source = "", ""
+    else:
+        where = "no delays" if req.delays is None else f"delays up to d = {req.d:g} s"
+        what = f"{_html(req.spec)}, σ = {req.sigma:g}, η = {req.eta:g}, b = {req.b:g}, h = {req.h:g} s, {where}"
+        if cert is None:
+            status, bound, source, verdict = "certifying", "", "", _CERTIFYING_TEXT
+        else:
+            status, source = cert.status, cert.source
+            bound = "" if cert.ultimate is None else f"{cert.ultimate:.6g}"
+            verdict = (f"<b>{cert.status}</b>: ultimately max‖x<sub>i</sub> − x<sub>j</sub>‖ ≤ {cert.ultimate:.4g} "
+                       "(the green band and line)" if cert.ultimate is not None else
+                       f"<b>{cert.status}</b>: {_html(_without_status(cert))}")
+            verdict += {"table": " [from data/certificates]", "rescaled": " [the certificate at another η, rescaled]"
+                        }.get(source, "")
+        text = f"<b>Certificate</b> ({what}): {verdict}"
+        text += "<br>" + _sigma_html(smax)
+        text += "<br>" + _design_html(design)
+    busy = "" if running is None else running[0]
+    return (f'<div class="petlab-cert" data-status="{status}" data-bound="{bound}" data-source="{source}" '
+            f'data-solves="{started}" data-running="{busy}" style="line-height:1.45">{text}</div>')
+
+
+def _without_status(cert) -> str:
+    """The certificate's message without a leading repetition of its status ("infeasible: …")."""
+    msg = cert.message
+    return msg[len(cert.status) + 1:].strip() if msg.startswith(cert.status + ":") else msg
+
+
+def _sigma_html(smax) -> str:
+    if smax is None:
+        return "σ<sub>max</sub> for this rule and h: searching…"
+    if smax.status == "found":
+        if smax.bracket_high is not None and smax.bracket_high >= 1.0:
+            return f"σ<sub>max</sub> ≥ {smax.sigma_max:.4g}: every σ tried below 1 is certified (σ ≤ {smax.sigma_max:.4g})"
+        return (f"σ<sub>max</sub> = {smax.sigma_max:.4g} for this rule and h (none certified at "
+                f"{smax.bracket_high:.4g})")
+    return f"σ<sub>max</sub>: {_html(smax.status)} ({_html(smax.message)})"
+
+
+def _design_html(design) -> str:
+    if design is None:
+        return "<b>Design</b>: computing the certified (σ, η) with the fewest broadcasts…"
+    if design.status == "found":
+        return (f"<b>Design</b> for D = {design.target:g}: {_html(design.rule)} at σ = {design.sigma:.4g}, "
+                f"η = {design.eta:.4g} is certified with ultimately max‖x<sub>i</sub> − x<sub>j</sub>‖ ≤ "
+                f"{design.bound:.3g} for the loop without delays, {design.broadcasts:.0f} broadcasts (median over "
+                f"the seeds of make certify){' [from data/certificates]' if design.source == 'table' else ''}")
+    return f"<b>Design</b> for D = {design.target:g}: {_html(design.status)} ({_html(design.message)})"
 
 
 def _html(text) -> str:
