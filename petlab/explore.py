@@ -566,7 +566,7 @@ class Explorer(_widget_base().VBox):
 
     def close(self) -> None:
         """Close the widget and stop the certificates' worker process."""
-        if self.certifier is not None:
+        if getattr(self, "certifier", None) is not None:  # (a widget closed before its __init__ ended has none)
             self.certifier.close()
         super().close()
 
