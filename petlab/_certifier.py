@@ -471,7 +471,16 @@ def _spawned_worker():
     """One worker process, started with ``spawn`` (never fork: this process has BLAS and numba threads)."""
     import multiprocessing as mp
 
-    return concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+    return concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
+                                                  initializer=_ignore_interrupts)
+
+
+def _ignore_interrupts() -> None:
+    """The worker ignores SIGINT: interrupting a Jupyter kernel signals its process group, and a background solve
+    is not what the reader interrupted (it is abandoned by the latest-wins queue instead)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -229,6 +229,7 @@ class _Picture:
         self.animated = [*self.bands, *[ln for lines in self.lines for ln in lines], self.events, self.line_continuous,
                          self.line_bound, self.point_periodic, self.point_run, self.verdict]
         self._limits, self._background = None, None
+        self._verdicts, self._verdicts_of = {}, None
 
     def update(self, r, periodic, continuous, verdict: str = "", bound: float | None = None) -> None:
         """Put run ``r`` (recorded at most :data:`_MAX_POINTS` instants), the baselines and the certificate in place.
@@ -293,28 +294,48 @@ class _Picture:
         canvas = self.fig.canvas
         canvas.restore_region(self._background)
         for artist in self.animated:
-            self.fig.draw_artist(artist)
+            if artist is not self.verdict:
+                self.fig.draw_artist(artist)
+        self._draw_verdict()
         return _png(np.asarray(canvas.buffer_rgba()))
+
+    def _draw_verdict(self) -> None:
+        """The verdict over the states' title line, rendered once per text and background (Agg renders text glyph
+        by glyph: ~5 ms for a line) and pasted back from then on (no animated artist reaches above the axes)."""
+        text = self.verdict.get_text()
+        if not text:
+            return
+        canvas = self.fig.canvas
+        cache = self._verdicts if self._verdicts_of is self._background else {}
+        self._verdicts, self._verdicts_of = cache, self._background
+        if text not in cache:
+            self.fig.draw_artist(self.verdict)
+            box = self.verdict.get_window_extent(canvas.get_renderer()).expanded(1.05, 1.2)
+            cache[text] = canvas.copy_from_bbox(box)
+        else:
+            canvas.restore_region(cache[text])
 
 
 def _png(rgba: np.ndarray) -> bytes:
-    """An RGB PNG of an (h, w, 4) uint8 image: no row filter, zlib level 1.
+    """An RGBA PNG of an (h, w, 4) uint8 image: no row filter, zlib level 1.
 
     Pillow's encoder spends most of its time choosing row filters; on a plot (mostly white, flat
-    colours) the unfiltered rows compress as well, at a third of the time.
+    colours) the unfiltered rows compress as well, at a third of the time.  The rows stay RGBA (the
+    alpha channel is all 255 and costs zlib little): dropping it would be a strided copy of the whole
+    image, slower than compressing it.
     """
     import struct
     import zlib
 
     h, w, _ = rgba.shape
-    rows = np.empty((h, 1 + 3 * w), dtype=np.uint8)
+    rows = np.empty((h, 1 + 4 * w), dtype=np.uint8)
     rows[:, 0] = 0  # filter type 0 (none) for every row
-    rows[:, 1:] = rgba[:, :, :3].reshape(h, 3 * w)
+    rows[:, 1:] = rgba.reshape(h, 4 * w)
 
     def chunk(kind: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0))
             + chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)) + chunk(b"IEND", b""))
 
 
@@ -337,9 +358,9 @@ class Explorer(_widget_base().VBox):
     image : ipywidgets.Image
         The picture (PNG), redrawn in place.
     status : ipywidgets.HTML
-        One line: the run's broadcasts and disagreement, the values drawn, the redraw's times.
-    certificate : ipywidgets.HTML
-        The certificate of the setting drawn (status, bound, σ_max) and the design for the target.
+        The run's broadcasts and disagreement, the values drawn, the redraw's times; under it the
+        certificate of the setting drawn (status, bound, σ_max) and the design for the target
+        (:attr:`certificate_html`).
     design_controls : dict of str to ipywidgets.Widget
         ``target`` (D on the ultimate ``max_ij ‖x_i − x_j‖``) and ``apply`` (moves σ and η to the design).
     certifier : petlab._certifier.Certifier or None
@@ -347,8 +368,10 @@ class Explorer(_widget_base().VBox):
     result : SimulationResult
         The run drawn last.
     timings : list of dict
-        Per redraw: ``simulation_s`` (0 when the run was reused), ``draw_s`` (artists, render, PNG, sending),
-        ``total_s``.
+        Per redraw: ``simulation_s`` (0 when the run was reused), ``baselines_s``, ``draw_s`` (the certificate's
+        look-up, the artists, render, PNG), ``total_s`` (their sum: what the status line prints), ``sent_s``
+        (until the texts and the picture were handed to the widgets), ``changed_at`` and ``sent_at`` (epoch
+        seconds of the last change and of the hand-over).
     redraws : int
         How many pictures were drawn.
     """
@@ -395,10 +418,8 @@ class Explorer(_widget_base().VBox):
         }
         self.image = w.Image(format="png", layout=w.Layout(width="auto"))
         self.status = w.HTML()
-        self.certificate = w.HTML()
         self.image.add_class("petlab-explore-image")
         self.status.add_class("petlab-explore-status")
-        self.certificate.add_class("petlab-explore-certificate")
         self.design_controls = {
             "target": w.SelectionSlider(options=_DESIGN_TARGETS, value=1.0, description="target D", **slider),
             "apply": w.Button(description="move σ, η to the design", disabled=True, layout=w.Layout(width="16em"),
@@ -414,7 +435,7 @@ class Explorer(_widget_base().VBox):
         column = list(self.controls.values())
         rows = [w.HBox([w.VBox(column[:4]), w.VBox(column[4:])]), self.status]
         if certify:
-            rows += [w.HBox([self.design_controls["target"], self.design_controls["apply"]]), self.certificate]
+            rows.insert(1, w.HBox([self.design_controls["target"], self.design_controls["apply"]]))
         super().__init__([*rows, self.image])
         self.add_class("petlab-explore")
         self._draw()
@@ -488,28 +509,33 @@ class Explorer(_widget_base().VBox):
             periodic, continuous = self._baselines(v["h"], v["d"], v["b"], v["horizon"], int(v["seed"]))
             t2 = time.perf_counter()
             cert = self._certificate(v, cfg)
+            t_cert = time.perf_counter()
             self._picture.update(r, periodic, continuous, *cert)
+            t_art = time.perf_counter()
             png = self._picture.png()
         except PetlabError as exc:  # e.g. a sampling period at which the sampled loop diverges: say so
             self.error = exc
             self.status.value = f'<pre class="petlab-explore-error">{_html(exc)}</pre>'
             return
         self.error = None
-        self.image.value = png
         t3 = time.perf_counter()
         self.redraws += 1
         self.result = r
         sim = (t1 - t0) if fresh else 0.0
-        self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0,
-                             "changed_at": self._changed_at, "sent_at": time.time()})
-        self.status.value = "<pre>" + _html(
+        # the texts first: the browser lays them out while the picture is on its way (not after it)
+        text = "<pre>" + _html(
             f"{r.strategy}: broadcasts {r.broadcast_counts.tolist()}, min inter-event "
             f"{np.round(r.min_inter_event_time, 3).tolist()} s, final disagreement {r.disagreement[-1]:.2f}\n"
             f"[η = {v['eta']:g}, σ = {v['sigma']:g}, b = {v['b']:g}, h = {v['h']:g} s, d = {v['d']:g} s, "
             f"horizon = {v['horizon']:g} s, seed {v['seed']}; redraw {self.redraws} in {(t3 - t0) * 1e3:.0f} ms, "
             f"simulation {sim * 1e3:.0f} ms]") + "</pre>"
-        if self._certify:
-            self.certificate.value = self._certificate_html
+        # one message for the texts: the run's line and the certificate's
+        self.status.value = text + (self._certificate_html if self._certify else "")
+        self.image.value = png
+        self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0,
+                             "certificate_s": t_cert - t2, "artists_s": t_art - t_cert, "render_png_s": t3 - t_art,
+                             "sent_s": time.perf_counter() - t0, "changed_at": self._changed_at,
+                             "sent_at": time.time()})
 
     # -- the certificate of the setting drawn --------------------------------------------------------
     def _request(self, v: dict, cfg):
@@ -545,6 +571,13 @@ class Explorer(_widget_base().VBox):
         if bound is not None:
             return f"certified: ultimately max‖x_i − x_j‖ ≤ {bound:.3g} (band)", bound
         return f"{cert.status}: no certified bound", None
+
+    @property
+    def certificate_html(self) -> str:
+        """The certificate's part of :attr:`status`: a ``div.petlab-cert`` whose ``data-status``, ``data-bound``
+        (the certified ultimate bound, empty without one), ``data-source``, ``data-solves`` (jobs started) and
+        ``data-running`` say it in machine-readable form."""
+        return getattr(self, "_certificate_html", "")
 
     def _system(self):
         return self.config.system()

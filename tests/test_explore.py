@@ -131,7 +131,7 @@ def test_nice_limits_contain_the_data_and_round():
 
 def test_png_encoder_round_trips():
     rgba = np.random.default_rng(0).integers(0, 256, size=(7, 5, 4), dtype=np.uint8)
-    assert np.array_equal(_image(_png(rgba)), rgba[:, :, :3])
+    assert np.array_equal(_image(_png(rgba)), rgba)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -389,7 +389,7 @@ def test_the_explorer_shows_the_certificate_and_eta_starts_no_solve(paper):
     ex = petlab.explore(horizon=2.0, d=0.0, strategy="theorem2", certificates=CERTS)
     try:
         assert ex.wait(120, certificates=True)
-        html = ex.certificate.value
+        html = ex.certificate_html
         assert 'data-status="certified"' in html and 'data-source="table"' in html
         bound = float(_csv_row("theorem2")["ultimate_disagreement"])
         pic = ex._picture
@@ -400,7 +400,7 @@ def test_the_explorer_shows_the_certificate_and_eta_starts_no_solve(paper):
         n = len(ex.certifier.started)
         ex.controls["eta"].value = 5.0
         assert ex.wait(60, certificates=True)
-        assert len(ex.certifier.started) == n and 'data-source="rescaled"' in ex.certificate.value
+        assert len(ex.certifier.started) == n and 'data-source="rescaled"' in ex.certificate_html
         assert pic.line_bound.get_ydata()[0] == pytest.approx(bound * np.sqrt(5.0 / ETA), rel=1e-5)
         # a solve in flight (σ not cached) does not hold up a redraw
         ex.controls["sigma"].value = 0.35
@@ -409,12 +409,12 @@ def test_the_explorer_shows_the_certificate_and_eta_starts_no_solve(paper):
         drawn = ex.redraws
         ex.controls["seed"].value = 3
         assert _until(lambda: ex.redraws > drawn, 30) and ex.certifier.queue.running is not None
-        assert 'data-status="certifying"' in ex.certificate.value and not pic.line_bound.get_visible()
-        assert ex.wait(180, certificates=True) and 'data-status="certified"' in ex.certificate.value
+        assert 'data-status="certifying"' in ex.certificate_html and not pic.line_bound.get_visible()
+        assert ex.wait(180, certificates=True) and 'data-status="certified"' in ex.certificate_html
         ex.controls["strategy"].value = "zoh-theorem2"  # held values: refused by the forms, in this process
         n = len(ex.certifier.started)
         assert ex.wait(60)
-        assert 'data-status="not covered"' in ex.certificate.value and "last received values" in ex.certificate.value
+        assert 'data-status="not covered"' in ex.certificate_html and "last received values" in ex.certificate_html
         assert not pic.line_bound.get_visible() and len(ex.certifier.started) == n
     finally:
         ex.close()
