@@ -198,7 +198,7 @@ docs: $(STAMP) ## build the documentation site into build/docs (warnings are err
 APP_PORT ?= 8866
 .PHONY: app
 app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://127.0.0.1:$(APP_PORT)/
-	$(BIN)/voila app/explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1
+	cd app && ../$(BIN)/voila explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1  # reads app/voila.json
 
 # -- mutation score (issue 20): tests/mutate.py mutates the modules that decide results in memory and runs their
 # fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some

@@ -397,7 +397,8 @@ class Explorer(_widget_base().VBox):
         strategies.insert(strategies.index("relative") + 1, RELATIVE_MODELS)  # the relative rule with models: certifiable
         if start["strategy"] not in strategies:
             strategies.append(start["strategy"])
-        sigma_step = _grid_step(0.05, start["sigma"])
+        sigma_step = 0.05 if abs(start["sigma"] / 0.05 - round(start["sigma"] / 0.05)) < 1e-9 else _grid_step(
+            0.05, start["sigma"])
         self.controls = {
             # η is a linear slider: a log one would snap the file's value (10.85)
             "eta": w.FloatSlider(value=start["eta"], min=eta_step * max(1, round(eta0 / 20 / eta_step)),
@@ -706,7 +707,7 @@ def _certificate_html(req, cert, smax, design, started: int, running) -> str:
             verdict += {"table": " [from data/certificates]", "rescaled": " [the certificate at another η, rescaled]"
                         }.get(source, "")
         text = f"<b>Certificate</b> ({what}): {verdict}"
-        text += "<br>" + _sigma_html(smax)
+        text += "<br>" + _sigma_html(smax, cert)
         text += "<br>" + _design_html(design)
     busy = "" if running is None else running[0]
     return (f'<div class="petlab-cert" data-status="{status}" data-bound="{bound}" data-source="{source}" '
@@ -719,7 +720,7 @@ def _without_status(cert) -> str:
     return msg[len(cert.status) + 1:].strip() if msg.startswith(cert.status + ":") else msg
 
 
-def _sigma_html(smax) -> str:
+def _sigma_html(smax, cert=None) -> str:
     if smax is None:
         return "σ<sub>max</sub> for this rule and h: searching…"
     if smax.status == "found":
@@ -727,6 +728,8 @@ def _sigma_html(smax) -> str:
             return f"σ<sub>max</sub> ≥ {smax.sigma_max:.4g}: every σ tried below 1 is certified (σ ≤ {smax.sigma_max:.4g})"
         return (f"σ<sub>max</sub> = {smax.sigma_max:.4g} for this rule and h (none certified at "
                 f"{smax.bracket_high:.4g})")
+    if cert is not None and smax.message == cert.message:
+        return f"σ<sub>max</sub>: {_html(smax.status)} (the same reason)"
     return f"σ<sub>max</sub>: {_html(smax.status)} ({_html(smax.message)})"
 
 

@@ -48,7 +48,7 @@ LAB_OVERRIDES = ROOT / "jupyter" / "overrides.json"
 VENV_LAB_OVERRIDES = Path(sys.prefix) / "share" / "jupyter" / "lab" / "settings" / "overrides.json"
 
 __all__ = ["CHROMIUM", "SCREENSHOTS", "require_chromium", "launch_browser", "new_page", "free_port",
-           "jupyterlab_server", "jupyter_api", "voila_server", "ExplorerPage"]
+           "jupyterlab_server", "jupyter_api", "voila_server", "wait_quiet", "cpu_seconds", "ExplorerPage"]
 
 
 def require_chromium() -> None:
@@ -191,12 +191,42 @@ def _jupyter_home(home: Path) -> dict:
             "IPYTHONDIR": str(home / "ipython"), "JUPYTER_PLATFORM_DIRS": "1"}
 
 
+def cpu_seconds(pids) -> float:
+    """User + system CPU seconds of ``pids`` (Linux ``/proc``; processes gone count 0)."""
+    total = 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+def wait_quiet(pid: int, quiet: float = 1.5, timeout: float = 180.0) -> float:
+    """Wait until ``pid`` and its descendants used no CPU for ``quiet`` seconds; returns the seconds waited.
+
+    A Voilà server with a pre-heated kernel runs the notebook before any page is requested: this waits for
+    that to end (and for the kernel's own background work), as a reader arriving at a running server finds it.
+    """
+    t0 = time.monotonic()
+    last, since = cpu_seconds([pid, *_descendants(pid)]), time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        time.sleep(0.25)
+        now = cpu_seconds([pid, *_descendants(pid)])
+        if now - last > 0.02:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            break
+    return time.monotonic() - t0
+
+
 @contextlib.contextmanager
 def voila_server(notebook, timeout: float = 60.0):
     """Serve ``notebook`` with Voilà (``sys.executable -m voila``) on 127.0.0.1 and a free port.
 
-    Yields ``(url, seconds until the server answered)``; stops the server and the kernels it started
-    by process id at the end.
+    Voilà runs in the notebook's folder, so that it reads the ``voila.json`` there (``make app`` does the
+    same).  Yields ``(url, seconds until the server answered, the server's process id)``; stops the server
+    and the kernels it started by process id at the end.
     """
     port = free_port()
     url = f"http://127.0.0.1:{port}/"
@@ -224,7 +254,7 @@ def voila_server(notebook, timeout: float = 60.0):
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"Voila did not answer in {timeout:g} s:\n{log_path.read_text()[-3000:]}")
                 time.sleep(0.1)
-            yield url, time.perf_counter() - t0
+            yield url, time.perf_counter() - t0, server.pid
         finally:
             started = _descendants(server.pid)
             _stop([server.pid], grace=5)
@@ -246,7 +276,10 @@ _WATCH_PICTURE = """() => {
 _READ_EXPLORER = """() => {
   const img = document.querySelector('img.petlab-explore-image');
   const status = document.querySelector('.petlab-explore-status');
+  const cert = document.querySelector('.petlab-cert');
   return {status: status ? status.innerText : null, src: img ? img.src : null,
+          cert: cert ? {status: cert.dataset.status, bound: cert.dataset.bound, source: cert.dataset.source,
+                        solves: Number(cert.dataset.solves), running: cert.dataset.running, text: cert.innerText} : null,
           width: img ? img.naturalWidth : 0, height: img ? img.naturalHeight : 0,
           shown: (window.__petlabShown || []).length, images: document.querySelectorAll('img.petlab-explore-image').length};
 }"""
@@ -258,6 +291,9 @@ class ExplorerPage:
     STATUS = re.compile(r"(?P<strategy>[\w-]+): broadcasts \[(?P<counts>[\d, ]+)\].*final disagreement "
                          r"(?P<dis>[\d.]+)\s*\[η = (?P<eta>[\d.]+), σ = (?P<sigma>[\d.]+), .*; redraw (?P<n>\d+) in "
                          r"(?P<ms>\d+) ms, simulation (?P<sim>\d+) ms\]", re.S)
+
+    #: dropdown entries whose run carries another name (the relative rule with the paper's models)
+    DROPDOWN_NAMES = {"relative:models=1": "relative-model"}
 
     def __init__(self, page, timeout: float = 30.0):
         self.page, self.timeout = page, timeout
@@ -331,7 +367,8 @@ class ExplorerPage:
                           and s["src"] != prev["src"] and s["width"] > 0, expect)
         assert state["images"] == 1
         assert self.readout("η") == state["eta"] and self.readout("σ") == state["sigma"]  # the run drawn is shown
-        assert self.page.locator(".widget-dropdown select").input_value() == state["strategy"]
+        chosen = self.page.locator(".widget-dropdown select").input_value()
+        assert chosen == state["strategy"] or self.DROPDOWN_NAMES.get(chosen) == state["strategy"]
         return state
 
     def latencies(self, label: str, values, rounds: int) -> list[float]:

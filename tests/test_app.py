@@ -1,33 +1,65 @@
-"""The standalone app (``make app``): Voilà serves app/explorer.ipynb; in Chromium a reader changes a control.
+"""The standalone app (``make app``): Voilà serves app/explorer.ipynb; in Chromium a reader changes a control,
+and reads the certificate of what is drawn.
 
-The server's start (until it answers) and the first render (page requested until the explorer's first
-picture is on the page) are printed and written to ``build/screenshots/app_timings.json``; a screenshot
-of the first picture and one after the change go to ``build/screenshots/``.
+Voilà pre-heats a kernel (``app/voila.json``): the notebook runs when the server starts, so the times are
+taken as a reader arriving at a running server meets them: the server's start (until it answers), the wait
+until its processes are quiet (the pre-heated kernel has run the notebook), then the first render (page
+requested until the explorer's first picture is on the page).  They are printed and written to
+``build/screenshots/app_timings.json``; screenshots go to ``build/screenshots/`` for a person to look at.
+
+The certificate, as a reader meets it: the paper's four agents with their delays are ``not covered`` (the
+method's reason is shown); the relative rule with models and no delays is certified at σ = 0.05 (the green
+band appears on the states); η moved rescales the bound and starts no solve (the page's count of solves
+stays); σ moved above σ_max (0.064 at h = 0.002) turns it infeasible and the band goes; a solve in flight
+does not hold up a redraw; the design button moves σ and η to a certified setting.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import time
+import urllib.request
 
+import numpy as np
 import pytest
-from browser_harness import ROOT, SCREENSHOTS, ExplorerPage, launch_browser, new_page, require_chromium, voila_server
+from browser_harness import (ROOT, SCREENSHOTS, ExplorerPage, launch_browser, new_page, require_chromium, voila_server,
+                             wait_quiet)
 
 require_chromium()
 pytest.importorskip("voila", reason="the app needs voila (the notebooks extra): run `make env`")
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 APP = ROOT / "app" / "explorer.ipynb"
+#: the band's colour as drawn (#2e8b57 at alpha 0.16 over white), in RGB
+BAND = np.array([222, 236, 228])
 
 
 def test_make_app_serves_the_explorer():
     makefile = (ROOT / "Makefile").read_text()
-    assert "app/explorer.ipynb" in makefile and "\napp:" in makefile
+    assert "explorer.ipynb" in makefile and "\napp:" in makefile and "cd app" in makefile  # reads app/voila.json
+    config = json.loads((ROOT / "app" / "voila.json").read_text())["VoilaConfiguration"]
+    assert config["preheat_kernel"] is True and config["default_pool_size"] == 1
 
 
-def test_app_redraws_when_a_control_changes():
-    with voila_server(APP) as (url, start_s), launch_browser() as browser:
-        page = new_page(browser, 1300, 1000)
+def _band_pixels(page) -> int:
+    """Pixels of the certified band's colour in the states' half of the picture on screen."""
+    from PIL import Image
+
+    png = page.locator("img.petlab-explore-image").screenshot()
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    left = rgb[:, : rgb.shape[1] // 2]
+    return int((np.abs(left - BAND).max(axis=2) <= 3).sum())
+
+
+def _cert(ex, what, done, timeout=240.0):
+    return ex.wait(lambda s: s["cert"] is not None and done(s["cert"]), what, timeout)
+
+
+def test_app_redraws_and_shows_what_is_certified():
+    with voila_server(APP) as (url, start_s, pid), launch_browser() as browser:
+        preheat_s = wait_quiet(pid)
+        page = new_page(browser, 1300, 1300)
         # Voila's page template asks a CDN for Font Awesome's style sheets (icons the explorer does not use):
         # answered here, so that the test needs no network (offline, a browser logs two failed loads)
         page.route("https://cdn.jsdelivr.net/npm/@fortawesome/**",
@@ -37,17 +69,58 @@ def test_app_redraws_when_a_control_changes():
         ex = ExplorerPage(page, timeout=180.0)
         first = ex.first(timeout=300.0)
         first_render_s = time.perf_counter() - t0
-        assert "import petlab" not in page.locator("body").inner_text()  # no code shown
+        body = page.locator("body").inner_text()
+        assert "import petlab" not in body and "computer-checked proof" in body  # no code; what certified means
+        link = page.locator("a", has_text="Certify your own system")
+        with urllib.request.urlopen(url + link.get_attribute("href"), timeout=10) as resp:
+            assert b"# Certify your own system" in resp.read()
         assert first["strategy"] == "theorem3-state" and first["eta"] == 10.85
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(SCREENSHOTS / "app_first.png"))
+        # the paper's four agents with their delays: not covered, and why
+        s = _cert(ex, "the certificate of the paper's setting", lambda c: c["status"] == "not covered")
+        assert "dead time" in s["cert"]["text"] and s["cert"]["bound"] == ""
         s = ex.change(first, [ex.keys("σ", "ArrowRight", 2)], {"sigma": 0.6})
         assert s["counts"] != first["counts"] or s["dis"] != first["dis"]
-        s = ex.change(s, [ex.select("zoh")], {"strategy": "zoh"})
-        page.screenshot(path=str(SCREENSHOTS / "app_changed.png"))
+        # no delays, the relative rule with the paper's models, σ = 0.05: certified, the band drawn
+        s = ex.change(s, [ex.keys("d (s)", "ArrowLeft", 2), ex.select("relative:models=1"), ex.type("σ", 0.05)],
+                      {"strategy": "relative-model", "sigma": 0.05})
+        s = _cert(ex, "certified at σ = 0.05", lambda c: c["status"] == "certified")
+        _cert(ex, "σ_max", lambda c: "= 0.06396" in c["text"])  # σ_max of the rule at h, searched in the background
+        bound = float(s["cert"]["bound"])
+        assert _band_pixels(page) > 1000
+        page.screenshot(path=str(SCREENSHOTS / "app_certified.png"))
+        # η: the bound rescales, no solve is started
+        solves = s["cert"]["solves"]
+        s = ex.change(s, [ex.type("η", 5)], {"eta": 5.0})
+        s = _cert(ex, "the rescaled bound", lambda c: c["source"] == "rescaled", 30)
+        assert s["cert"]["status"] == "certified" and s["cert"]["solves"] == solves
+        assert float(s["cert"]["bound"]) == pytest.approx(bound * np.sqrt(5 / 10.85), rel=1e-5)
+        # σ above σ_max: infeasible, the bound and the band gone
+        s = ex.change(s, [ex.keys("σ", "ArrowRight", 1)], {"sigma": 0.1})
+        s = _cert(ex, "infeasible at σ = 0.1", lambda c: c["status"] == "infeasible")
+        assert s["cert"]["bound"] == "" and s["cert"]["solves"] > solves
+        page.wait_for_timeout(300)
+        assert _band_pixels(page) < 50
+        page.screenshot(path=str(SCREENSHOTS / "app_infeasible.png"))
+        # a solve in flight (Theorem 2's rule at σ = 0.1: not in the tables) does not hold up a redraw: η's picture
+        # comes while it runs
+        s = ex.change(s, [ex.select("theorem2")], {"strategy": "theorem2", "sigma": 0.1})
+        s = _cert(ex, "a solve running", lambda c: c["running"] == "certificate", 60)
+        s2 = ex.change(s, [ex.type("η", 10.85)], {"eta": 10.85})
+        assert s2["cert"]["running"] == "certificate" and s2["cert"]["status"] == "certifying"
+        _cert(ex, "certified at σ = 0.1", lambda c: c["status"] == "certified")
+        # the design for the target D = 1: the button moves σ and η to a certified setting that meets it
+        page.locator("button.petlab-explore-apply").click()
+        s = _cert(ex, "the design's certificate", lambda c: c["status"] == "certified" and c["bound"] != ""
+                  and float(c["bound"]) <= 1.0, 120)
+        s = ex.wait(lambda st: st["sigma"] == 0.8955 and st["eta"] == 0.4781, "the design's σ and η")
+        assert ex.readout("σ") == 0.8955 and ex.readout("η") == 0.4781
+        page.screenshot(path=str(SCREENSHOTS / "app_design.png"))
         assert page.locator("text=Error").count() == 0
         assert page.console_errors == []
     (SCREENSHOTS / "app_timings.json").write_text(json.dumps(
-        {"server_start_s": round(start_s, 2), "first_render_s": round(first_render_s, 2),
+        {"server_start_s": round(start_s, 2), "preheat_s": round(preheat_s, 2), "first_render_s": round(first_render_s, 2),
          "redraw_ms_in_kernel": s["ms"]}, indent=1) + "\n")
-    print(f"\nVoila answered after {start_s:.1f} s; first render {first_render_s:.1f} s after the page was requested")
+    print(f"\nVoila answered after {start_s:.1f} s, quiet (pre-heated) after {preheat_s:.1f} s more; first render "
+          f"{first_render_s:.1f} s after the page was requested")
