@@ -554,8 +554,12 @@ class Certifier:
             self.queue.submit("sigma_max", key, ("sigma_max", self.method, (req,)))
         return hit
 
-    def design(self, cfg, req: Request, target: float) -> Design | None:
-        """The design for ``target`` at the rule, h, b and d of ``req`` (None: being computed)."""
+    def design(self, cfg, req: Request, target: float, compute: bool = True) -> Design | None:
+        """The design for ``target`` at the rule, h, b and d of ``req`` (None: being computed).
+
+        With ``compute=False`` a design that is neither cached nor in the tables is not started (it costs
+        a σ_max search and a dozen solves and simulations): its status is then ``ask``.
+        """
         key = (self.method.fingerprint, req.rule, req.b, req.h, req.d, float(target))
         self._current["design"] = key
         hit = self.designs.get(key)
@@ -570,6 +574,9 @@ class Certifier:
             proportional, _ = self.method.scaling(free)
         except PetlabValueError as exc:
             return Design(NOT_COVERED, _one_line(exc), target=target, rule=req.rule)
+        if not compute:
+            return Design("ask", "move the target to compute it (a σ_max search, a dozen solves and simulations)",
+                          target=target, rule=req.rule)
         smax = self.sigmas.get(self.method.sigma_key(free, proportional))
         smax = smax.sigma_max if smax is not None and smax.status == "found" else None
         self.queue.submit("design", key, ("design", self.method, (cfg, free, float(target), smax)))

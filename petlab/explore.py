@@ -433,6 +433,7 @@ class Explorer(_widget_base().VBox):
         self.timings, self.redraws, self.result, self.error = [], 0, None, None
         self._baseline_runs, self._run, self._design = {}, None, None
         self._certify, self._seeds, self.certifier = certify, certificates, None
+        self._design_asked = False  # a design off the tables is computed once the reader moves the target
         column = list(self.controls.values())
         rows = [w.HBox([w.VBox(column[:4]), w.VBox(column[4:])]), self.status]
         if certify:
@@ -444,7 +445,7 @@ class Explorer(_widget_base().VBox):
             raise self.error
         for control in self.controls.values():
             control.observe(self._on_change, names="value")
-        self.design_controls["target"].observe(self._on_change, names="value")
+        self.design_controls["target"].observe(self._on_target, names="value")
         self.design_controls["apply"].on_click(self.apply_design)
         if certify:  # the first picture is on its way: certificates from now on (the worker starts with the first solve)
             self._on_change()
@@ -562,7 +563,7 @@ class Explorer(_widget_base().VBox):
         req = self._request(v, cfg)
         cert, smax = c.certificate(req), c.sigma_max(req)
         target = float(self.design_controls["target"].value)
-        self._design = c.design(cfg, req, target)
+        self._design = c.design(cfg, req, target, compute=self._design_asked)
         apply = self.design_controls["apply"]
         apply.disabled = not (self._design is not None and self._design.status == "found")
         self._certificate_html = _certificate_html(req, cert, smax, self._design, len(c.started), c.queue.running)
@@ -585,6 +586,10 @@ class Explorer(_widget_base().VBox):
 
     def _on_certificate(self, kind, result) -> None:
         """A certificate, σ_max or design arrived for the setting shown: draw it (the run is reused)."""
+        self._on_change()
+
+    def _on_target(self, change=None) -> None:
+        self._design_asked = True
         self._on_change()
 
     def apply_design(self, button=None) -> None:
@@ -741,6 +746,8 @@ def _design_html(design) -> str:
                 f"η = {design.eta:.4g} is certified with ultimately max‖x<sub>i</sub> − x<sub>j</sub>‖ ≤ "
                 f"{design.bound:.3g} for the loop without delays, {design.broadcasts:.0f} broadcasts (median over "
                 f"the seeds of make certify){' [from data/certificates]' if design.source == 'table' else ''}")
+    if design.status == "ask":
+        return f"<b>Design</b> for D = {design.target:g}: {_html(design.message)}"
     return f"<b>Design</b> for D = {design.target:g}: {_html(design.status)} ({_html(design.message)})"
 
 
