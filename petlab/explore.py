@@ -230,6 +230,7 @@ class _Picture:
                          self.line_bound, self.point_periodic, self.point_run, self.verdict]
         self._limits, self._background = None, None
         self._verdicts, self._verdicts_of = {}, None
+        self._last_bound = None
 
     def update(self, r, periodic, continuous, verdict: str = "", bound: float | None = None) -> None:
         """Put run ``r`` (recorded at most :data:`_MAX_POINTS` instants), the baselines and the certificate in place.
@@ -270,22 +271,24 @@ class _Picture:
             self.line_bound.set_ydata([bound, bound])
         self.verdict.set_text(verdict)
         self.verdict.set_color(_CERTIFIED if bound is not None else "0.25")
-        positive = [y for y in (dis, p_dis, c_dis, bound) if y is not None and y > 0] or [1.0]
+        # the limits keep the last bound while a certificate is computed (no background render for "certifying…")
+        self._last_bound = bound if bound is not None else self._last_bound
+        positive = [y for y in (dis, p_dis, c_dis, self._last_bound) if y is not None and y > 0] or [1.0]
         limits += [_decades(max(min(total, p_total), 1), max(total, p_total, 1)), _decades(min(positive), max(positive))]
-        limits += [r.strategy, bound is not None]
-        if limits != self._limits:  # new ticks, a new rule or a bound (the legend): render the background again
-            handles, labels = [self.point_run, self.point_periodic, self.line_continuous], [r.strategy, "periodic",
-                                                                                          "continuous (ideal)"]
-            if bound is not None:
-                handles.append(self.line_bound)
-                labels.append("certified ultimate bound")
-            self.ax_trade.legend(handles, labels, loc="upper right", fontsize=7, framealpha=0.85)
+        limits += [r.strategy]
+        if limits != self._limits:  # new ticks or a new rule (the legend): render the background again
+            shown = self.line_bound.get_visible()
+            self.line_bound.set_visible(True)  # the legend's copy of a handle copies its visibility
+            self.ax_trade.legend([self.point_run, self.point_periodic, self.line_continuous, self.line_bound],
+                                 [r.strategy, "periodic", "continuous (ideal)", "certified ultimate bound (if any)"],
+                                 loc="upper right", fontsize=7, framealpha=0.85)
+            self.line_bound.set_visible(shown)
             for ax, lim in zip(self.state_axes, limits[2:]):
                 ax.set_xlim(*limits[0])
                 ax.set_ylim(*lim)
             self.ax_events.set_xlim(*limits[1])
-            self.ax_trade.set_xlim(*limits[-4])
-            self.ax_trade.set_ylim(*limits[-3])
+            self.ax_trade.set_xlim(*limits[-3])
+            self.ax_trade.set_ylim(*limits[-2])
             self.fig.canvas.draw()  # animated artists are left out
             self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
             self._limits = limits
@@ -504,7 +507,7 @@ class Explorer(_widget_base().VBox):
 
     def _draw(self) -> None:
         v = self.values()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             r, cfg, fresh = self._simulated_run(v)
             t1 = time.perf_counter()
@@ -534,7 +537,7 @@ class Explorer(_widget_base().VBox):
         # one message for the texts: the run's line and the certificate's
         self.status.value = text + (self._certificate_html if self._certify else "")
         self.image.value = png
-        self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0,
+        self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0, "cpu_s": time.thread_time() - c0,
                              "certificate_s": t_cert - t2, "artists_s": t_art - t_cert, "render_png_s": t3 - t_art,
                              "sent_s": time.perf_counter() - t0, "changed_at": self._changed_at,
                              "sent_at": time.time()})

@@ -123,6 +123,9 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     assert ex.readout("η") == 10.85
     assert first["images"] == 1 and page.locator(".jp-OutputArea-output img").count() == 2  # static + explorer
     _page_is_clean(page)
+    # the certificate of the paper's setting (four agents with delays): not covered, the method's reason shown
+    cert = ex.wait(lambda s: s["cert"] is not None and s["cert"]["status"] == "not covered", "the certificate", 120)
+    assert "dead time" in cert["cert"]["text"] and cert["cert"]["bound"] == ""
     outputs.scroll_into_view_if_needed()
     _shot(page, "09_run_all", outputs)
 
@@ -130,7 +133,7 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     defaults = [ex.select(back["strategy"]), ex.type("σ", back["sigma"]), ex.type("η", back["eta"])]
     # round 1: one control at a time (typed η, σ by arrow keys, strategy), then back to the defaults back to
     # back, which must reproduce the static counts
-    s = ex.change(first, [ex.type("η", 5)], {"eta": 5.0})
+    s = ex.change(cert, [ex.type("η", 5)], {"eta": 5.0})
     assert s["counts"] != first["counts"]
     s = ex.change(s, [ex.keys("σ", "ArrowLeft", 2)], {"sigma": 0.4})
     s2 = ex.change(s, [ex.select("zoh")], {"strategy": "zoh"})
