@@ -14,7 +14,7 @@ decimated to the points drawn (``record="states"``), and a redraw that only brin
 reuses the last run.
 
 Is what the explorer shows guaranteed?  For the current rule, σ, η, b, h and delays the explorer asks
-:mod:`petlab._certifier` (the certificate method of :func:`petlab.certify` behind one adapter) for the
+``petlab._certifier`` (the certificate method of :func:`petlab.certify` behind one adapter) for the
 certificate's status, the certified ultimate bound on ``max_ij ‖x_i − x_j‖`` (a band around the agents'
 mean on the states' panel, a line on the trade-off panel) and σ_max; solves run in a worker process,
 one at a time, the latest request first, and the picture says "certifying…" until the answer comes;
@@ -366,8 +366,9 @@ class Explorer(_widget_base().VBox):
         (:attr:`certificate_html`).
     design_controls : dict of str to ipywidgets.Widget
         ``target`` (D on the ultimate ``max_ij ‖x_i − x_j‖``) and ``apply`` (moves σ and η to the design).
-    certifier : petlab._certifier.Certifier or None
-        The certificates (cache, solver queue); None when the explorer was made with ``certify=False``.
+    certifier : Certifier or None
+        The certificates (``petlab._certifier.Certifier``: cache, solver queue); None before the first
+        certificate is asked for, and when the explorer was made with ``certify=False``.
     result : SimulationResult
         The run drawn last.
     timings : list of dict
