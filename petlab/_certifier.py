@@ -1,4 +1,4 @@
-"""The explorer's certificates (issue 31): is the setting on screen guaranteed, and how far may σ go?
+"""The explorer's certificates: is the setting on screen guaranteed, and how far may σ go?
 
 For the explorer's current rule, σ, η, b, h, d and delays this module gives the certificate's status
 (``certified``, ``infeasible``, ``inconclusive`` or ``not covered`` with the method's one-line reason),

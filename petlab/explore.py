@@ -363,7 +363,7 @@ class Explorer(_widget_base().VBox):
     status : ipywidgets.HTML
         The run's broadcasts and disagreement, the values drawn, the redraw's times; under it the
         certificate of the setting drawn (status, bound, σ_max) and the design for the target
-        (:attr:`certificate_html`).
+        (``certificate_html``).
     design_controls : dict of str to ipywidgets.Widget
         ``target`` (D on the ultimate ``max_ij ‖x_i − x_j‖``) and ``apply`` (moves σ and η to the design).
     certifier : Certifier or None
@@ -580,7 +580,7 @@ class Explorer(_widget_base().VBox):
 
     @property
     def certificate_html(self) -> str:
-        """The certificate's part of :attr:`status`: a ``div.petlab-cert`` whose ``data-status``, ``data-bound``
+        """The certificate's part of ``status``: a ``div.petlab-cert`` whose ``data-status``, ``data-bound``
         (the certified ultimate bound, empty without one), ``data-source``, ``data-solves`` (jobs started) and
         ``data-running`` say it in machine-readable form."""
         return getattr(self, "_certificate_html", "")

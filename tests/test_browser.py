@@ -119,7 +119,8 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     static = page.locator(".jp-OutputArea-output pre", has_text="broadcasts [").first  # the static cell's print
     assert static.locator("xpath=ancestor::*[contains(@class, 'petlab-explore')]").count() == 0
     assert first["status"].startswith(static.text_content().strip()), "the first picture must be the static run"
-    assert first["n"] == 1 and first["eta"] == 10.85 and first["sigma"] == 0.5  # no redraw from rendering
+    # no redraw from rendering: a second picture, if any, is the certificate's (the run reused, no simulation)
+    assert (first["n"] == 1 or first["sim"] == 0) and first["eta"] == 10.85 and first["sigma"] == 0.5
     assert ex.readout("η") == 10.85
     assert first["images"] == 1 and page.locator(".jp-OutputArea-output img").count() == 2  # static + explorer
     _page_is_clean(page)
