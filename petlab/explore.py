@@ -528,16 +528,15 @@ class Explorer(_widget_base().VBox):
         self.redraws += 1
         self.result = r
         sim = (t1 - t0) if fresh else 0.0
-        # the texts first: the browser lays them out while the picture is on its way (not after it)
         text = "<pre>" + _html(
             f"{r.strategy}: broadcasts {r.broadcast_counts.tolist()}, min inter-event "
             f"{np.round(r.min_inter_event_time, 3).tolist()} s, final disagreement {r.disagreement[-1]:.2f}\n"
             f"[η = {v['eta']:g}, σ = {v['sigma']:g}, b = {v['b']:g}, h = {v['h']:g} s, d = {v['d']:g} s, "
             f"horizon = {v['horizon']:g} s, seed {v['seed']}; redraw {self.redraws} in {(t3 - t0) * 1e3:.0f} ms, "
             f"simulation {sim * 1e3:.0f} ms]") + "</pre>"
-        # one message for the texts: the run's line and the certificate's
-        self.status.value = text + (self._certificate_html if self._certify else "")
+        # the picture first, then one message for the texts (the run's line and the certificate's)
         self.image.value = png
+        self.status.value = text + (self._certificate_html if self._certify else "")
         self.timings.append({"simulation_s": sim, "baselines_s": t2 - t1, "draw_s": t3 - t2, "total_s": t3 - t0, "cpu_s": time.thread_time() - c0,
                              "certificate_s": t_cert - t2, "artists_s": t_art - t_cert, "render_png_s": t3 - t_art,
                              "sent_s": time.perf_counter() - t0, "changed_at": self._changed_at,
