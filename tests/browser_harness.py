@@ -267,8 +267,8 @@ _WATCH_PICTURE = """() => {
   if (!img || window.__petlabShown) return !!img;
   window.__petlabShown = [];
   new MutationObserver(() => {
-    const src = img.src;
-    img.decode().then(() => requestAnimationFrame(() => window.__petlabShown.push({t: performance.now(), src})))
+    const src = img.src, set = performance.now();
+    img.decode().then(() => requestAnimationFrame(() => window.__petlabShown.push({t: performance.now(), src, set})))
        .catch(() => {});
   }).observe(img, {attributes: true, attributeFilter: ['src']});
   return true;
@@ -376,9 +376,11 @@ class ExplorerPage:
 
         The values typed alternate between ``values`` (two values whose runs differ, so that each change
         draws a new picture); the time runs from the key press to the animation frame after the new
-        picture is decoded.
+        picture is decoded.  ``self.marks`` keeps, per change, the key press in epoch seconds
+        (``pressed``) and the milliseconds after it when the picture's ``src`` was set and when it was shown.
         """
-        out = []
+        out, self.marks = [], []
+        origin = self.page.evaluate("() => performance.timeOrigin")
         state = self.read()
         for k in range(rounds):
             box = self.slider(label).locator(".widget-readout")
@@ -389,6 +391,8 @@ class ExplorerPage:
             t0 = self.page.evaluate("() => performance.now()")
             self.page.keyboard.press("Enter")
             self.page.wait_for_function(f"() => window.__petlabShown.length > {shown}", timeout=self.timeout * 1000)
-            out.append(self.page.evaluate(f"() => window.__petlabShown[{shown}].t") - t0)
+            mark = self.page.evaluate(f"() => window.__petlabShown[{shown}]")
+            out.append(mark["t"] - t0)
+            self.marks.append({"pressed": (origin + t0) / 1000, "src_set_ms": mark["set"] - t0, "shown_ms": mark["t"] - t0})
             state = self.wait(lambda s, n=state["n"]: s["n"] == n + 1, "the measured change")  # drawn, none pending
         return out

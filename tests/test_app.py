@@ -91,7 +91,7 @@ def test_app_redraws_and_shows_what_is_certified():
         assert _band_pixels(page) > 1000
         page.screenshot(path=str(SCREENSHOTS / "app_certified.png"))
         # η: the bound rescales, no solve is started
-        solves = s["cert"]["solves"]
+        solves = _cert(ex, "no job running", lambda c: c["running"] == "" and "searching" not in c["text"])["cert"]["solves"]
         s = ex.change(s, [ex.type("η", 5)], {"eta": 5.0})
         s = _cert(ex, "the rescaled bound", lambda c: c["source"] == "rescaled", 30)
         assert s["cert"]["status"] == "certified" and s["cert"]["solves"] == solves
@@ -117,10 +117,18 @@ def test_app_redraws_and_shows_what_is_certified():
         s = ex.wait(lambda st: st["sigma"] == 0.8955 and st["eta"] == 0.4781, "the design's σ and η")
         assert ex.readout("σ") == 0.8955 and ex.readout("η") == 0.4781
         page.screenshot(path=str(SCREENSHOTS / "app_design.png"))
+        # a σ not solved yet: the time from the key press to its certificate on the page (measured, not asserted)
+        t1 = time.perf_counter()
+        s = ex.change(s, [ex.type("σ", 0.7)], {"sigma": 0.7})
+        picture_s = time.perf_counter() - t1
+        s = _cert(ex, "certified at σ = 0.7", lambda c: c["status"] == "certified" and c["source"] != "table")
+        sigma_to_certificate_s = time.perf_counter() - t1
         assert page.locator("text=Error").count() == 0
         assert page.console_errors == []
     (SCREENSHOTS / "app_timings.json").write_text(json.dumps(
         {"server_start_s": round(start_s, 2), "preheat_s": round(preheat_s, 2), "first_render_s": round(first_render_s, 2),
-         "redraw_ms_in_kernel": s["ms"]}, indent=1) + "\n")
+         "redraw_ms_in_kernel": s["ms"], "sigma_change_to_picture_s": round(picture_s, 2),
+         "sigma_change_to_certificate_s": round(sigma_to_certificate_s, 2)}, indent=1) + "\n")
     print(f"\nVoila answered after {start_s:.1f} s, quiet (pre-heated) after {preheat_s:.1f} s more; first render "
-          f"{first_render_s:.1f} s after the page was requested")
+          f"{first_render_s:.1f} s after the page was requested; a σ change: its picture after {picture_s:.2f} s, its "
+          f"certificate after {sigma_to_certificate_s:.1f} s")

@@ -164,15 +164,42 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     ms = ex.latencies("η", (5, 10.85), 21)
     median = statistics.median(ms)
     last = ex.read()
+    _shot(page, "09_after_latency", outputs)
+    _page_is_clean(page)
+    split = _split(page, ex.marks)  # (adds a cell under the explorer: after the screenshots)
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     (SCREENSHOTS / "09_redraw_latency.json").write_text(json.dumps(
-        {"median_ms": median, "ms": ms, "last_status": last["status"]}, indent=1) + "\n")
+        {"median_ms": median, "ms": ms, "split_median_ms": split, "last_status": last["status"]}, indent=1) + "\n")
     print(f"{last['n']} redraws; control change to picture on screen: median {median:.0f} ms (goal "
           f"{REDRAW_GOAL_MS:g} ms; min {min(ms):.0f}, max {max(ms):.0f}, n = {len(ms)}); in the kernel the last took "
           f"{last['ms']} ms, simulation {last['sim']} ms")
-    _shot(page, "09_after_latency", outputs)
-    _page_is_clean(page)
+    print("split (medians, ms):", split)
     assert len(ms) == 21 and all(m > 0 for m in ms)
+
+
+def _split(page, marks) -> dict:
+    """Where the time of each measured change went (medians, ms), from the kernel's own clock: a cell added
+    under the explorer prints ``ex.timings`` (epoch seconds of the change's arrival and of the hand-over)."""
+    page.keyboard.press("Escape")
+    page.locator(".jp-CodeCell").last.click()
+    page.keyboard.press("Escape")
+    page.keyboard.press("b")
+    page.keyboard.press("Enter")
+    page.keyboard.type(f"import json; print('TIMINGS' + json.dumps(ex.timings[-{len(marks)}:]))")
+    page.keyboard.press("Shift+Enter")
+    out = page.locator(".jp-OutputArea-output", has_text="TIMINGS").last
+    out.wait_for(timeout=TIMEOUT * 1000)
+    timings = json.loads(out.inner_text().split("TIMINGS", 1)[1].strip())
+    rows = []
+    for m, t in zip(marks, timings):
+        to_kernel = (t["changed_at"] - m["pressed"]) * 1e3
+        handed = (t["sent_at"] - m["pressed"]) * 1e3
+        rows.append({"press_to_kernel": to_kernel, "simulation": t["simulation_s"] * 1e3,
+                     "certificate_lookup": t["certificate_s"] * 1e3, "artists": t["artists_s"] * 1e3,
+                     "render_and_png": t["render_png_s"] * 1e3, "kernel_total": t["sent_s"] * 1e3,
+                     "kernel_cpu": t["cpu_s"] * 1e3, "kernel_to_src_set": m["src_set_ms"] - handed,
+                     "decode_and_frame": m["shown_ms"] - m["src_set_ms"], "total": m["shown_ms"]})
+    return {k: round(statistics.median(r[k] for r in rows), 1) for k in rows[0]}
 
 
 def test_lab_uses_the_venv_settings(lab):
