@@ -535,6 +535,8 @@ class Certifier:
             return Outcome(NOT_COVERED, _one_line(exc), eta=req.eta)
         self._current["certificate"] = key
         hit = self.certificates.get(key)
+        if hit is not None and proportional and hit.certified and hit.eta == 0 and req.eta != 0:
+            hit = None  # c = 0 at η = 0 scales to nothing: solve at this η (the new answer replaces the entry)
         if hit is not None:
             return hit.at_eta(req.eta) if proportional else hit
         self.queue.submit("certificate", key, ("certificate", self.method, (req,)))
