@@ -208,8 +208,8 @@ def test_a_constant_not_proportional_to_eta_is_solved_at_each_eta(method):
         def threshold_terms(self, ctx):
             return [*super().threshold_terms(ctx), const(0.5)]
 
-    petlab.register_strategy("theorem2-offset", Offset)
-    a, b = Request("theorem2-offset", 0.5, 3.0, 1.0, H, 0.0), Request("theorem2-offset", 0.5, 6.0, 1.0, H, 0.0)
+    rule = Offset()  # an instance: registering a name would change STRATEGY_NAMES for the tests after this one
+    a, b = Request(rule, 0.5, 3.0, 1.0, H, 0.0), Request(rule, 0.5, 6.0, 1.0, H, 0.0)
     assert method.scaling(a)[0] is False
     (ka, pa), (kb, _) = method.certificate_key(a), method.certificate_key(b)
     assert pa is False and ka != kb
