@@ -138,9 +138,10 @@ NBVAL := --nbval-lax --nbval-sanitize-with notebooks/sanitize.cfg --nbval-kernel
 .PHONY: test
 DOCTESTS := petlab/graph.py petlab/system.py petlab/consensus.py petlab/design.py petlab/config.py \
             petlab/strategies.py petlab/results.py petlab/simulate.py petlab/bounds.py petlab/sweep.py \
-            petlab/lifted.py petlab/certify.py petlab/delayed.py
+            $(sort $(wildcard petlab/certificates/*.py))
 
-test: $(STAMP) ## every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
+test: $(STAMP) ## ruff (pyflakes and imports), every test (markers slow, browser, notebooks, docs included) and the docstrings' examples; changes no file
+	$(BIN)/ruff check --no-cache .
 	PETLAB_SAVE=0 $(PY) -m pytest -q -p no:cacheprovider --doctest-modules $(DOCTESTS)
 	PETLAB_SAVE=0 $(PY) -m pytest -q $(NBVAL) tests $(NOTEBOOKS)
 
@@ -214,7 +215,7 @@ docs: $(STAMP) ## build the documentation site into build/docs (warnings are err
 APP_PORT ?= 8866
 .PHONY: app
 app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://127.0.0.1:$(APP_PORT)/
-	$(BIN)/voila app/explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1
+	cd app && ../$(BIN)/voila explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1  # reads app/voila.json
 
 # -- mutation score (issue 20): tests/mutate.py mutates the modules that decide results in memory and runs their
 # fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some

@@ -25,6 +25,7 @@ __all__ = [
     "as_choice",
     "as_bool",
     "as_system",
+    "check_scheduler",
 ]
 
 
@@ -319,3 +320,34 @@ def as_system(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray]:
         B = B.reshape(-1, 1)
     B = as_matrix("B", B, shape=(n, None))
     return A, B
+
+
+def check_scheduler(scheduler: Any):
+    """Check a dask scheduler argument: an address ``"tcp://host:port"`` or a connected ``distributed.Client``.
+
+    Every function that takes ``scheduler=`` checks it here, so the same bad value raises the same error
+    everywhere (a wrong type: :class:`PetlabTypeError`).
+
+    Parameters
+    ----------
+    scheduler : str or distributed.Client
+        What the user gave.
+
+    Returns
+    -------
+    str or distributed.Client
+        ``scheduler`` itself.
+
+    Raises
+    ------
+    PetlabTypeError
+        For anything else.
+    """
+    if isinstance(scheduler, str):
+        return scheduler
+    from distributed import Client  # in the lock; imported only when a scheduler is given
+
+    if isinstance(scheduler, Client):
+        return scheduler
+    raise PetlabTypeError(f"scheduler must be a dask scheduler address 'tcp://host:port' or a distributed.Client; "
+                          f"got {type(scheduler).__name__}")

@@ -24,6 +24,7 @@ __all__ = [
     "disagreement",
     "ContinuousResult",
     "simulate_continuous",
+    "check_system",
     "ZERO_EIG_RTOL",
 ]
 
@@ -245,6 +246,31 @@ class MultiAgentSystem:
         return lyapunov_value(x, self.graph, self.P if Q is None else Q)
 
 
+def check_system(system, name: str = "system") -> MultiAgentSystem:
+    """Check that ``system`` is a :class:`petlab.MultiAgentSystem` (the argument of every simulation and certificate).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+        What the user gave.
+    name : str
+        Parameter name used in the message.
+
+    Returns
+    -------
+    MultiAgentSystem
+        ``system`` itself.
+
+    Raises
+    ------
+    PetlabTypeError
+        For anything else (a wrong type, never a wrong value).
+    """
+    if not isinstance(system, MultiAgentSystem):
+        raise PetlabTypeError(f"{name} must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    return system
+
+
 @dataclass(frozen=True)
 class Theorem1Report:
     """What Theorem 1 claims about ``L̄`` (eq:Lbar) and what was found.
@@ -377,8 +403,7 @@ def simulate_continuous(system: MultiAgentSystem, x0, t) -> ContinuousResult:
     """
     import scipy.linalg as sla
 
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
+    check_system(system)
     x0 = as_matrix("x0", x0, shape=(system.N, system.n))
     t = as_matrix("t", t, ndim=1)
     if np.any(np.diff(t) < 0) or t[0] < 0:

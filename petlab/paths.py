@@ -26,13 +26,29 @@ from importlib import resources
 from pathlib import Path
 
 # ROOT, DATA, FIGURES and NOTEBOOKS are module attributes computed on access (__getattr__ below)
-__all__ = ["PAPER_EXAMPLE", "OUTPUTS_ENV", "package_file", "checkout", "in_repository", "output_path"]
+__all__ = ["PAPER_EXAMPLE", "OUTPUTS_ENV", "package_file", "checkout", "in_repository", "output_path",
+           "writes_allowed", "SAVE_ENV"]
+
+#: The environment variable that, set to "0", keeps a notebook run from writing any file (the test suite sets it).
+SAVE_ENV = "PETLAB_SAVE"
 
 _REPOSITORY = {"ROOT": (), "DATA": ("data",), "FIGURES": ("figures",), "NOTEBOOKS": ("notebooks",)}
 #: The folders of the products, which ``PETLAB_OUTPUTS`` moves.
 _PRODUCT_FOLDERS = ("data", "figures")
 #: The environment variable naming another folder for ``data/`` and ``figures/`` (``make reproduce``).
 OUTPUTS_ENV = "PETLAB_OUTPUTS"
+
+
+def writes_allowed() -> bool:
+    """Whether a notebook run may write its products (figures, tables): unless ``PETLAB_SAVE=0`` (:data:`SAVE_ENV`).
+
+    Returns
+    -------
+    bool
+    """
+    import os
+
+    return os.environ.get(SAVE_ENV, "1") != "0"
 
 
 def package_file(name: str) -> Path:

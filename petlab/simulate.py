@@ -58,9 +58,10 @@ from ._validate import (
     as_matrix,
     as_scalar,
 )
+from .consensus import check_system
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
-from .results import RECORD_MODES, MESSAGE_FIELDS, EnsembleResult, Recording, SimulationResult, recording_bytes
+from .results import MESSAGE_FIELDS, RECORD_MODES, EnsembleResult, Recording, SimulationResult, recording_bytes
 from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, dead_time_of, get_strategy
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
@@ -323,21 +324,21 @@ class _Run:
         self.rec = Recording(record, M, run.steps, N, n, system.dynamics.m, L.E2, decimate, record_models, system.P)
         self.consts = (np.ascontiguousarray(G), np.ascontiguousarray(Gam), np.ascontiguousarray(system.c1 * system.F),
                        self.Mm)
-        self.topo = (L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
-        self.terms = (*d, *t, *f, np.ascontiguousarray(decay))
-        self.loss_q = np.full(M, run.faults.loss_probability)
-        self.dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
-        self.tail_start = run.steps - max(1, (run.steps + 1) // 10) + 1
-        self.bo = blackout_arrays(run.faults.blackouts, h, run.steps)
-        self.dead = dead_time_of(strat)
+        self.topo = _k.Topology(L.in_ptr, L.in_lnk, L.w, L.deg, L.out_ptr, L.out_lnk, L.snd, L.rcv)
+        self.rule = _k.Rule(_k.Terms(*d), _k.Terms(*t), _k.Terms(*f), np.ascontiguousarray(decay), bool(strat.always),
+                            dead_time_of(strat))
+        dis_every = 1 if N <= _k.EXACT_DISAGREEMENT_N else max(1, N // 16)
+        self.limits = _k.RunLimits(run.steps, run.steps - max(1, (run.steps + 1) // 10) + 1, dis_every)
+        self.channels = _k.Channels(self.same, np.full(M, run.faults.loss_probability), run.p_bound,
+                                    *blackout_arrays(run.faults.blackouts, h, run.steps))
 
     def _args(self, mu_stop):
+        """The kernel's arguments after the run index (:func:`petlab._jit.run_one`), afresh: the driver may have
+        replaced an array (more draws, a longer event list, more arrival buckets, a longer table of M^k)."""
         st = self.state
-        return (
-            self.run.steps, mu_stop, *self.consts, self.table, bool(not self.strat.propagate_models), *self.topo,
-            *self.terms, bool(self.strat.always), self.dead, self.same, self.loss_q, self.run.p_bound, self.tail_start,
-            self.dis_every, *self.bo, *self.draws.arrays(), *(st[k] for k in _k.STATE_ORDER), *self.rec.kernel_args(),
-        )
+        model = _k.Model(*self.consts, self.table, bool(not self.strat.propagate_models))
+        return (mu_stop, self.limits, model, self.topo, self.rule, self.channels, _k.Draws(*self.draws.arrays()),
+                _k.State(*(st[k] for k in _k.STATE_ORDER)), _k.Record(*self.rec.kernel_args()))
 
     def go(self, progress: bool = False):
         st, steps = self.state, self.run.steps
@@ -410,13 +411,6 @@ def _per_run(name, value, M, **limits) -> list:
         raise PetlabValueError(f"{name} must be a number or one value per run ({M}); got shape {np.shape(value)}")
     vals = [as_scalar(f"{name}[{k}]", v, **limits) for k, v in enumerate(vals)]
     return vals * M if len(vals) == 1 else vals
-
-
-def _check_system(system):
-    from .consensus import MultiAgentSystem
-
-    if not isinstance(system, MultiAgentSystem):
-        raise PetlabTypeError(f"system must be a petlab.MultiAgentSystem; got {type(system).__name__}")
 
 
 def _preflight(system, run: RunParameters, strat, allow_unstable, memory_limit, runs, record, decimate,
@@ -493,7 +487,7 @@ def simulate_batch(
     EnsembleResult
     """
     t_start = time.perf_counter()
-    _check_system(system)
+    check_system(system)
     strat = get_strategy(strategy)
     if strat.continuous:
         raise PetlabValueError("simulate_batch runs sampled, event-triggered rules; use simulate() for 'continuous'")
@@ -527,7 +521,7 @@ def simulate_batch(
         "faults": dataclasses.asdict(run.faults), **_dead_param(strat), "record": record, "decimate": decimate, "runs": M,
     }
     engine = _Run(system, strat, run, x0s, seeds_list, etas, sigmas, bs, record, decimate, record_models)
-    params["disagreement_every"] = engine.dis_every
+    params["disagreement_every"] = engine.limits.dis_every
     engine.go(progress)
     return engine.collect(params, time.perf_counter() - t_start)
 
@@ -612,7 +606,7 @@ def simulate(
     >>> res.broadcast_counts.tolist()
     [4, 2, 3, 6]
     """
-    _check_system(system)
+    check_system(system)
     strat = get_strategy(strategy)
     if strat.continuous:
         return _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, delay_bound, delays, seed,

@@ -17,14 +17,21 @@ go to ``build/screenshots/`` for a person to look at.  Without Chromium the modu
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import statistics
 import time
 
 import pytest
-from browser_harness import (ROOT, SCREENSHOTS, ExplorerPage, jupyter_api, jupyterlab_server, launch_browser,
-                             new_page, require_chromium)
+from browser_harness import (
+    ROOT,
+    SCREENSHOTS,
+    ExplorerPage,
+    jupyter_api,
+    jupyterlab_server,
+    launch_browser,
+    new_page,
+    require_chromium,
+)
 
 require_chromium()
 pytestmark = pytest.mark.browser
@@ -119,10 +126,14 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     static = page.locator(".jp-OutputArea-output pre", has_text="broadcasts [").first  # the static cell's print
     assert static.locator("xpath=ancestor::*[contains(@class, 'petlab-explore')]").count() == 0
     assert first["status"].startswith(static.text_content().strip()), "the first picture must be the static run"
-    assert first["n"] == 1 and first["eta"] == 10.85 and first["sigma"] == 0.5  # no redraw from rendering
+    # no redraw from rendering: a second picture, if any, is the certificate's (the run reused, no simulation)
+    assert (first["n"] == 1 or first["sim"] == 0) and first["eta"] == 10.85 and first["sigma"] == 0.5
     assert ex.readout("η") == 10.85
     assert first["images"] == 1 and page.locator(".jp-OutputArea-output img").count() == 2  # static + explorer
     _page_is_clean(page)
+    # the certificate of the paper's setting (four agents with delays): not covered, the method's reason shown
+    cert = ex.wait(lambda s: s["cert"] is not None and s["cert"]["status"] == "not covered", "the certificate", 120)
+    assert "dead time" in cert["cert"]["text"] and cert["cert"]["bound"] == ""
     outputs.scroll_into_view_if_needed()
     _shot(page, "09_run_all", outputs)
 
@@ -130,7 +141,7 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     defaults = [ex.select(back["strategy"]), ex.type("σ", back["sigma"]), ex.type("η", back["eta"])]
     # round 1: one control at a time (typed η, σ by arrow keys, strategy), then back to the defaults back to
     # back, which must reproduce the static counts
-    s = ex.change(first, [ex.type("η", 5)], {"eta": 5.0})
+    s = ex.change(cert, [ex.type("η", 5)], {"eta": 5.0})
     assert s["counts"] != first["counts"]
     s = ex.change(s, [ex.keys("σ", "ArrowLeft", 2)], {"sigma": 0.4})
     s2 = ex.change(s, [ex.select("zoh")], {"strategy": "zoh"})
@@ -160,15 +171,42 @@ def test_interactive_notebook_redraws_in_place(lab, page):
     ms = ex.latencies("η", (5, 10.85), 21)
     median = statistics.median(ms)
     last = ex.read()
+    _shot(page, "09_after_latency", outputs)
+    _page_is_clean(page)
+    split = _split(page, ex.marks)  # (adds a cell under the explorer: after the screenshots)
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     (SCREENSHOTS / "09_redraw_latency.json").write_text(json.dumps(
-        {"median_ms": median, "ms": ms, "last_status": last["status"]}, indent=1) + "\n")
+        {"median_ms": median, "ms": ms, "split_median_ms": split, "last_status": last["status"]}, indent=1) + "\n")
     print(f"{last['n']} redraws; control change to picture on screen: median {median:.0f} ms (goal "
           f"{REDRAW_GOAL_MS:g} ms; min {min(ms):.0f}, max {max(ms):.0f}, n = {len(ms)}); in the kernel the last took "
           f"{last['ms']} ms, simulation {last['sim']} ms")
-    _shot(page, "09_after_latency", outputs)
-    _page_is_clean(page)
+    print("split (medians, ms):", split)
     assert len(ms) == 21 and all(m > 0 for m in ms)
+
+
+def _split(page, marks) -> dict:
+    """Where the time of each measured change went (medians, ms), from the kernel's own clock: a cell added
+    under the explorer prints ``ex.timings`` (epoch seconds of the change's arrival and of the hand-over)."""
+    page.keyboard.press("Escape")
+    page.locator(".jp-CodeCell").last.click()
+    page.keyboard.press("Escape")
+    page.keyboard.press("b")
+    page.keyboard.press("Enter")
+    page.keyboard.type(f"import json; print('TIMINGS' + json.dumps(ex.timings[-{len(marks)}:]))")
+    page.keyboard.press("Shift+Enter")
+    out = page.locator(".jp-OutputArea-output", has_text="TIMINGS").last
+    out.wait_for(timeout=TIMEOUT * 1000)
+    timings = json.loads(out.inner_text().split("TIMINGS", 1)[1].strip())
+    rows = []
+    for m, t in zip(marks, timings):
+        to_kernel = (t["changed_at"] - m["pressed"]) * 1e3
+        handed = (t["sent_at"] - m["pressed"]) * 1e3
+        rows.append({"press_to_kernel": to_kernel, "simulation": t["simulation_s"] * 1e3,
+                     "certificate_lookup": t["certificate_s"] * 1e3, "artists": t["artists_s"] * 1e3,
+                     "render_and_png": t["render_png_s"] * 1e3, "kernel_total": t["sent_s"] * 1e3,
+                     "kernel_cpu": t["cpu_s"] * 1e3, "kernel_to_src_set": m["src_set_ms"] - handed,
+                     "decode_and_frame": m["shown_ms"] - m["src_set_ms"], "total": m["shown_ms"]})
+    return {k: round(statistics.median(r[k] for r in rows), 1) for k in rows[0]}
 
 
 def test_lab_uses_the_venv_settings(lab):

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -187,7 +187,7 @@ def test_etadel_column_agrees_with_a_second_derivation(d, eta):
     row = sweep.run_one(spec)
     cfg = petlab.load_paper_example()
     system = cfg.system()
-    k3 = petlab.theorem3_constants(system, cfg.x0, 0.002, d, 1.0, eta)
+    k3 = petlab.bounds.theorem3_constants(system, cfg.x0, 0.002, d, 1.0, eta)
     assert row["etadel_rhs"] == pytest.approx(np.max(_etadel_rhs_from_theorem3_constants(system, k3)), rel=1e-12)
     assert row["upsilon"] == pytest.approx(k3.Upsilon.value, rel=1e-12)
     assert row["be_upsilon_max"] == pytest.approx(np.max(k3.b_e) * k3.Upsilon.value, rel=1e-12)
@@ -224,7 +224,6 @@ _REAL_RUN_BATCH = sweep.run_batch
 
 def _dies_at_d_0008(batch):
     """A worker that dies (as if killed) on the batches with delay_bound = 0.008 (module level: picklable)."""
-    import os
 
     if batch[0]["config"]["trigger"]["delay_bound"] == 0.008:
         os._exit(9)
@@ -461,5 +460,5 @@ def test_without_wall_times_the_written_table_is_byte_identical(tmp_path):
                                  "grid": {"eta": [5.0, 10.85]}})
     a = sweep.run_sweep(grid, tmp_path / "a", workers=1, wall_times=False)
     b = sweep.run_sweep(grid, tmp_path / "b", workers=1, wall_times=False)
-    assert "wall_s" not in a.table.columns
+    assert "wall_s" not in a.table.columns and "wall_s" not in b.table.columns
     assert (tmp_path / "a" / "sweep.csv").read_bytes() == (tmp_path / "b" / "sweep.csv").read_bytes()
