@@ -463,11 +463,11 @@ class LatestWins:
 
 
 def _spawned_worker():
-    """One worker process, started with ``spawn`` (never fork: this process has BLAS and numba threads)."""
-    import multiprocessing as mp
+    """One worker process, spawned by :func:`petlab.parallel.process_pool` (never forked: this process has BLAS and
+    numba threads)."""
+    from .parallel import process_pool
 
-    return concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
-                                                  initializer=_ignore_interrupts)
+    return process_pool(1, initializer=_ignore_interrupts)
 
 
 def _ignore_interrupts() -> None:

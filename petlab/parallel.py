@@ -34,7 +34,7 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def process_pool(workers: int):
+def process_pool(workers: int, initializer=None):
     """A process pool of ``workers`` spawned workers (:data:`START_METHOD`); close it with ``shutdown``
     (or use it as a context manager).
 
@@ -42,6 +42,8 @@ def process_pool(workers: int):
     ----------
     workers : int
         Worker processes, at least 1.
+    initializer : callable, optional
+        A module-level function each worker runs first (e.g. to ignore SIGINT).
 
     Returns
     -------
@@ -50,7 +52,8 @@ def process_pool(workers: int):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=as_int("workers", workers, low=1), mp_context=mp.get_context(START_METHOD))
+    return ProcessPoolExecutor(max_workers=as_int("workers", workers, low=1), mp_context=mp.get_context(START_METHOD),
+                               initializer=initializer)
 
 
 def as_completed(func, cases, *, workers: int, died: str = "a worker process died (killed, or out of memory)"):

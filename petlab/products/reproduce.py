@@ -209,7 +209,8 @@ NOTEBOOK_AFTER = {"05_paper_example": ("10_sweeps",), "06_explanatory_figures": 
 
 
 def jobs(out: Path, only=None) -> list[Job]:
-    """The products' jobs into ``out`` (its data/, figures/, notebooks/), longest first."""
+    """The products' jobs into ``out`` (its data/, figures/, notebooks/), the longest chains first (the certificates,
+    then the atlas, the comparison and the sweeps; each table before the notebooks that read it)."""
     from .pipeline import notebook_paths
 
     py = sys.executable
@@ -221,7 +222,7 @@ def jobs(out: Path, only=None) -> list[Job]:
     ]
     nbs = [Job(nb.stem, [py, "-m", "petlab.products.pipeline", "run", str(nb), "--into", str(out)],
                after=NOTEBOOK_AFTER.get(nb.stem, ())) for nb in notebook_paths()]
-    order = {"atlas": 0, "10_sweeps": 1, "comparison": 2, "certificates": 3}
+    order = {"certificates": 0, "atlas": 1, "comparison": 2, "10_sweeps": 3}  # the longest chains first
     out_jobs = sorted(tables + nbs, key=lambda j: order.get(j.name, 10))
     if only:
         keep = set()
