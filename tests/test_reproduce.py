@@ -7,8 +7,8 @@ import zlib
 
 import pytest
 
-from petlab.products import reproduce as R
 from petlab.paths import ROOT
+from petlab.products import reproduce as R
 
 
 def _csv(path, rows):
