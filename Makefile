@@ -184,7 +184,7 @@ distclean: clean ## also remove the virtual environments
 table = @$(PY) -m petlab.products.pipeline table --entry $(1) --folder $(2) $(FORCE_FLAG) \
 	--inputs $(filter-out $(NOT_INPUTS),$^) --outputs $(3) -- $(4)
 
-# the certificate atlas (issue 15): where eq:eta / eq:etadel admit a finite η (about 40 min on two cores)
+# the certificate atlas (issue 15): where eq:eta / eq:etadel admit a finite η (8-12 min on two shared cores)
 ATLAS_CSV := data/atlas/atlas.csv
 .PHONY: atlas
 atlas: $(ATLAS_CSV) ## the certificate atlas of eq:eta / eq:etadel over systems and graphs (issue 15)
