@@ -353,16 +353,25 @@ def seed_rows(folder) -> dict:
 
     The one function that reads them for the explorer (``csv``, no pandas: it runs before the first
     solve).  The ``strategy`` column of ``certificates.csv`` is a display name; a row's rule is its
-    ``rule`` column at the row's η (:func:`rule_spec`).  Missing files give empty lists.
+    ``rule`` column at the row's η (:func:`rule_spec`).  Missing files give empty lists.  The wall times
+    live apart from the results, in ``timings.csv`` (``table, row, solve_s, attack_s``); they are joined
+    back here, as :func:`petlab.products.certificate_tables.read_certificates` does (empty when absent).
     """
+    def rows(name):
+        path = Path(folder) / f"{name}.csv"
+        if not path.is_file():
+            return []
+        with open(path, newline="", encoding="utf-8") as f:
+            return list(csv.DictReader(f))
+
+    times = {}
+    for t in rows("timings"):
+        times[(t["table"], t["row"])] = t
     out = {}
     for name in ("certificates", "tradeoff"):
-        path = Path(folder) / f"{name}.csv"
-        if path.is_file():
-            with open(path, newline="", encoding="utf-8") as f:
-                out[name] = list(csv.DictReader(f))
-        else:
-            out[name] = []
+        out[name] = [{"solve_s": "", "attack_s": "", **r, **{k: v for k, v in times.get((name, str(i)), {}).items()
+                                                            if k in ("solve_s", "attack_s")}}
+                     for i, r in enumerate(rows(name))]
     return out
 
 

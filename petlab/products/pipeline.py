@@ -44,6 +44,7 @@ import hashlib
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -182,13 +183,26 @@ def _walk_runtime(tree):
             todo.extend(ast.iter_child_nodes(node))
 
 
+_MODULE_NAME = re.compile(rf"{_PACKAGE}(\.[A-Za-z_]\w*)+")
+
+
 def _imports_of(module: str) -> set[str]:
-    """The petlab modules that ``module``'s source imports, at the top or inside functions."""
+    """The petlab modules that ``module``'s source imports, at the top or inside functions.
+
+    Also those it imports by name (``importlib.import_module("petlab.literature")``, a tuple of module
+    names such as ``strategies.RULE_MODULES``): a string constant in its code, not a docstring, that is
+    the full name of a petlab module counts as an import of it.
+    """
     path = _module_file(module)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found = set()
-    for node in _walk_runtime(ast.parse(path.read_text(), filename=str(path))):
-        if isinstance(node, ast.Import):
+    tree = ast.parse(path.read_text(), filename=str(path))
+    docstrings = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)}
+    for node in _walk_runtime(tree):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings
+                and _MODULE_NAME.fullmatch(node.value) and _module_file(node.value)):
+            found.add(node.value)  # a module imported by its name
+        elif isinstance(node, ast.Import):
             found.update(a.name for a in node.names if a.name.split(".")[0] == _PACKAGE)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
@@ -477,14 +491,14 @@ def run_notebook(notebook, *, inputs=(), outputs=(), kernel: str = "petlab", bui
     _execute(notebook, executed, kernel, digests, outputs_root=into)
     nb = json.loads(executed.read_text())
     cells = _cell_seconds(nb)
+    stale = _missing(outputs, since=t0 - 1)
+    if stale:  # checked before the write-back: a failed run leaves the notebook and its record as they were
+        raise PipelineError(f"{_rel(notebook)} did not write {', '.join(stale)}, which its rule in the "
+                            "Makefile declares as outputs")
     if into is not None:
         _write_if_changed(executed, _normalised(nb, digests))
     else:
         _write_if_changed(notebook, _normalised(nb, digests))
-    stale = _missing(outputs, since=t0 - 1)
-    if stale:
-        raise PipelineError(f"{_rel(notebook)} did not write {', '.join(stale)}, which its rule in the "
-                            "Makefile declares as outputs")
     if into is None:
         stamp = build / f"{name}.done"
         write_bytes_atomic(stamp, (json.dumps(digests, indent=1, sort_keys=True) + "\n").encode())
