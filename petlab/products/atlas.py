@@ -49,12 +49,14 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 
 from .. import bounds
-from ..precision import ROUNDOFF_TEXT, fmt_bound, fmt_g as _g, fmt_gl as _gl, rounded_tree, table_csv
 from .._validate import PetlabValueError
-from .claims import claim_group
 from ..design import LMI_MARGIN, max_alpha
 from ..graph import Graph
 from ..paths import in_repository, output_path
+from ..precision import ROUNDOFF_TEXT, fmt_bound, rounded_tree, table_csv
+from ..precision import fmt_g as _g
+from ..precision import fmt_gl as _gl
+from .claims import claim_group
 
 __all__ = [
     "ATLAS_CSV",

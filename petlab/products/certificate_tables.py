@@ -408,8 +408,8 @@ def _simulate_candidate(system, cfg, spec: str, sigma: float, eta: float, delaye
     """Broadcasts, final and time-averaged disagreement over seeds, measured as
     :func:`petlab.products.compare.run_batch` does (the comparison's system ``paper`` is this example: same x0, h,
     horizon and delays)."""
-    from .compare import DECIMATE
     from ..simulate import simulate_batch
+    from .compare import DECIMATE
 
     ens = simulate_batch(system, np.asarray(cfg.x0), strategy=spec, eta=max(eta, 1e-300), sigma=sigma,
                          seeds=list(seeds), record="states", decimate=DECIMATE, sampling_period=cfg.sampling_period,

@@ -46,9 +46,9 @@ from pathlib import Path
 import numpy as np
 
 from .._validate import NonFiniteStateError, PetlabValueError, as_int
-from .claims import Outcome, claim
 from ..paths import in_repository, output_path
 from ..precision import rounded_tree, table_csv
+from .claims import Outcome, claim
 
 __all__ = [
     "SYSTEMS", "RULES", "SEEDS", "Batch", "comparison_batches", "run_batch", "run_comparison", "pareto_front",

@@ -38,12 +38,14 @@ from pathlib import Path
 import numpy as np
 
 from .. import bounds
-from ..precision import fmt_bound, fmt_g as _g, fmt_gl as _gl
-from .claims import STATUS_LEGEND, STATUSES, Claim, Outcome, claim, registered
 from ..config import Config, load_paper_example, run_config
 from ..consensus import simulate_continuous
 from ..design import max_alpha
 from ..paths import checkout, output_path
+from ..precision import fmt_bound
+from ..precision import fmt_g as _g
+from ..precision import fmt_gl as _gl
+from .claims import STATUS_LEGEND, STATUSES, Claim, Outcome, claim, registered
 
 __all__ = [
     "STATUSES",
