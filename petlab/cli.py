@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--horizon", type=float, help="final time in seconds (overrides [run] horizon)")
     s.add_argument("--seed", type=int, help="random seed (overrides [run] seed)")
     s.add_argument("--eta", type=float, help="eta of the threshold (overrides [trigger] eta)")
-    s.add_argument("--sigma", type=float, help="sigma in (0, 1) (overrides [trigger] sigma)")
+    s.add_argument("--sigma", type=float, help="sigma > 0 (overrides [trigger] sigma; Theorems 2 and 3 ask sigma < 1)")
     s.add_argument("--b", type=float, help="b > 0 (overrides [trigger] b)")
     s.add_argument("--allow-unstable", action="store_true",
                    help="run even when periodic sampling diverges at this sampling period ([run] allow_unstable)")

@@ -321,7 +321,7 @@ def config_from_dict(raw: dict, source: str | None = None) -> Config:
     c = as_scalar("design.c", de["c"], low=0, low_open=True) if "c" in de else None
     h = as_scalar("trigger.sampling_period", tr["sampling_period"], low=0, low_open=True)
     eta = as_scalar("trigger.eta", tr["eta"], low=0, low_open=True)
-    sigma = as_scalar("trigger.sigma", tr.get("sigma", DEFAULT_SIGMA), low=0, high=1, low_open=True, high_open=True)
+    sigma = as_scalar("trigger.sigma", tr.get("sigma", DEFAULT_SIGMA), low=0, low_open=True)
     # b enters eq:kekz / eq:deltadel as (1 + b)² and (1 + 1/b): outside B_RANGE they overflow
     b = as_scalar("trigger.b", tr.get("b", DEFAULT_B), low=B_RANGE[0], high=B_RANGE[1])
     if "set" in dl and "fixed" in dl:

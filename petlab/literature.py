@@ -142,7 +142,7 @@ class RelativeThreshold(_Literature):
     Deviations: the plant state ``x`` is replaced by the local disagreement ``z_i`` (see the
     module notes for ``z_i``); the inequality is squared, so ``σ = σ_HDT²``.  σ is the option
     ``sigma`` when given (any σ > 0: no σ is bounded a priori, stability is checked
-    afterwards), else the run's ``sigma`` (0 < σ < 1).  ``η_rel`` is the option ``eta``
+    afterwards), else the run's ``sigma`` (any σ > 0 too).  ``η_rel`` is the option ``eta``
     (≥ 0, 0 by default: the purely relative rule); the run's ``eta`` is not used.
     """
 

@@ -62,11 +62,11 @@ from .consensus import check_system
 from .delays import DelayModel, make_delay_model
 from .links import BLOCK, DrawBuffers, DrawStreams, Links, blackout_arrays
 from .results import MESSAGE_FIELDS, RECORD_MODES, EnsembleResult, Recording, SimulationResult, recording_bytes
-from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, dead_time_of, get_strategy
+from .strategies import KINDS, VECTOR_INDEX, RuleContext, Strategy, const, dead_time_of, get_strategy, sigma_limits
 
 __all__ = ["Faults", "simulate", "simulate_batch", "DEFAULT_SIGMA", "DEFAULT_B"]
 
-#: Default σ of eq:DecCond / eq:CondDelay (the paper does not print one; 0 < σ < 1).
+#: Default σ of eq:DecCond / eq:CondDelay (the paper does not print one; its theorems ask 0 < σ < 1).
 DEFAULT_SIGMA = 0.5
 #: Default b of eq:kekz / eq:deltadel (the paper does not print one; b > 0).
 DEFAULT_B = 1.0
@@ -402,6 +402,11 @@ def _divergence_hint(system, run: RunParameters) -> str:
     return divergence_hint(system, run.h, faults=run.faults, delay_bound=run.delay_bound)
 
 
+def _sigma_name(strat) -> str:
+    """``sigma`` in messages; with the rule's name when the rule is defined below some σ only."""
+    return "sigma" if strat.sigma_limit is None else f"sigma of rule {strat.name!r}"
+
+
 def _per_run(name, value, M, **limits) -> list:
     """A number, or one number per run, validated (``as_scalar``); returns M floats."""
     if np.ndim(value) == 0:
@@ -504,7 +509,7 @@ def simulate_batch(
     seeds_list = seeds_list * M if len(seeds_list) == 1 else seeds_list
     x0s = np.repeat(x0s, M, axis=0) if x0s.shape[0] == 1 else x0s
     etas = _per_run("eta", eta, M, low=0, low_open=True)
-    sigmas = _per_run("sigma", sigma, M, low=0, high=1, low_open=True, high_open=True)
+    sigmas = _per_run(_sigma_name(strat), sigma, M, **sigma_limits(strat))
     bs = _per_run("b", b, M, low=0, low_open=True)
     record = as_choice("record", record, RECORD_MODES)
     decimate = 1 if decimate is None else as_int("decimate", decimate, low=1)
@@ -570,7 +575,8 @@ def simulate(
     eta : float
         η > 0 of eq:DecCond / eq:CondDelay.
     sigma : float
-        0 < σ < 1.
+        σ > 0 of eq:DecCond / eq:CondDelay.  The kernel runs any σ > 0: Theorems 2 and 3 state their guarantee
+        for 0 < σ < 1, and a rule that is undefined beyond some σ says so (:attr:`petlab.Strategy.sigma_limit`).
     b : float
         b > 0 of eq:kekz / eq:deltadel.
     delay_bound : float, optional
@@ -638,7 +644,7 @@ def _continuous(system, x0, strat, sampling_period, horizon, eta, sigma, b, dela
     x0 = as_matrix("x0", x0, shape=(N, n))
     seed = as_int("seed", seed, low=0)
     as_scalar("eta", eta, low=0, low_open=True)
-    sigma = as_scalar("sigma", sigma, low=0, high=1, low_open=True, high_open=True)
+    sigma = as_scalar(_sigma_name(strat), sigma, **sigma_limits(strat))
     b = as_scalar("b", b, low=0, low_open=True)
     run = resolve_run_parameters(N, sampling_period, horizon, delays, delay_bound, faults)
     if run.faults.loss_probability > 0 or run.faults.blackouts:

@@ -265,6 +265,11 @@ class Strategy:
         (p = ⌈d/h⌉) an agent never fires while its previous message is in flight, which the
         certificate with delays (:mod:`petlab.certificates`) needs; set it with
         ``"name:dead_time=7"`` or :func:`with_dead_time`.  A deviation from the paper.
+    sigma_limit : float or None
+        The rule is defined for ``0 < σ < sigma_limit`` only (None: every σ > 0, as the paper's rules, whose
+        thresholds eq:DecCond and eq:CondDelay are defined for any σ; Theorems 2 and 3 state their guarantee for
+        σ < 1, which is a property of the theorems, not of the rules).  :func:`petlab.simulate` refuses a σ beyond
+        it with the rule's name.
 
     Examples
     --------
@@ -287,6 +292,7 @@ class Strategy:
     continuous = False
     depends_on_x0 = False
     dead_time = 0
+    sigma_limit = None
 
     def delta_terms(self, ctx: RuleContext) -> list:
         """The terms of δ_i.
@@ -346,6 +352,25 @@ class Strategy:
     def __repr__(self) -> str:
         dead = dead_time_of(self)
         return f"<strategy {self.name}" + (f", dead time {dead} steps>" if dead else ">")
+
+
+def sigma_limits(strategy) -> dict:
+    """The limits of σ a rule is defined for, as keyword arguments of the one validator (``as_scalar``).
+
+    Parameters
+    ----------
+    strategy : Strategy
+        A rule (its :attr:`Strategy.sigma_limit`).
+
+    Returns
+    -------
+    dict
+        ``low=0, low_open=True`` and, for a rule with a limit, ``high`` and ``high_open=True``.
+    """
+    limit = strategy.sigma_limit
+    if limit is None:
+        return {"low": 0, "low_open": True}
+    return {"low": 0, "low_open": True, "high": float(limit), "high_open": True}
 
 
 def dead_time_of(strategy) -> int:

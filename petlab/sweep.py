@@ -286,10 +286,8 @@ def _axis(name: str, values, where: str) -> list:
             out.append(as_int(label, v, low=2))
         elif name == "seed":
             out.append(as_int(label, v, low=0))
-        elif name in ("sampling_period", "eta", "b", "horizon"):
+        elif name in ("sampling_period", "eta", "b", "horizon", "sigma"):
             out.append(as_scalar(label, v, low=0, low_open=True))
-        elif name == "sigma":
-            out.append(as_scalar(label, v, low=0, high=1, low_open=True, high_open=True))
         elif name == "delay_bound":
             out.append(as_scalar(label, v, low=0))
         elif name == "delay_set":

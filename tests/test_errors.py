@@ -37,6 +37,13 @@ def _system():
     return petlab.MultiAgentSystem(petlab.AgentDynamics(PAPER_A, PAPER_B), _graph(), P=PAPER_P, alpha=0.1)
 
 
+class _BoundedSigma(petlab.Theorem2):
+    """A user's rule defined for σ < 1 only (``sigma_limit``): the kernel refuses σ ≥ 1 for it, with its name."""
+
+    name = "bounded-sigma"
+    sigma_limit = 1.0
+
+
 def _sim(**kw):
     args = dict(sampling_period=0.002, horizon=0.05, eta=10.85, delays=[0.010, 0.012, 0.014], delay_bound=0.014)
     args.update(kw)
@@ -121,8 +128,10 @@ API_CASES = [
      r"x0 has the wrong number of columns; expected 2 instead of 1"),
     ("x0-non-finite", lambda: _sim(x0=np.where(PAPER_X0 > 12, np.inf, PAPER_X0)), VE,
      r"x0 has a non-finite entry inf at index \(3, 0\)"),
-    ("sigma-equal-1", lambda: _sim(sigma=1.0), VE, r"sigma = 1 is out of range; allowed: sigma > 0 and sigma < 1"),
-    ("sigma-equal-0", lambda: _sim(sigma=0.0), VE, r"sigma = 0 is out of range; allowed: sigma > 0 and sigma < 1"),
+    ("sigma-beyond-the-rule", lambda: _sim(sigma=1.0, strategy=_BoundedSigma()), VE,
+     r"sigma of rule 'bounded-sigma' = 1 is out of range; allowed: sigma of rule 'bounded-sigma' > 0 and sigma of "
+     r"rule 'bounded-sigma' < 1"),
+    ("sigma-equal-0", lambda: _sim(sigma=0.0), VE, r"sigma = 0 is out of range; allowed: sigma > 0$"),
     ("eta-zero", lambda: _sim(eta=0), VE, r"eta = 0 is out of range; allowed: eta > 0"),
     ("eta-negative", lambda: _sim(eta=-1), VE, r"eta = -1 is out of range; allowed: eta > 0"),
     ("eta-a-string", lambda: _sim(eta="10"), TE, r"eta must be a real number; got str '10'"),
@@ -175,8 +184,8 @@ TOML_CASES = [
     ("toml-table-not-a-table", lambda: config_from_dict({**RAW, "run": 5}), TE, r"\[run\] must be a table; got int"),
     ("toml-eta-a-string", lambda: _toml("trigger", "eta", "10.85"), TE, r"trigger.eta must be a real number; got str"),
     ("toml-eta-not-positive", lambda: _toml("trigger", "eta", 0.0), VE, r"trigger.eta = 0 is out of range"),
-    ("toml-sigma-out-of-range", lambda: _toml("trigger", "sigma", 1.5), VE,
-     r"trigger.sigma = 1.5 is out of range; allowed: trigger.sigma > 0 and trigger.sigma < 1"),
+    ("toml-sigma-out-of-range", lambda: _toml("trigger", "sigma", -0.5), VE,
+     r"trigger.sigma = -0.5 is out of range; allowed: trigger.sigma > 0$"),
     ("toml-b-not-positive", lambda: _toml("trigger", "b", -1.0), VE, r"trigger.b = -1 is out of range"),
     ("toml-h-not-positive", lambda: _toml("trigger", "sampling_period", 0.0), VE,
      r"trigger.sampling_period = 0 is out of range"),

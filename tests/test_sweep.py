@@ -46,7 +46,7 @@ def write_grid(tmp_path: Path, raw_text: str) -> Path:
         ({**small_grid(), "sweep": {"delay": "scale"}}, PetlabValueError, r"unknown key\(s\) \['delay'\] in \[sweep\]"),
         ({"base": {"config": str(PAPER_EXAMPLE), "runs": {}}}, PetlabValueError, r"unknown key\(s\) \['runs'\] in \[base\]"),
         ({"base": {"config": str(PAPER_EXAMPLE), "run": {"horizn": 1.0}}}, PetlabValueError, r"horizn"),
-        ({**small_grid(), "grid": {"sigma": [0.5, 1.5]}}, PetlabValueError, r"grid.sigma\[1\] = 1.5 is out of range"),
+        ({**small_grid(), "grid": {"sigma": [0.5, 0.0]}}, PetlabValueError, r"grid.sigma\[1\] = 0 is out of range"),
         ({**small_grid(), "grid": {"eta": 2.0}}, PetlabTypeError, r"\[grid\] eta must be a non-empty list"),
         ({**small_grid(), "grid": {"eta": [2.0, 2.0]}}, PetlabValueError, r"repeated values"),
         ({**small_grid(), "grid": {"graph": ["star"]}}, PetlabValueError, r"unknown grid.graph\[0\] 'star'"),

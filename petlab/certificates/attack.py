@@ -41,6 +41,8 @@ class AttackReport:
         The run and instant of ``max_ratio`` (delay sequence, initial state kind, size, μ).
     held : bool
         Both ratios ≤ 1 + 1e-9 (rounding).
+    beam_ratio : float or None
+        The largest ``V/envelope`` of the runs whose delay sequence the beam search chose (None: none).
     """
 
     runs: int
@@ -49,6 +51,7 @@ class AttackReport:
     max_pair_ratio: float
     worst: dict
     held: bool
+    beam_ratio: float | None = None
 
 
 def _initial_states(cert, runs: int, seed: int) -> list:
@@ -77,7 +80,7 @@ def _pair_ratio(res, env, factor: float, flows, factors, steps: int) -> float:
 
 
 def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: int = 0,
-                       sizes=(1e-2, 1.0, 1e2), substeps: int = 8, seeds: int = 6) -> AttackReport:
+                       sizes=(1e-2, 1.0, 1e2), substeps: int = 8, seeds: int = 6, beam: int = 0) -> AttackReport:
     """Try to break a certificate by simulation: V under the envelope at every instant, pairs between samples.
 
     Runs of the fast kernel (:func:`petlab.simulate_batch`, the rule and parameters of the certificate;
@@ -104,6 +107,9 @@ def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: 
         Points per period of the between-samples check.
     seeds : int
         Random delay sequences (with delays).
+    beam : int
+        With delays: the first ``beam`` directions at every size also run the delay sequence the beam search over
+        the arrivals chose for them (:mod:`petlab.certificates.beam`; 0: none).
 
     Returns
     -------
@@ -116,7 +122,7 @@ def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: 
     if not isinstance(cert, Certificate):
         raise PetlabTypeError(f"cert must be a petlab.certificates.Certificate; got {type(cert).__name__}")
     cert.require_certified()
-    runs, seed = as_int("runs", runs, low=1), as_int("seed", seed, low=0)
+    runs, seed, beam = as_int("runs", runs, low=1), as_int("seed", seed, low=0), as_int("beam", beam, low=0)
     substeps, seeds = as_int("substeps", substeps, low=1), as_int("seeds", seeds, low=0)
     loop, h = cert.loop, cert.sampling_period
     if steps is None:
@@ -126,19 +132,22 @@ def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: 
     Wn = np.kron(loop.W, np.eye(n))
     Pxx = cert.start_storage()[:nx, :nx]
     unit = cert.V_inf if cert.V_inf > 0 else 1.0
-    x0s, kinds = [], []
+    x0s, kinds, xts = [], [], []
     for size in sizes:
         for kind, d in _initial_states(cert, runs, seed):
             xt = d * math.sqrt(size * unit / float(d @ Pxx @ d))
+            xts.append(xt)
             x0s.append((Wn @ xt).reshape(N, n))
             kinds.append((kind, size))
+    chosen = [k * runs + q for k in range(len(sizes)) for q in range(min(beam, runs))]  # the beam's starts
     taus = np.linspace(0.0, h, substeps + 1)[1:-1]
     flows = [intersample_matrices(loop.system.A, loop.system.B, t) for t in taus]
     factors = cert.intersample_factors(taus)
-    worst, max_pair, count = {"ratio": -np.inf}, 0.0, 0
-    for name, model, s in cert.attack_sequences(seeds):
-        for start in range(0, len(x0s), BATCH):
-            xs = np.array(x0s[start:start + BATCH])
+    worst, max_pair, count, beam_worst = {"ratio": -np.inf}, 0.0, 0, -np.inf
+    for name, model, s, only in cert.attack_sequences(seeds, starts=[xts[k] for k in chosen], beam=len(chosen)):
+        which = list(range(len(x0s))) if only is None else [chosen[k] for k in only]
+        for start in range(0, len(which), BATCH):
+            xs = np.array([x0s[k] for k in which[start:start + BATCH]])
             ens = simulate_batch(loop.system, xs, sampling_period=h, horizon=steps * h, strategy=cert.rule,
                                  eta=max(cert.eta, 1e-300), sigma=cert.sigma, b=cert.b, delays=model,
                                  delay_bound=cert.delay_bound, seeds=[s] * len(xs), record="full",
@@ -148,17 +157,19 @@ def attack_certificate(cert, *, runs: int = 48, steps: int | None = None, seed: 
                 count += 1
                 _, V, env = cert.storage_trace(res)
                 ratio, mu = cert.largest_ratio(V, env)
+                kind, size = kinds[which[start + r]]
                 if ratio > worst["ratio"]:
-                    worst = {"ratio": ratio, "delays": name, "start": kinds[start + r][0], "size": kinds[start + r][1],
-                             "mu": mu}
+                    worst = {"ratio": ratio, "delays": name, "start": kind, "size": size, "mu": mu}
+                if name.startswith("beam"):
+                    beam_worst = max(beam_worst, ratio)
                 max_pair = max(max_pair, _pair_ratio(res, env, cert.pair_factor.max(), flows, factors, steps))
     held = worst["ratio"] <= 1 + 1e-9 and max_pair <= 1 + 1e-9
     return AttackReport(runs=count, steps=steps, max_ratio=worst["ratio"], max_pair_ratio=max_pair, worst=worst,
-                        held=bool(held))
+                        held=bool(held), beam_ratio=float(beam_worst) if np.isfinite(beam_worst) else None)
 
 
 def attack_delayed(cert, *, starts: int = 8, seeds: int = 6, steps: int | None = None, sizes=(1e-2, 1.0, 1e2),
-                   substeps: int = 4) -> AttackReport:
+                   substeps: int = 4, beam: int = 2) -> AttackReport:
     """:func:`attack_certificate` with the defaults of a certificate with delays (``starts`` directions, 4 substeps).
 
     Parameters
@@ -175,9 +186,11 @@ def attack_delayed(cert, *, starts: int = 8, seeds: int = 6, steps: int | None =
         ``V(ξ_1)/V_inf``.
     substeps : int
         Points per period of the between-samples check.
+    beam : int
+        Directions per size whose delay sequence the beam search chooses.
 
     Returns
     -------
     AttackReport
     """
-    return attack_certificate(cert, runs=starts, steps=steps, sizes=sizes, substeps=substeps, seeds=seeds)
+    return attack_certificate(cert, runs=starts, steps=steps, sizes=sizes, substeps=substeps, seeds=seeds, beam=beam)

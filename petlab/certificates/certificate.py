@@ -163,7 +163,7 @@ class Certificate:
     #: The keys of :meth:`summary`.
     SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate",
                     "lam", "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound",
-                    "solve_s", "solves", "solver", "regions")
+                    "solve_s", "solves", "solver", "regions", "method")
 
     @property
     def certified(self) -> bool:
@@ -174,6 +174,12 @@ class Certificate:
     def regions(self) -> str:
         """The problem kind: ``"all"`` (one LMI per firing set or transition), ``"per-agent"`` or ``"local"``."""
         return "all" if self.problem is None else self.problem.regions
+
+    @property
+    def method(self) -> str:
+        """How the certificate covers the loop: ``"exact"``, ``"reduced"`` or ``"decomposed"`` (its problem kind's
+        :attr:`~petlab.certificates.Problem.method`)."""
+        return "exact" if self.problem is None else self.problem.method
 
     @property
     def rule(self):
@@ -324,20 +330,25 @@ class Certificate:
         return [max(float(np.linalg.eigvalsh(C @ Pinv @ C.T)[-1]) for C in
                     (loop.pair_matrix(i, j, t) for i in range(loop.N) for j in range(i + 1, loop.N))) for t in taus]
 
-    def attack_sequences(self, seeds: int = 6) -> list:
+    def attack_sequences(self, seeds: int = 6, starts=(), beam: int = 0) -> list:
         """The delay sequences an attack runs (:func:`petlab.certificates.attack_certificate`): without delays one.
 
         Parameters
         ----------
         seeds : int
             Random sequences (with delays).
+        starts : sequence of (nx,) ndarray
+            The attack's initial disagreements x̃(0) (a sequence may be chosen for one of them).
+        beam : int
+            With delays: how many of ``starts`` get a sequence of their own from the beam search over the arrivals
+            (:func:`petlab.certificates.beam.beam_search`).
 
         Returns
         -------
-        list of (str, DelayModel or None, int)
-            Name, delay model and seed of each sequence.
+        list of (str, DelayModel or None, int, tuple or None)
+            Name, delay model, seed, and the starts it is run from (None: every one).
         """
-        return [("none", None, 0)]
+        return [("none", None, 0, None)]
 
     def summary(self) -> dict:
         """The certificate's numbers as plain data (no arrays but the margins).
@@ -387,7 +398,7 @@ class DelayedCertificate(Certificate):
     ATTACK_STEPS = 3000
     SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound",
                     "dead_time", "rate", "lam", "c", "V_inf", "pair_bound", "intersample_bound", "modes", "lmis",
-                    "solve_s", "solves", "solver")
+                    "solve_s", "solves", "solver", "method")
 
     def V(self, xi, mode=None) -> np.ndarray:
         """``V_m(ξ) = (T_mᵀξ)ᵀ P_m (T_mᵀξ)`` of one lifted state in a mode.
@@ -410,8 +421,23 @@ class DelayedCertificate(Certificate):
 
     def storage_values(self, trace) -> np.ndarray:
         # ``V_{m_μ}(ξ_μ)`` along a run (each instant in the mode the run is in).
-        V = np.empty(len(trace.xi))
-        for k, (x, m) in enumerate(zip(trace.xi, trace.modes)):
+        return self.storage_batch(trace.xi, trace.modes)
+
+    def storage_batch(self, xi, modes) -> np.ndarray:
+        """``V_{m_k}(ξ_k)`` of lifted states, each in its own mode of the network.
+
+        Parameters
+        ----------
+        xi : (K, dim) array_like
+        modes : sequence of K tuples
+            Per-agent ``(clock, in-flight flags)``.
+
+        Returns
+        -------
+        (K,) ndarray
+        """
+        V = np.empty(len(xi))
+        for k, (x, m) in enumerate(zip(xi, modes)):
             V[k] = self.V(x, m)
         return V
 
@@ -426,16 +452,22 @@ class DelayedCertificate(Certificate):
         self.require_certified()
         return [self.intersample_factor] * len(taus)
 
-    def attack_sequences(self, seeds: int = 6) -> list:
-        # The delay sequences an attack runs with delays: the longest, the shortest, alternating and random ones.
+    def attack_sequences(self, seeds: int = 6, starts=(), beam: int = 0) -> list:
+        # The delay sequences an attack runs with delays: the longest, the shortest, alternating and random ones, and
+        # for the first ``beam`` starts the beam search's worst sequence (replayed in the kernel through a trace).
         from ..delays import FixedDelay, RandomDelay, TraceDelay
+        from .beam import beam_search, path_delays
 
         ds, h = self.delays, self.sampling_period
         lo, hi = ds.p_min * h, ds.p_max * h
-        out = [("longest", FixedDelay(hi), 0), ("shortest", FixedDelay(lo), 0),
-               ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode), 0)]
-        return out + [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode), 3 + s)
-                      for s in range(seeds)]
+        out = [("longest", FixedDelay(hi), 0, None), ("shortest", FixedDelay(lo), 0, None),
+               ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode), 0,
+                None)]
+        out += [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode), 3 + s, None)
+                for s in range(seeds)]
+        for k, x in enumerate(starts[:beam]):
+            out.append((f"beam{k}", path_delays(self, beam_search(self, x)), 0, (k,)))
+        return out
 
     def summary(self) -> dict:
         # The certificate's numbers as plain data.

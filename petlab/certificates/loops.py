@@ -259,6 +259,34 @@ class Loop:
         """``(i, j, C_ij)`` for every pair i < j at τ = 0 (what bounds V from below: ``P ⪰ C_ijᵀC_ij``)."""
         return [(i, j, self.pair_matrix(i, j, 0.0)) for i in range(self.N) for j in range(i + 1, self.N)]
 
+    @cached_property
+    def spanning_tree(self) -> tuple:
+        """A BFS spanning tree of the graph from agent 1: ``(edges, T_x)``.
+
+        ``edges[k] = (parent, v)`` in BFS order, and ``T_x`` the ((N − 1)n, (N − 1)n) matrix of
+        ``x̂ = T_x x̃``: the differences ``x_parent − x_v`` along the edges (an invertible change of the
+        disagreement coordinates; on a path, the consecutive differences).
+
+        Returns
+        -------
+        (list of (int, int), ndarray)
+        """
+        N, n = self.N, self.n
+        Adj = self.system.graph.adjacency
+        order, parent, queue = [0], {0: None}, [0]
+        while queue:
+            v = queue.pop(0)
+            for w in np.flatnonzero(Adj[v]):
+                if int(w) not in parent:
+                    parent[int(w)] = v
+                    order.append(int(w))
+                    queue.append(int(w))
+        edges = [(parent[v], v) for v in order[1:]]
+        Dt = np.zeros((N - 1, N))
+        for k, (p_, v_) in enumerate(edges):
+            Dt[k, p_], Dt[k, v_] = 1.0, -1.0
+        return edges, np.kron(Dt @ self.W, np.eye(n))
+
     def firing_sets(self) -> list:
         """All 2^N firing sets, as tuples of N bools (the empty set first, every agent last).
 
@@ -387,13 +415,16 @@ class Loop:
         """The agents past their dead time in a mode (every agent without delays)."""
         return np.ones(self.N, dtype=bool)
 
-    def channel_permutation(self, agents) -> list | None:
+    def channel_permutation(self, agents, *, same_order: bool = True) -> list | None:
         """The channels' order under a relabelling of the agents (None when it does not map channels to channels).
 
         Parameters
         ----------
         agents : sequence of int
             ``agents[j]``: the new label of agent j.
+        same_order : bool
+            Also ask that every agent's own channels keep their order (what the per-mode storages of
+            :class:`~petlab.certificates.Delayed` index their flags by); the decomposed kind maps the flags itself.
 
         Returns
         -------
@@ -586,6 +617,52 @@ class DelayedLoop(Loop):
                 dd[r] = -k["D"][r]
         return np.vstack([top, de, dd])
 
+    @cached_property
+    def flow_delta(self) -> np.ndarray:
+        """``F − I``: :meth:`step_delta` with no arrival, no broadcast and nothing delayed (the plant, the input held
+        and the models ``y ← Gy``; every transition is this flow followed by the agents' resets).
+
+        Returns
+        -------
+        (dim, dim) ndarray
+        """
+        none = np.zeros(self.C, dtype=bool)
+        return self.step_delta(none, np.zeros(self.N, dtype=bool), none)
+
+    def agent_rows(self, agent: int, transition) -> tuple:
+        """Agent j's rows of ``M_t − I`` (its model error e_j and the lags of its channels), for its part of a transition.
+
+        They depend on the agent's own arrivals, broadcast and delays only: the map of a transition of the
+        network is the flow ``F`` followed by every agent's reset on its own rows (``M_t = R_t F``), which is what
+        the decomposed certificate (:mod:`petlab.certificates.decomposed`) rests on.  Read from
+        :meth:`step_delta` (the one definition of the map), with the other agents doing nothing.
+
+        Parameters
+        ----------
+        agent : int
+            0-based.
+        transition : LocalTransition
+            The agent's part (:func:`petlab.certificates.modes.agent_modes`).
+
+        Returns
+        -------
+        rows : dict
+            ``"e"`` → the (n, dim) rows of e_j, and each of its channels c → the (n, dim) rows of d_c.
+        """
+        arrived = np.zeros(self.C, dtype=bool)
+        delayed = np.zeros(self.C, dtype=bool)
+        fired = np.zeros(self.N, dtype=bool)
+        own = [c for c, (s_, _) in enumerate(self.channels) if s_ == agent]
+        for q, c in enumerate(own):
+            arrived[c], delayed[c] = transition.arrived[q], transition.delayed[q]
+        fired[agent] = transition.fires
+        D = self.step_delta(arrived, fired, delayed)
+        n, core = self.n, self.nx + self.N * self.n
+        out = {"e": D[self.nx + agent * n:self.nx + (agent + 1) * n]}
+        for c in own:
+            out[c] = D[core + c * n:core + (c + 1) * n]
+        return out
+
     def coordinates(self, x_prev, y_self_post, y_links_post) -> np.ndarray:
         """ξ_μ from ``x(t_{μ−1})``, the own models and the receivers' models just after the broadcasts of t_{μ−1}.
 
@@ -652,9 +729,10 @@ class DelayedLoop(Loop):
     def _free(self, mode) -> np.ndarray:
         return np.array([c >= self.dead_time for c, _ in mode])
 
-    def channel_permutation(self, agents) -> list | None:
-        # The channels' order under a relabelling of the agents (None with per-neighbour delays and N > 2).
-        if self.delays.mode != "same" and self.N > 2:
+    def channel_permutation(self, agents, *, same_order: bool = True) -> list | None:
+        # The channels' order under a relabelling of the agents (with ``same_order``: None with per-neighbour delays
+        # and N > 2, where a middle agent's two channels swap).
+        if same_order and self.delays.mode != "same" and self.N > 2:
             return None
         where = {(j, tuple(sorted(recv))): c for c, (j, recv) in enumerate(self.channels)}
         try:

@@ -27,8 +27,8 @@ import numpy as np
 
 from .._validate import PetlabValueError, as_choice, as_int, as_scalar
 
-__all__ = ["DelaySet", "delay_set", "Transition", "network", "inflight", "selection", "problem_size",
-           "DELAY_MODES"]
+__all__ = ["DelaySet", "delay_set", "Transition", "LocalTransition", "AgentModes", "agent_modes", "network",
+           "inflight", "selection", "problem_size", "DELAY_MODES"]
 
 #: How the delays of one broadcast may differ between its receivers.
 DELAY_MODES = ("same", "per-neighbour")
@@ -192,8 +192,118 @@ def _own_channels(channels, N: int) -> dict:
     return {j: [c for c, (s, _) in enumerate(channels) if s == j] for j in range(N)}
 
 
+class LocalTransition(NamedTuple):
+    """One agent's part of a transition of the network (:class:`AgentModes`): its arrivals, broadcast and delays.
+
+    Attributes
+    ----------
+    source, target : int
+        Indices of the agent's modes before and after (in :attr:`AgentModes.modes`).
+    arrived : tuple of bool
+        Per channel the agent sends on: its message arrives now.
+    fires : bool
+        The agent broadcasts.
+    delayed : tuple of bool
+        Per channel the agent sends on: the new message has a positive delay (all False when it does not fire).
+    free : bool
+        The agent is past its dead time (its trigger applies).
+    """
+
+    source: int
+    target: int
+    arrived: tuple
+    fires: bool
+    delayed: tuple
+    free: bool
+
+
+@dataclass(frozen=True)
+class AgentModes:
+    """One agent's part of the network's modes: its automaton, its channels and the channels it listens to.
+
+    The network's modes are the product of the agents' modes and its transitions the product of their
+    transitions (:func:`network`): an agent's clock, its broadcast and its own messages' arrivals do not depend on
+    the other agents.
+
+    Attributes
+    ----------
+    agent : int
+        0-based.
+    channels : tuple of int
+        The channels the agent sends on (indices of ``loop.channels``).
+    incoming : tuple of int
+        The channels that carry a neighbour's messages to this agent (its trigger reads their arrivals,
+        eq:zidelay).
+    modes : tuple
+        ``(clock, in-flight flags)``, one flag per channel of :attr:`channels`, in the order of the automaton.
+    transitions : tuple of LocalTransition
+        Every transition, grouped by source mode in the order of :attr:`modes`.
+    """
+
+    agent: int
+    channels: tuple
+    incoming: tuple
+    modes: tuple
+    transitions: tuple
+
+    def from_mode(self, m: int) -> list:
+        """The indices of the transitions out of mode ``m`` (in order).
+
+        Parameters
+        ----------
+        m : int
+
+        Returns
+        -------
+        list of int
+        """
+        return [k for k, v in enumerate(self.transitions) if v.source == m]
+
+    def in_flight(self, m: int) -> list:
+        """The channels (indices of ``loop.channels``) of this agent in flight in mode ``m``.
+
+        Parameters
+        ----------
+        m : int
+
+        Returns
+        -------
+        list of int
+        """
+        return [c for c, f in zip(self.channels, self.modes[m][1]) if f]
+
+
+def agent_modes(loop) -> list:
+    """Every agent's modes and transitions (:class:`AgentModes`), of a loop with messages in flight.
+
+    Parameters
+    ----------
+    loop : DelayedLoop
+        Its channels, delay set and dead time.
+
+    Returns
+    -------
+    list of AgentModes
+    """
+    N = loop.N
+    own = _own_channels(loop.channels, N)
+    out = []
+    for j in range(N):
+        order, trans = _agent_automaton(len(own[j]), loop.dead_time, loop.delays)
+        index = {m: k for k, m in enumerate(order)}
+        local = tuple(LocalTransition(k, index[nm], tuple(bool(a) for a in arr), bool(fires),
+                                      tuple(bool(d) for d in dly), m[0] >= loop.dead_time)
+                      for k, m in enumerate(order) for (arr, fires, dly), nm in trans[m])
+        incoming = tuple(int(c) for c in np.flatnonzero(loop.H[j] != 0))
+        out.append(AgentModes(j, tuple(own[j]), incoming, tuple(order), local))
+    return out
+
+
 def network(loop) -> tuple:
     """The network's modes (tuples of per-agent modes) and its transitions, for a loop with messages in flight.
+
+    The product of the agents' automata (:func:`agent_modes`), in the order of the product: mode by mode, and
+    within a mode agent 1's transitions slowest.
 
     Parameters
     ----------
@@ -207,26 +317,26 @@ def network(loop) -> tuple:
     transitions : list of Transition
     """
     N, C = loop.N, loop.C
-    own = _own_channels(loop.channels, N)
-    autos = [_agent_automaton(len(own[j]), loop.dead_time, loop.delays) for j in range(N)]
-    modes = list(product(*[a[0] for a in autos]))
-    index = {m: k for k, m in enumerate(modes)}
+    agents = agent_modes(loop)
+    codes = list(product(*[range(len(a.modes)) for a in agents]))
+    modes = [tuple(a.modes[k] for a, k in zip(agents, code)) for code in codes]
+    index = {code: k for k, code in enumerate(codes)}
+    per = [[a.from_mode(m) for m in range(len(a.modes))] for a in agents]
     trans = []
-    for m in modes:
-        per = [autos[j][1][m[j]] for j in range(N)]
-        for combo in product(*per):
+    for code in codes:
+        for combo in product(*[per[j][code[j]] for j in range(N)]):
             arrived = np.zeros(C, dtype=bool)
             delayed = np.zeros(C, dtype=bool)
             fired = np.zeros(N, dtype=bool)
-            free = np.array([m[j][0] >= loop.dead_time for j in range(N)])
+            free = np.zeros(N, dtype=bool)
             nxt = []
-            for j, ((arr, fires, dly), nm) in enumerate(combo):
-                for q, c in enumerate(own[j]):
-                    arrived[c] = arr[q]
-                    delayed[c] = dly[q]
-                fired[j] = fires
-                nxt.append(nm)
-            trans.append(Transition(index[m], index[tuple(nxt)], arrived, fired, delayed, free))
+            for j, k in enumerate(combo):
+                v = agents[j].transitions[k]
+                for q, c in enumerate(agents[j].channels):
+                    arrived[c], delayed[c] = v.arrived[q], v.delayed[q]
+                fired[j], free[j] = v.fires, v.free
+                nxt.append(v.target)
+            trans.append(Transition(index[code], index[tuple(nxt)], arrived, fired, delayed, free))
     return modes, trans
 
 

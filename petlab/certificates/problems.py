@@ -136,6 +136,9 @@ class Problem:
     """
 
     regions = "all"
+    #: How the kind covers the loop: ``"exact"`` (one LMI per firing set or transition, one storage per mode),
+    #: ``"reduced"`` (O(N) LMIs that imply them), ``"decomposed"`` (per-agent LMIs with delays).
+    method = "exact"
     #: What "infeasible at every rate" means, for the search's message.
     infeasible_reason = ("(no quadratic storage on the lifted state with these multipliers; this method cannot "
                          "certify the rule, which is not a proof that it diverges)")
@@ -260,7 +263,20 @@ class Problem:
         """
         if found[0] != "optimal":
             return math.inf
-        return self.need(np.maximum(found[2], 0.0)) / kappa
+        return self.need(self.clipped(found[2])) / kappa
+
+    def clipped(self, tau):
+        """The solver's multipliers clipped at 0 (as a certificate holds them).
+
+        Parameters
+        ----------
+        tau : ndarray
+
+        Returns
+        -------
+        ndarray
+        """
+        return np.maximum(np.asarray(tau, dtype=float), 0.0)
 
     def clean(self, storages, tau) -> tuple:
         """The solver's numbers as a certificate holds them: storages symmetrised, multipliers clipped at 0.
@@ -325,6 +341,19 @@ class Problem:
         if np.shape(cert.multipliers) != (rows, N):
             return f"the multipliers must have shape ({rows}, {N}): {self.multiplier_layout}"
         return None
+
+    def multiplier_values(self, cert) -> np.ndarray:
+        """Every multiplier of a certificate as one array (the re-check asks each to be finite and ≥ 0).
+
+        Parameters
+        ----------
+        cert : Certificate
+
+        Returns
+        -------
+        ndarray
+        """
+        return np.asarray(cert.multipliers, dtype=float)
 
     def structure_failures(self, cert) -> list:
         """Failures of the certificate's structure that the inequalities assume (none by default).
@@ -409,7 +438,7 @@ class Problem:
                 f"max ‖x_i − x_j‖ ≤ {math.sqrt(cert.intersample_bound):.4g} (between samples included); "
                 f"smallest LMI margin {cert.margins['lmi']:.2g}")
 
-    def finish(self, kappa: float, t0: float, found=None) -> Certificate:
+    def finish(self, kappa: float, t0: float, found=None, *, bounds: bool = True) -> Certificate:
         """The certificate at rate κ: solved (or ``found``), its constant from the multipliers, re-checked, bounded.
 
         Parameters
@@ -420,6 +449,9 @@ class Problem:
             ``time.perf_counter()`` at the start of the search (for ``solve_s``).
         found : tuple, optional
             A solve at κ already made.
+        bounds : bool
+            Compute the pairwise and between-samples bounds of a certified certificate (the σ search's tests do
+            not need them).
 
         Returns
         -------
@@ -443,8 +475,12 @@ class Problem:
             cert.message = (f"the solver answered ({status}) but the floating-point re-check failed: "
                             + "; ".join(ver.failures[:3]))
             return cert
-        self._bound(cert)
         cert.status = "certified"
+        if not bounds:
+            cert.message = (f"certified: λ = 1 − h·{cert.rate:.4g}, V_inf = {cert.V_inf:.4g} (its pairwise bounds not "
+                            f"computed); smallest LMI margin {cert.margins['lmi']:.2g}")
+            return cert
+        self._bound(cert)
         cert.message = self.certified_message(cert)
         return cert
 

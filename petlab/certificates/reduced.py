@@ -80,20 +80,9 @@ def tree_coordinates(loop) -> tuple:
     model errors, interleaved per agent in BFS order (the edge to v's parent, then e_v), and each new coordinate's
     block (agent position in that order, 0 … 2N − 2).  On a path the lifted maps are banded in these coordinates."""
     N, n, nx = loop.N, loop.n, loop.nx
-    Adj = loop.system.graph.adjacency
-    order, parent, queue = [0], {0: None}, [0]
-    while queue:
-        v = queue.pop(0)
-        for w in np.flatnonzero(Adj[v]):
-            if int(w) not in parent:
-                parent[int(w)] = v
-                order.append(int(w))
-                queue.append(int(w))
-    edges = {v: k for k, v in enumerate(order[1:])}
-    Dt = np.zeros((N - 1, N))
-    for v, k in edges.items():
-        Dt[k, parent[v]], Dt[k, v] = 1.0, -1.0
-    Tx = np.kron(Dt @ loop.W, np.eye(n))  # d = (Dᵀ ⊗ I) x = (DᵀW ⊗ I) x̃
+    tree, Tx = loop.spanning_tree  # Tx: d = (Dᵀ ⊗ I) x = (DᵀW ⊗ I) x̃ along the BFS edges
+    order = [0] + [v for _, v in tree]
+    edges = {v: k for k, (_, v) in enumerate(tree)}
     rows, block = [], []
     for v in order:  # the edge to v's parent just before e_v: on a path each block couples blocks ≤ 3 away
         if v in edges:
@@ -182,6 +171,7 @@ class PerAgent(Problem):
     """
 
     regions = "per-agent"
+    method = "reduced"
     multiplier_layout = "one row, the same multipliers for every firing set (regions='per-agent' and 'local')"
 
     def __init__(self, loop, forms, solver: str = "CLARABEL"):

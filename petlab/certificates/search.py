@@ -18,10 +18,15 @@ from ..consensus import check_system
 from .sdp import RATE_FLOOR, RATE_START, SEARCH_RTOL, SIGMA_FLOOR, check_solver
 
 __all__ = ["certify", "certify_delayed", "search_rate", "max_sigma", "sigma_search", "SigmaSearch",
-           "lifted_problem", "delayed_problem", "REGIONS"]
+           "lifted_problem", "delayed_problem", "REGIONS", "METHODS", "DECOMPOSED_LOCAL_MAX_N"]
 
 #: The choices of ``certify(regions=…)``: one LMI per firing set, or the reduced O(N) LMIs.
 REGIONS = ("all", "per-agent", "local")
+#: The choices of ``certify(method=…)`` with delays: the exact enumeration where it is small, the decomposed method.
+METHODS = ("auto", "exact", "decomposed")
+#: The decomposed kind's agent blocks read the tree edges at the agent up to this N (``storage="local"``), nothing
+#: beyond (``"none"``: its SDP stays small at N = 10, at a few per cent of the bound on N = 4).
+DECOMPOSED_LOCAL_MAX_N = 5
 
 
 def lifted_problem(system, strategy, *, sampling_period: float, sigma: float, eta: float, b: float = 1.0,
@@ -57,7 +62,8 @@ def lifted_problem(system, strategy, *, sampling_period: float, sigma: float, et
 
 
 def delayed_problem(system, strategy, *, sampling_period: float, delays, sigma: float, eta: float, b: float = 1.0,
-                    delay_bound: float | None = None, mode: str | None = None, solver: str = "CLARABEL"):
+                    delay_bound: float | None = None, mode: str | None = None, solver: str | None = None,
+                    method: str = "auto", storage: str | None = None):
     """The problem of a rule with a dead time on the loop with messages in flight (every delay sequence of a set).
 
     Parameters
@@ -72,20 +78,32 @@ def delayed_problem(system, strategy, *, sampling_period: float, delays, sigma: 
     delay_bound : float, optional
         d as the rule's declaration sees it (default: the longest delay of the set, in seconds).
     mode : {"same", "per-neighbour"}, optional
-    solver : {"CLARABEL", "SCS"}
+    solver : str, optional
+        ``"CLARABEL"`` or ``"SCS"`` for the exact kind (default Clarabel); ``"auto"``, ``"SDPA"`` or ``"CLARABEL"``
+        for the decomposed kind (default ``"auto"``: SDPA if installed, :func:`petlab.certificates.lmi.lmi_backend`).
+    method : {"auto", "exact", "decomposed"}
+        :data:`METHODS`: ``"exact"`` is :class:`~petlab.certificates.Delayed` (one storage per mode of the network,
+        one LMI per transition: at most :data:`petlab.certificates.MAX_LMIS`), ``"decomposed"`` is
+        :class:`~petlab.certificates.Decomposed` (per-agent LMIs, polynomial in N and p), ``"auto"`` the exact kind
+        when it is within MAX_LMIS, else the decomposed one.
+    storage : {"local", "none"}, optional
+        The decomposed kind's agent blocks (:data:`petlab.certificates.agents.STORAGE_PARTS`; default ``"local"`` up
+        to :data:`DECOMPOSED_LOCAL_MAX_N` agents, ``"none"`` beyond).
 
     Returns
     -------
-    Delayed
+    Problem
+        A :class:`~petlab.certificates.Delayed` or a :class:`~petlab.certificates.Decomposed`.
     """
     from ..strategies import dead_time_of, get_strategy
+    from .decomposed import Decomposed
     from .forms import trigger_forms
     from .loops import delayed_loop
     from .modes import delay_set, problem_size
     from .problems import MAX_LMIS, Delayed
 
     check_system(system)
-    solver = check_solver(solver)
+    method = as_choice("method", method, METHODS)
     rule = get_strategy(strategy)
     h = as_scalar("sampling_period", sampling_period, low=0, low_open=True)
     ds = delay_set(delays, h, mode)
@@ -98,15 +116,21 @@ def delayed_problem(system, strategy, *, sampling_period: float, delays, sigma: 
             "and simulate that rule"
         )
     d_bound = ds.p_max * h if delay_bound is None else as_scalar("delay_bound", delay_bound, low=0)
-    loop = delayed_loop(system, h, ds, dead_time=dead)
     size = problem_size(system, ds, sampling_period=h, dead_time=dead)
-    if size["lmis"] > MAX_LMIS:
+    if method == "auto":
+        method = "exact" if size["lmis"] <= MAX_LMIS else "decomposed"
+    if method == "exact" and size["lmis"] > MAX_LMIS:
         raise PetlabValueError(
-            f"delays: the certificate would need {size['modes']} storages and {size['lmis']} LMIs of size up to "
-            f"{size['largest_lmi']} (more than {MAX_LMIS}); fewer agents, a shorter delay or a shorter dead time"
+            f"delays: the exact certificate would need {size['modes']} storages and {size['lmis']} LMIs of size up to "
+            f"{size['largest_lmi']} (more than {MAX_LMIS}); method='decomposed' (or 'auto') has per-agent LMIs, "
+            "or fewer agents, a shorter delay or a shorter dead time"
         )
+    loop = delayed_loop(system, h, ds, dead_time=dead)
     forms = trigger_forms(loop, rule, sigma=sigma, eta=eta, b=b, delay_bound=d_bound)  # validates the rule
-    return Delayed(loop, forms, solver)
+    if method == "exact":
+        return Delayed(loop, forms, check_solver("CLARABEL" if solver is None else solver))
+    storage = ("local" if system.N <= DECOMPOSED_LOCAL_MAX_N else "none") if storage is None else storage
+    return Decomposed(loop, forms, "auto" if solver is None else solver, storage=storage)
 
 
 def _no_delays(delays) -> bool:
@@ -115,7 +139,8 @@ def _no_delays(delays) -> bool:
 
 def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float = 0.5, eta: float = 0.0,
             b: float = 1.0, delay_bound: float = 0.0, delays=None, rate: float | None = None,
-            solver: str = "CLARABEL", regions: str = "all"):
+            rate_start: float | None = None, solver: str | None = None, regions: str = "all",
+            method: str = "auto"):
     """Search, solve and verify a certificate of practical consensus for ``strategy`` (S-procedure LMIs).
 
     The LMIs of :mod:`petlab.certificates.problems`, one per firing set, on the exact sampled loop of
@@ -145,14 +170,25 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
         at least the longest delay in steps (``"theorem3-state:dead_time=7"``).
     rate : float, optional
         Fix κ (1/s, λ = 1 − hκ) instead of searching it.
-    solver : {"CLARABEL", "SCS"}
-        The SDP solver (named; its status is checked).
+    rate_start : float, optional
+        Search the rate by a walk in log κ from this rate (e.g. the rate certified without delays: 3 solves
+        where the bracket from :data:`petlab.certificates.RATE_START` takes 6–10; :func:`search_rate`).
+    solver : str, optional
+        The SDP solver, named (its status is checked): ``"CLARABEL"`` (default) or ``"SCS"`` through cvxpy; with
+        the decomposed method ``"auto"`` (default: SDPA if ``sdpa-python`` is installed, else Clarabel's own API),
+        ``"SDPA"`` or ``"CLARABEL"`` (:func:`petlab.certificates.lmi.lmi_backend`).
     regions : {"all", "per-agent", "local"}
-        ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per agent
-        and firing set.  ``"per-agent"`` and ``"local"``: the reduced O(N) LMIs of
+        Without delays: ``"all"``: one LMI per firing set (2^N, halved by the mirror symmetry), one multiplier per
+        agent and firing set.  ``"per-agent"`` and ``"local"``: the reduced O(N) LMIs of
         :mod:`petlab.certificates.reduced` (a sufficient condition for all 2^N LMIs, so never less
         conservative), re-checked on every firing set up to
         :data:`petlab.certificates.reduced.VERIFY_ALL_MAX_N` agents.
+    method : {"auto", "exact", "decomposed"}
+        With delays (:data:`METHODS`): ``"exact"`` enumerates the network's modes and transitions in one SDP (up to
+        :data:`petlab.certificates.MAX_LMIS` LMIs: two agents), ``"decomposed"`` writes per-agent LMIs that imply
+        every transition's (:mod:`petlab.certificates.decomposed`; re-checked on every transition), ``"auto"`` the
+        exact one where it is small enough, else the decomposed one.  The certificate says which
+        (:attr:`~petlab.certificates.Certificate.method`).
 
     Returns
     -------
@@ -168,22 +204,33 @@ def certify(system, strategy="theorem2", *, sampling_period: float, sigma: float
     ('certified', True)
     """
     t0 = time.perf_counter()
-    if not _no_delays(delays):
-        if as_choice("regions", regions, REGIONS) != "all":
-            raise PetlabValueError("regions: the certificate with delays enumerates its modes and transitions; "
-                                   "regions='all' only")
-        prob = delayed_problem(system, strategy, sampling_period=sampling_period, delays=delays, sigma=sigma, eta=eta,
-                               b=b, delay_bound=delay_bound or None, solver=solver)
-    else:
-        prob = lifted_problem(system, strategy, sampling_period=sampling_period, sigma=sigma, eta=eta, b=b,
-                              delay_bound=delay_bound, solver=solver, regions=regions)
-    return search_rate(prob, rate=rate, t0=t0)
+    prob = _problem(system, strategy, sampling_period=sampling_period, sigma=sigma, eta=eta, b=b,
+                    delay_bound=delay_bound, delays=delays, solver=solver, regions=regions, method=method)
+    return search_rate(prob, rate=rate, start=rate_start, t0=t0)
+
+
+def _problem(system, strategy, *, delays, delay_bound, solver, regions, method, **rule):
+    """The problem :func:`certify` solves: without delays by ``regions``, with them by ``method``."""
+    method = as_choice("method", method, METHODS)
+    regions = as_choice("regions", regions, REGIONS)
+    if _no_delays(delays):
+        if method == "decomposed":
+            raise PetlabValueError("method='decomposed' is the certificate with delays; without delays the reduced "
+                                   "kinds are regions='per-agent' and 'local'")
+        return lifted_problem(system, strategy, delay_bound=delay_bound, solver="CLARABEL" if solver is None
+                              else solver, regions=regions, **rule)
+    if regions != "all":
+        raise PetlabValueError("regions: with delays the kind is chosen by method ('auto', 'exact' or 'decomposed'); "
+                               "regions='all' only")
+    return delayed_problem(system, strategy, delays=delays, delay_bound=delay_bound or None, solver=solver,
+                           method=method, **rule)
 
 
 def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: float = 0.5, eta: float = 0.0,
                     b: float = 1.0, delay_bound: float | None = None, mode: str | None = None,
-                    rate: float | None = None, rates=None, solver: str = "CLARABEL"):
-    """A certificate of practical consensus valid for every delay sequence in a set (:class:`~petlab.certificates.problems.Delayed`).
+                    rate: float | None = None, rates=None, rate_start: float | None = None, solver: str | None = None,
+                    method: str = "auto", storage: str | None = None):
+    """A certificate of practical consensus valid for every delay sequence in a set (the exact or decomposed method).
 
     Parameters
     ----------
@@ -207,21 +254,28 @@ def certify_delayed(system, strategy, *, sampling_period: float, delays, sigma: 
     rates : sequence of float, optional
         Rates tried in this order on the one compiled problem (instead of the search); the first
         certified one is returned, else the outcome at the last.
-    solver : {"CLARABEL", "SCS"}
-        The SDP solver.
+    rate_start : float, optional
+        As :func:`certify`.
+    solver : str, optional
+        As :func:`certify`.
+    method : {"auto", "exact", "decomposed"}
+        As :func:`certify`.
+    storage : {"local", "none"}, optional
+        The decomposed method's agent blocks (:func:`delayed_problem`).
 
     Returns
     -------
     DelayedCertificate
+        A :class:`~petlab.certificates.DecomposedCertificate` with the decomposed method.
     """
     t0 = time.perf_counter()
     prob = delayed_problem(system, strategy, sampling_period=sampling_period, delays=delays, sigma=sigma, eta=eta,
-                           b=b, delay_bound=delay_bound, mode=mode, solver=solver)
-    return search_rate(prob, rate=rate, rates=rates, t0=t0)
+                           b=b, delay_bound=delay_bound, mode=mode, solver=solver, method=method, storage=storage)
+    return search_rate(prob, rate=rate, rates=rates, start=rate_start, t0=t0)
 
 
-def search_rate(problem, *, rate: float | None = None, rates=None, t0: float | None = None,
-                bisection_steps: int = 4, golden_steps: int = 8):
+def search_rate(problem, *, rate: float | None = None, rates=None, start: float | None = None, t0: float | None = None,
+                bisection_steps: int = 4, golden_steps: int = 8, max_solves: int = 6):
     """The certificate of a problem at the best rate κ (or at a given rate, or the first of given rates that holds).
 
     Feasibility is monotone in κ (κP enters with P ≻ 0, so a solution at κ is one at every smaller rate).
@@ -235,6 +289,12 @@ def search_rate(problem, *, rate: float | None = None, rates=None, t0: float | N
     the largest feasible rate is bisected (``bisection_steps``, in log κ).  The certificate is the best rate
     solved.
 
+    With ``start`` (a good guess: the rate certified without delays) the bracket is a walk instead, for problems
+    whose solves cost seconds: from ``start`` (divided by 4 until feasible) the rate is multiplied by
+    :data:`WALK_STEP` while V_inf falls (divided, if the first step up does not lower it), then one parabola in
+    log κ through the best three rates proposes one more; at most ``max_solves`` solves (3 on the paper's example
+    with its delays).
+
     Parameters
     ----------
     problem : Problem
@@ -243,10 +303,14 @@ def search_rate(problem, *, rate: float | None = None, rates=None, t0: float | N
         Solve at this rate only.
     rates : sequence of float, optional
         Solve at these rates in turn until one is certified.
+    start : float, optional
+        Walk from this rate (above).
     t0 : float, optional
         ``time.perf_counter()`` at the start (default now): the certificate's ``solve_s`` counts from it.
     bisection_steps, golden_steps : int
         Steps of the two searches.
+    max_solves : int
+        Most solves of the walk.
 
     Returns
     -------
@@ -273,34 +337,85 @@ def search_rate(problem, *, rate: float | None = None, rates=None, t0: float | N
             results[kk] = problem.solve(kk)
         return results[kk]
 
-    bracket = _bracket(at, 0.5 / h)
-    if bracket is None:  # no rate above the floor: the floor's answer
-        cert = problem.finish(RATE_FLOOR, t0, results[RATE_FLOOR])
-        if results[RATE_FLOOR][0] == "infeasible":
-            cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
-                            + problem.infeasible_reason)
-        return cert
-    lo, hi = bracket
-    if not problem.has_constant:  # V_inf = 0: the largest rate
-        for _ in range(bisection_steps if hi > lo else 0):
-            mid = math.sqrt(lo * hi)
-            lo, hi = (mid, hi) if at(mid)[0] == "optimal" else (lo, mid)
-        return problem.finish(lo, t0, results[lo])
-
     def vinf(x):
         kk = math.exp(x)
         return problem.bound_of(at(kk), kk)
 
     def best():
         cands = {kk: problem.bound_of(r, kk) for kk, r in results.items() if r[0] == "optimal"}
-        return min(cands, key=cands.get)
+        return min(cands, key=cands.get) if cands else None
 
+    if start is not None:
+        start = as_scalar("start", start, low=0, low_open=True)
+        kbest = _walk(at, lambda kk: problem.bound_of(at(kk), kk), best, results, start, 0.5 / h, max_solves,
+                      problem.has_constant)
+        if kbest is None:
+            return _infeasible(problem, t0, results)
+        return problem.finish(kbest, t0, results[kbest])
+    bracket = _bracket(at, 0.5 / h)
+    if bracket is None:  # no rate above the floor: the floor's answer
+        return _infeasible(problem, t0, results)
+    lo, hi = bracket
+    if not problem.has_constant:  # V_inf = 0: the largest rate
+        for _ in range(bisection_steps if hi > lo else 0):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if at(mid)[0] == "optimal" else (lo, mid)
+        return problem.finish(lo, t0, results[lo])
     if hi > lo:
         _golden(vinf, math.log(lo), math.log(hi), golden_steps)
     if best() == lo and lo > RATE_FLOOR:  # the smallest bound may lie below the bracket
         _golden(vinf, math.log(max(lo / 10, RATE_FLOOR)), math.log(lo), golden_steps)
     kbest = best()
     return problem.finish(kbest, t0, results[kbest])
+
+
+#: The factor of the walk of :func:`search_rate` from a given start.
+WALK_STEP = 1.4
+
+
+def _infeasible(problem, t0, results):
+    """The certificate at the floor rate when no rate above it was found feasible."""
+    found = results.get(RATE_FLOOR)
+    cert = problem.finish(RATE_FLOOR, t0, found)
+    if cert.status == "infeasible":
+        cert.message = (f"infeasible: the LMIs have no solution for any decay rate ≥ {RATE_FLOOR:g} 1/s "
+                        + problem.infeasible_reason)
+    return cert
+
+
+def _walk(at, bound, best, results: dict, start: float, cap: float, max_solves: int, has_constant: bool):
+    """The walk of :func:`search_rate` from ``start``: the best rate solved, or None (none feasible ≥ RATE_FLOOR);
+    ``bound(κ)`` is V_inf at κ (+∞ where infeasible)."""
+    def feasible(kk):
+        return at(kk)[0] == "optimal"
+
+    k = min(start, cap)
+    while not feasible(k):  # down to a feasible rate (the floor decides)
+        if k <= RATE_FLOOR:
+            return None
+        k = max(k / 4, RATE_FLOOR)
+    if not has_constant:  # V_inf = 0: up while feasible
+        while len(results) < max_solves and k * WALK_STEP < cap and feasible(k * WALK_STEP):
+            k *= WALK_STEP
+        return k
+    step = WALK_STEP if bound(min(k * WALK_STEP, cap)) < bound(k) else 1 / WALK_STEP
+    kb = best()
+    while len(results) < max_solves - 1:
+        nxt = kb * step
+        if not RATE_FLOOR <= nxt <= cap or bound(nxt) >= bound(kb):
+            break
+        kb = nxt
+    pts = sorted((math.log(kk), bound(kk)) for kk in list(results) if math.isfinite(bound(kk)))
+    if len(pts) >= 3 and len(results) < max_solves:  # one parabola in log κ through the best three
+        q = min(max(min(range(len(pts)), key=lambda i: pts[i][1]), 1), len(pts) - 2)
+        (x0, y0), (x1, y1), (x2, y2) = pts[q - 1], pts[q], pts[q + 1]
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        a2 = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+        a1 = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+        xv = -a1 / (2 * a2) if a2 > 0 else None
+        if xv is not None and x0 < xv < x2 and min(abs(xv - x0), abs(xv - x1), abs(xv - x2)) > 0.05:
+            bound(math.exp(xv))
+    return best()
 
 
 def _bracket(at, cap: float):
@@ -355,11 +470,14 @@ class SigmaSearch:
         The certificate at ``sigma_max`` (or the failed one at the lowest σ tried).
     bracket : tuple of float
         ``(certified σ, σ without a certificate)`` at the end of the bisection (``sigma_hi`` as the
-        upper end when every σ tried was certified).
+        upper end when every σ tried was certified; +∞ when the search without a cap reached ``sigma_cap``).
     evaluations : list of tuple
         ``(σ, status)`` of every σ tried, in order.
     solve_s : float
         Wall time (seconds).
+    fraction_certificate : Certificate or None
+        The certificate at ``fraction · sigma_max`` when a fraction was asked: at σ_max itself the largest feasible
+        rate tends to 0 and V_inf = c/(hκ) with it, so the bound there is loose by construction.
     """
 
     sigma_max: float | None
@@ -367,69 +485,126 @@ class SigmaSearch:
     bracket: tuple
     evaluations: list
     solve_s: float
+    fraction_certificate: object = None
 
 
-def sigma_search(problem_at, *, sigma_hi: float = 1.0, tol: float = 1e-3) -> SigmaSearch:
-    """Bisection on σ in ``(0, sigma_hi)`` over the problems ``problem_at(σ)`` builds.
+#: Growth of the bracket of :func:`sigma_search` without an upper end, and the largest σ it tries.
+SIGMA_GROWTH = 4.0
+SIGMA_CAP = 1e6
+
+
+def sigma_search(problem_at, *, sigma_hi: float | None = 1.0, tol: float = 1e-3, start: float = 0.5,
+                 fraction: float | None = None, rate_start: float | None = None) -> SigmaSearch:
+    """The largest σ with a certificate over the problems ``problem_at(σ)`` builds.
 
     Each σ is tested at the rate :data:`petlab.certificates.RATE_FLOOR` (a certificate exists iff the LMIs
     are feasible for some rate ≥ the floor) and verified; the certificate at the final σ is then searched in
-    full (:func:`search_rate`).
+    full (:func:`search_rate`).  With ``sigma_hi`` the search bisects ``(0, sigma_hi)``; without (None: no upper
+    end, the LMIs do not need σ < 1) the bracket grows from ``start`` by :data:`SIGMA_GROWTH` while certified
+    (shrinks while not), up to :data:`SIGMA_CAP`, and is then bisected in log σ.
 
     Parameters
     ----------
     problem_at : callable
         σ → a problem kind (:mod:`petlab.certificates.problems`).
-    sigma_hi : float
-        Upper end of the search (exclusive), > 0.
+    sigma_hi : float or None
+        Upper end of the search (exclusive), > 0; None: none.
     tol : float
         Relative width of the final bracket, ``(hi − lo) ≤ tol · hi``.
+    start : float
+        Where the search without an upper end starts.
+    fraction : float, optional
+        Also certify at ``fraction · sigma_max`` (in (0, 1)): :attr:`SigmaSearch.fraction_certificate`.
+    rate_start : float, optional
+        The rate searches of the final certificates walk from it (:func:`search_rate`).
 
     Returns
     -------
     SigmaSearch
     """
     t0 = time.perf_counter()
-    sigma_hi = as_scalar("sigma_hi", sigma_hi, low=0, low_open=True)
     tol = as_scalar("tol", tol, low=0, high=1, low_open=True, high_open=True)
     evals = []
 
     def test(s):
-        cert = search_rate(problem_at(s), rate=RATE_FLOOR)
+        cert = problem_at(s).finish(RATE_FLOOR, time.perf_counter(), bounds=False)
         evals.append((s, cert.status))
         return cert
 
-    lo, hi = 0.0, sigma_hi
-    lo_cert = None
+    if sigma_hi is None:
+        lo, hi, lo_cert, low_fail = _grown_bracket(test, as_scalar("start", start, low=0, low_open=True), tol)
+    else:
+        lo, hi, lo_cert, low_fail = _bisected(test, as_scalar("sigma_hi", sigma_hi, low=0, low_open=True), tol)
+    if lo_cert is None:
+        return SigmaSearch(None, low_fail, (0.0, hi), evals, time.perf_counter() - t0)
+    final = search_rate(problem_at(lo), start=rate_start)
+    if not final.certified:  # the full search failed where the floor rate passed: the verified floor one, bounded
+        final = problem_at(lo).finish(RATE_FLOOR, time.perf_counter())
+    part = None
+    if fraction is not None:
+        fraction = as_scalar("fraction", fraction, low=0, high=1, low_open=True, high_open=True)
+        part = search_rate(problem_at(fraction * lo), start=rate_start)
+    return SigmaSearch(lo, final, (lo, hi), evals, time.perf_counter() - t0, part)
+
+
+def _bisected(test, sigma_hi: float, tol: float) -> tuple:
+    """``(lo, hi, certificate at lo, last failure)``: bisection of (0, sigma_hi)."""
+    lo, hi, lo_cert = 0.0, sigma_hi, None
     s = sigma_hi * (1 - tol / 2)
     top = test(s)
     low_fail = top
     if top.certified:
-        lo, lo_cert = s, top
-    else:
-        # stop at the bracket's tolerance, or when no σ down to SIGMA_FLOOR·σ_hi has a certificate (sigma_max None)
-        while hi - lo > tol * hi and (lo > 0 or hi > SIGMA_FLOOR * sigma_hi):
-            mid = 0.5 * (lo + hi)
-            cert = test(mid)
-            if cert.certified:
-                lo, lo_cert = mid, cert
-            else:
-                hi = mid
-                low_fail = cert
-    if lo_cert is None:
-        return SigmaSearch(None, low_fail, (0.0, hi), evals, time.perf_counter() - t0)
-    final = search_rate(problem_at(lo))
-    if not final.certified:  # the full search failed where the floor rate passed: keep the verified floor one
-        final = lo_cert
-    return SigmaSearch(lo, final, (lo, hi), evals, time.perf_counter() - t0)
+        return s, hi, top, low_fail
+    # stop at the bracket's tolerance, or when no σ down to SIGMA_FLOOR·σ_hi has a certificate (sigma_max None)
+    while hi - lo > tol * hi and (lo > 0 or hi > SIGMA_FLOOR * sigma_hi):
+        mid = 0.5 * (lo + hi)
+        cert = test(mid)
+        if cert.certified:
+            lo, lo_cert = mid, cert
+        else:
+            hi, low_fail = mid, cert
+    return lo, hi, lo_cert, low_fail
+
+
+def _grown_bracket(test, start: float, tol: float) -> tuple:
+    """``(lo, hi, certificate at lo, last failure)``: a bracket grown from ``start``, then bisected in log σ."""
+    cert = test(start)
+    lo_cert, low_fail = (cert, None) if cert.certified else (None, cert)
+    lo, hi = (start, None) if cert.certified else (None, start)
+    while hi is None and lo * SIGMA_GROWTH <= SIGMA_CAP:
+        cert = test(lo * SIGMA_GROWTH)
+        if cert.certified:
+            lo, lo_cert = lo * SIGMA_GROWTH, cert
+        else:
+            hi, low_fail = lo * SIGMA_GROWTH, cert
+    if hi is None:
+        return lo, math.inf, lo_cert, low_fail
+    while lo is None and hi / SIGMA_GROWTH >= SIGMA_FLOOR * start:
+        cert = test(hi / SIGMA_GROWTH)
+        if cert.certified:
+            lo, lo_cert = hi / SIGMA_GROWTH, cert
+        else:
+            hi, low_fail = hi / SIGMA_GROWTH, cert
+    if lo is None:
+        return 0.0, hi, None, low_fail
+    while hi - lo > tol * hi:
+        mid = math.sqrt(lo * hi)
+        cert = test(mid)
+        if cert.certified:
+            lo, lo_cert = mid, cert
+        else:
+            hi, low_fail = mid, cert
+    return lo, hi, lo_cert, low_fail
 
 
 def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float = 0.0, b: float = 1.0,
-              delay_bound: float = 0.0, delays=None, sigma_hi: float = 1.0, tol: float = 1e-3,
-              solver: str = "CLARABEL", regions: str = "all") -> SigmaSearch:
-    """The largest σ of the rule's threshold (eq:DecCond) for which :func:`certify` returns a certificate.
+              delay_bound: float = 0.0, delays=None, sigma_hi: float | None = None, tol: float = 1e-3,
+              solver: str | None = None, regions: str = "all", method: str = "auto", start: float = 0.5,
+              fraction: float | None = None, rate_start: float | None = None) -> SigmaSearch:
+    """The largest σ of the rule's threshold (eq:DecCond, eq:CondDelay) for which :func:`certify` returns a certificate.
 
-    Bisection on σ (:func:`sigma_search`) over the problems :func:`certify` would solve.
+    The search (:func:`sigma_search`) over the problems :func:`certify` would solve.  The LMIs do not need σ < 1
+    (the paper's theorems do): by default the search has no upper end.
 
     Parameters
     ----------
@@ -442,16 +617,23 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     eta, b, delay_bound : float
         As in :func:`certify`.
     delays : None, float, (float, float) or DelayModel
-        As in :func:`certify` (with delays each σ is one solve at the floor rate: minutes for two agents and
-        p = 7).
-    sigma_hi : float
-        Upper end of the search (exclusive), > 0.
+        As in :func:`certify` (with delays each σ is one solve at the floor rate and its re-check).
+    sigma_hi : float, optional
+        Upper end of the search (exclusive), > 0; None (default): none (the bracket grows from ``start``).
     tol : float
         Relative width of the final bracket, ``(hi − lo) ≤ tol · hi``.
-    solver : {"CLARABEL", "SCS"}
-        The SDP solver.
+    solver : str, optional
+        As in :func:`certify`.
     regions : {"all", "per-agent", "local"}
         As in :func:`certify`.
+    method : {"auto", "exact", "decomposed"}
+        As in :func:`certify`.
+    start : float
+        Where the search without an upper end starts.
+    fraction : float, optional
+        Also certify at this fraction of σ_max (:attr:`SigmaSearch.fraction_certificate`).
+    rate_start : float, optional
+        The final certificates' rate searches walk from it (:func:`search_rate`).
 
     Returns
     -------
@@ -465,17 +647,9 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
     >>> search.sigma_max is not None and search.certificate.certified
     True
     """
-    regions = as_choice("regions", regions, REGIONS)
-    if _no_delays(delays):
-        def problem_at(s):
-            return lifted_problem(system, strategy, sampling_period=sampling_period, sigma=s, eta=eta, b=b,
-                                  delay_bound=delay_bound, solver=solver, regions=regions)
-    else:
-        if regions != "all":
-            raise PetlabValueError("regions: the certificate with delays enumerates its modes and transitions; "
-                                   "regions='all' only")
+    def problem_at(s):
+        return _problem(system, strategy, sampling_period=sampling_period, sigma=s, eta=eta, b=b,
+                        delay_bound=delay_bound, delays=delays, solver=solver, regions=regions, method=method)
 
-        def problem_at(s):
-            return delayed_problem(system, strategy, sampling_period=sampling_period, delays=delays, sigma=s,
-                                   eta=eta, b=b, delay_bound=delay_bound or None, solver=solver)
-    return sigma_search(problem_at, sigma_hi=sigma_hi, tol=tol)
+    problem_at(start)  # the arguments checked once, before the search
+    return sigma_search(problem_at, sigma_hi=sigma_hi, tol=tol, start=start, fraction=fraction, rate_start=rate_start)

@@ -14,13 +14,16 @@ import numpy as np
 __all__ = ["mirror", "forms_invariant", "permuted"]
 
 
-def mirror(loop):
+def mirror(loop, *, same_order: bool = True):
     """The relabelling i → N−1−i of a loop, if its graph and channels are invariant under it.
 
     Parameters
     ----------
     loop : Loop
         A lifted loop (without or with delays).
+    same_order : bool
+        With delays: also ask that each agent's channels keep their order
+        (:meth:`~petlab.certificates.Loop.channel_permutation`).
 
     Returns
     -------
@@ -34,7 +37,7 @@ def mirror(loop):
     Adj = loop.system.graph.adjacency
     if not np.array_equal(R @ Adj @ R, Adj):
         return None
-    channels = loop.channel_permutation(agents)
+    channels = loop.channel_permutation(agents, same_order=same_order)
     if channels is None:
         return None
     T = np.zeros((loop.dim, loop.dim))

@@ -47,32 +47,55 @@ class Verification:
     failures: tuple
 
 
+def _norm2(X) -> np.ndarray:
+    """The spectral norm of a matrix, or of each matrix of a stack (of a symmetric one: its largest |eigenvalue|)."""
+    X = np.asarray(X, dtype=float)
+    if np.array_equal(X, np.swapaxes(X, -1, -2)):
+        return np.max(np.abs(np.linalg.eigvalsh(X)), axis=-1)
+    return np.linalg.norm(X, 2, axis=(-2, -1))
+
+
+def _scalar(v):
+    """A 0-d result as a float (one inequality), a stack's as an array."""
+    v = np.asarray(v, dtype=float)
+    return float(v) if v.ndim == 0 else v
+
+
 @dataclass(frozen=True)
 class SProcedureLMI:
-    """One S-procedure LMI of a transition and its constant (module notes).
+    """One S-procedure LMI of a transition and its constant (module notes), or a stack of them.
+
+    A stack (``core`` and ``storage`` of shape (B, k, k), ``storage_norm``, the signs and the multipliers of shape
+    (B,)) is B inequalities evaluated at once: how the decomposed certificate re-checks every transition of the
+    network (:mod:`petlab.certificates.product`) with the same inequality and the same margin as one.
 
     Attributes
     ----------
-    label : str
-        Which transition (``"firing set {1,2}"``, ``"transition 3 (mode 0 → 1)"``).
-    core : (k, k) ndarray
+    label : str or callable
+        Which transition (``"firing set {1,2}"``, ``"transition 3 (mode 0 → 1)"``); for a stack, a function of
+        the index in the stack.
+    core : (k, k) or (B, k, k) ndarray
         The multiplier-free part without κP: ``(ΔᵀPΔ + ΔᵀP + PΔ)/h`` (and with delays, the change of storage).
-    storage : (k, k) ndarray
+    storage : (k, k) or (B, k, k) ndarray
         The storage ``P_m`` the rate multiplies.
-    storage_norm : float
+    storage_norm : float or (B,) ndarray
         ``‖P_m‖``.
     terms : tuple of (float, float, ndarray, float)
-        ``(s_i, τ_i, Q_i, κ_i)`` of the S-procedure, in the agents' order.
+        ``(s_i, τ_i, Q_i, κ_i)`` of the S-procedure, in the agents' order (for a stack ``s_i``, ``τ_i`` of shape
+        (B,), ``Q_i`` one (k, k) matrix or one per inequality).
     """
 
-    label: str
+    label: object
     core: np.ndarray
     storage: np.ndarray
-    storage_norm: float
+    storage_norm: object
     terms: tuple
 
     def evaluate(self, rate: float) -> tuple:
         """``(λ_max(L), scale, need)``: the largest eigenvalue, the scale of the margin and the constant needed.
+
+        ``L = core + κP_m + Σ_i s_i τ_i Q_i``, ``scale = ‖core‖₂ + κ‖P_m‖₂ + Σ_i |τ_i| ‖Q_i‖₂``,
+        ``need = −Σ_i s_i τ_i κ_i`` (eq:CondDelay homogenised: c/h must be at least this).
 
         Parameters
         ----------
@@ -81,20 +104,39 @@ class SProcedureLMI:
 
         Returns
         -------
-        tuple of float
+        tuple of float (of (B,) arrays for a stack)
         """
         L = self.core + rate * self.storage
-        scale = float(np.linalg.norm(self.core, 2) + rate * self.storage_norm)
+        scale = _norm2(self.core) + rate * np.asarray(self.storage_norm, dtype=float)
         need = 0.0
         for sign, tau, Q, kappa in self.terms:
-            L = L + sign * tau * Q
-            scale += abs(tau) * float(np.linalg.norm(Q, 2))
-            need -= sign * tau * kappa
-        L = (L + L.T) / 2
-        return float(np.linalg.eigvalsh(L)[-1]), scale, need
+            st = np.asarray(sign, dtype=float) * np.asarray(tau, dtype=float)
+            L = L + st[..., None, None] * Q
+            scale = scale + np.abs(np.asarray(tau, dtype=float)) * _norm2(Q)
+            need = need - st * kappa
+        L = (L + np.swapaxes(L, -1, -2)) / 2
+        return _scalar(np.linalg.eigvalsh(L)[..., -1]), _scalar(scale), _scalar(need)
 
-    def detail(self) -> str:
+    def label_of(self, k: int) -> str:
+        """The label of the k-th inequality (of the one: ``label``).
+
+        Parameters
+        ----------
+        k : int
+
+        Returns
+        -------
+        str
+        """
+        return self.label(k) if callable(self.label) else str(self.label)
+
+    def detail(self, k: int = 0) -> str:
         """What a failure line adds (nothing: the label names the transition).
+
+        Parameters
+        ----------
+        k : int
+            Its index in a stack.
 
         Returns
         -------
@@ -147,8 +189,27 @@ class SplitLMI:
         """
         return [max(float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats) for _, mats in self.pieces]
 
-    def detail(self) -> str:
+    def label_of(self, k: int = 0) -> str:
+        """Its label.
+
+        Parameters
+        ----------
+        k : int
+            Not used (one inequality).
+
+        Returns
+        -------
+        str
+        """
+        return self.label
+
+    def detail(self, k: int = 0) -> str:
         """The piece with the largest bound and its matrices' largest eigenvalues, for a failure line.
+
+        Parameters
+        ----------
+        k : int
+            Not used (one inequality).
 
         Returns
         -------
@@ -165,8 +226,8 @@ class StorageBound:
 
     Attributes
     ----------
-    storage : (k, k) ndarray
-        ``P_m``.
+    storage : (k, k) or (B, k, k) ndarray
+        ``P_m``, or a stack of storages with the same selection.
     selection : (dim, k) ndarray or None
         ``T_m`` (None: the whole ξ).
     """
@@ -175,7 +236,7 @@ class StorageBound:
     selection: np.ndarray | None = None
 
     def evaluate(self, pairs) -> tuple:
-        """``(λ_min(P)/‖P‖, min_ij λ_min(P − CᵀC)/‖P‖)``.
+        """``(λ_min(P)/‖P‖, min_ij λ_min(P − CᵀC)/‖P‖)`` (floats; (B,) arrays for a stack).
 
         Parameters
         ----------
@@ -187,13 +248,18 @@ class StorageBound:
         tuple of float
         """
         P = self.storage
-        nP = float(np.linalg.norm(P, 2))
-        pmin = float(np.linalg.eigvalsh(P)[0]) / nP
-        bmin = np.inf
+        w = np.linalg.eigvalsh(P)
+        nP = np.max(np.abs(w), axis=-1)
+        pmin = w[..., 0] / nP
+        bmin = np.full(np.shape(pmin), np.inf)
         for _, _, C in pairs:
             CT = C if self.selection is None else C @ self.selection
-            bmin = min(bmin, float(np.linalg.eigvalsh(P - CT.T @ CT)[0]) / nP)
-        return pmin, float(bmin)
+            bmin = np.minimum(bmin, np.linalg.eigvalsh(P - CT.T @ CT)[..., 0] / nP)
+        return _scalar(pmin), _scalar(bmin)
+
+
+#: Failure lines written per inequality kind before the rest are counted.
+FAILURE_LINES = 20
 
 
 def recheck(lmis, storages, pairs, *, rate: float, c_per_h: float, multipliers, failures=()) -> Verification:
@@ -225,18 +291,24 @@ def recheck(lmis, storages, pairs, *, rate: float, c_per_h: float, multipliers, 
     if np.any(tau < 0) or not np.all(np.isfinite(tau)):
         failures.insert(0, f"a multiplier is negative or not finite (smallest {tau.min():.3g})")
     lmi_margin = np.inf
+    lines = []
     for q in lmis:
         top, scale, need = q.evaluate(rate)
-        m = -top / scale
-        lmi_margin = min(lmi_margin, m)
-        if m < VERIFY_RTOL:
-            failures.append(f"{q.label}: largest eigenvalue {top:.3g} > −{VERIFY_RTOL:g}·{scale:.3g}{q.detail()}")
-        if c_per_h < need:
-            failures.append(f"{q.label}: c/h = {c_per_h:.6g} < {need:.6g} (the homogenised constant)")
+        m = np.atleast_1d(-np.asarray(top) / np.asarray(scale))
+        top, scale, need = np.atleast_1d(top), np.atleast_1d(scale), np.atleast_1d(need)
+        lmi_margin = min(lmi_margin, float(m.min()))
+        for k in np.flatnonzero(~(m >= VERIFY_RTOL)):
+            lines.append(f"{q.label_of(k)}: largest eigenvalue {top[k]:.3g} > −{VERIFY_RTOL:g}·{scale[k]:.3g}"
+                         f"{q.detail(k)}")
+        for k in np.flatnonzero(~(c_per_h >= need)):
+            lines.append(f"{q.label_of(k)}: c/h = {c_per_h:.6g} < {need[k]:.6g} (the homogenised constant)")
+    failures += lines[:FAILURE_LINES]
+    if len(lines) > FAILURE_LINES:
+        failures.append(f"… and {len(lines) - FAILURE_LINES} more inequalities that do not hold")
     pmin = bmin = np.inf
     for s in storages:
         p, bnd = s.evaluate(pairs)
-        pmin, bmin = min(pmin, p), min(bmin, bnd)
+        pmin, bmin = min(pmin, float(np.min(p))), min(bmin, float(np.min(bnd)))
     if pmin < VERIFY_RTOL:
         failures.append(f"P is not positive definite with margin (λ_min/‖P‖ = {pmin:.3g})")
     if bmin < VERIFY_RTOL:
@@ -285,5 +357,5 @@ def verify_certificate(cert) -> Verification:
     if bad is not None:
         return Verification(False, {}, (bad,))
     return recheck(prob.inequalities(cert), prob.storage_bounds(cert), cert.loop.pair_matrices, rate=cert.rate,
-                   c_per_h=cert.c / cert.sampling_period, multipliers=cert.multipliers,
+                   c_per_h=cert.c / cert.sampling_period, multipliers=prob.multiplier_values(cert),
                    failures=prob.structure_failures(cert))

@@ -1,0 +1,315 @@
+"""The network's modes and transitions as the product of the agents' automata, enumerated in arrays, not in Python.
+
+A transition of the network is one transition of every agent (:class:`~petlab.certificates.modes.LocalTransition`),
+so it is a row of local indices ``K[t] = (k_1, …, k_N)`` and the whole set is the product of the agents' lists
+(:meth:`ProductIndex.transitions`), or a uniform sample of it (:meth:`ProductIndex.sample`) when it is too large to
+enumerate.  A mode of the network is a row of local mode indices.  The storage of a decomposed certificate in a
+mode is ``P_m = T_mᵀ(P_0 + Σ_j E_j(m_j))T_m`` (:class:`DecomposedStorage`, E_j agent j's block embedded in ξ), so
+every storage a batch of transitions needs is one gather and one sum.
+
+:func:`transition_lmis` and :func:`mode_bounds` turn a certificate into batches of the re-check's inequalities
+(:class:`~petlab.certificates.verify.SProcedureLMI` and :class:`~petlab.certificates.verify.StorageBound` with
+stacked matrices: the same inequalities, the same margins as for one transition), grouped by the channels in flight
+before and after and by the arrivals, so that the coordinates and the trigger forms are shared by a batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+
+__all__ = ["ProductIndex", "DecomposedStorage", "transition_lmis", "mode_bounds", "BATCH"]
+
+#: Transitions (or modes) evaluated in one stacked eigenvalue call.
+BATCH = 4096
+
+
+def _bits(flags: np.ndarray) -> np.ndarray:
+    """Each row of bools as an integer (bit c for column c)."""
+    flags = np.asarray(flags, dtype=np.int64)
+    return flags @ (1 << np.arange(flags.shape[-1], dtype=np.int64)) if flags.shape[-1] else np.zeros(len(flags),
+                                                                                                      np.int64)
+
+
+class ProductIndex:
+    """Array tables of the agents' automata and of their product (module notes).
+
+    Parameters
+    ----------
+    loop : DelayedLoop
+    agents : list of AgentModes
+
+    Attributes
+    ----------
+    modes, transitions : int
+        How many the product has.
+    """
+
+    def __init__(self, loop, agents):
+        self.loop, self.agents, self.N, self.C = loop, agents, loop.N, loop.C
+        self._t = []
+        for a in agents:
+            tr = a.transitions
+            k = len(a.channels)
+            self._t.append({
+                "source": np.array([v.source for v in tr]), "target": np.array([v.target for v in tr]),
+                "fires": np.array([v.fires for v in tr]), "free": np.array([v.free for v in tr]),
+                "arrived": np.array([v.arrived for v in tr], dtype=bool).reshape(len(tr), k),
+                "delayed": np.array([v.delayed for v in tr], dtype=bool).reshape(len(tr), k)})
+        self._flights = []
+        for a in agents:
+            f = np.zeros((len(a.modes), loop.C), dtype=bool)
+            for m in range(len(a.modes)):
+                f[m, a.in_flight(m)] = True
+            self._flights.append(f)
+        self.modes = int(np.prod([len(a.modes) for a in agents], dtype=object))
+        self.transitions = int(np.prod([len(a.transitions) for a in agents], dtype=object))
+
+    def transitions_all(self) -> np.ndarray:
+        """Every transition of the network, ``(T, N)`` local indices (agent 1 slowest)."""
+        return np.array(list(product(*[range(len(a.transitions)) for a in self.agents])), dtype=np.int64)
+
+    def modes_all(self) -> np.ndarray:
+        """Every mode of the network, ``(M, N)`` local mode indices."""
+        return np.array(list(product(*[range(len(a.modes)) for a in self.agents])), dtype=np.int64)
+
+    def flat(self, modes: np.ndarray) -> np.ndarray:
+        """The position of network modes (local indices, (M, N)) in :meth:`modes_all`."""
+        out = np.zeros(len(modes), dtype=np.int64)
+        for j, a in enumerate(self.agents):
+            out = out * len(a.modes) + modes[:, j]
+        return out
+
+    def sample(self, count: int, seed: int = 0) -> np.ndarray:
+        """``count`` transitions drawn uniformly from the product (each agent's part independently)."""
+        rng = np.random.default_rng(seed)
+        return np.stack([rng.integers(0, len(a.transitions), size=count) for a in self.agents], axis=1)
+
+    def arrays(self, K: np.ndarray) -> dict:
+        """For transitions K: ``arrived``, ``delayed`` (T, C), ``fired``, ``free``, ``source``, ``target`` (T, N)."""
+        T = K.shape[0]
+        out = {"arrived": np.zeros((T, self.C), dtype=bool), "delayed": np.zeros((T, self.C), dtype=bool)}
+        for key in ("fired", "free", "source", "target"):
+            out[key] = np.zeros((T, self.N), dtype=bool if key in ("fired", "free") else np.int64)
+        for j, a in enumerate(self.agents):
+            tb, kj = self._t[j], K[:, j]
+            for q, c in enumerate(a.channels):
+                out["arrived"][:, c], out["delayed"][:, c] = tb["arrived"][kj, q], tb["delayed"][kj, q]
+            out["fired"][:, j], out["free"][:, j] = tb["fires"][kj], tb["free"][kj]
+            out["source"][:, j], out["target"][:, j] = tb["source"][kj], tb["target"][kj]
+        return out
+
+    def in_flight(self, modes: np.ndarray) -> np.ndarray:
+        """The channels in flight (M, C) of network modes given as local mode indices (M, N)."""
+        out = np.zeros((modes.shape[0], self.C), dtype=bool)
+        for j in range(self.N):
+            out |= self._flights[j][modes[:, j]]
+        return out
+
+    def coordinates(self, code: int) -> np.ndarray:
+        """The coordinates of ξ a mode with the channels ``code`` (bits) in flight has: x̃, e, those lags."""
+        loop = self.loop
+        core = loop.nx + loop.N * loop.n
+        idx = list(range(core))
+        for c in range(self.C):
+            if (int(code) >> c) & 1:
+                idx.extend(range(core + c * loop.n, core + (c + 1) * loop.n))
+        return np.array(idx)
+
+
+@dataclass(frozen=True, eq=False)
+class DecomposedStorage:
+    """``V_m(ξ) = ξᵀ T_m T_mᵀ(P_0 + Σ_j E_j(m_j)) T_m T_mᵀ ξ``: the common term and every agent's blocks, in ξ.
+
+    Attributes
+    ----------
+    P0 : (dim, dim) ndarray
+        The common disagreement term (on x̃ only).
+    E : list of (modes_j, dim, dim) ndarray
+        Agent j's clock-dependent block of each of its modes, embedded in ξ.
+    """
+
+    P0: np.ndarray
+    E: list
+
+    def full(self, modes: np.ndarray) -> np.ndarray:
+        """``P_0 + Σ_j E_j(m_j)`` on the whole ξ for network modes (M, N) given as local indices: (M, dim, dim)."""
+        modes = np.asarray(modes, dtype=np.int64).reshape(-1, len(self.E))
+        out = np.broadcast_to(self.P0, (modes.shape[0],) + self.P0.shape).copy()
+        for j, Ej in enumerate(self.E):
+            out += Ej[modes[:, j]]
+        return out
+
+
+def _groups(keys: np.ndarray, batch: int):
+    """Index arrays of the rows with one key, in batches of at most ``batch``."""
+    order = np.argsort(keys, kind="stable")
+    ks = keys[order]
+    cuts = np.flatnonzero(np.diff(ks)) + 1
+    for part in np.split(order, cuts):
+        for s in range(0, part.size, batch):
+            yield part[s:s + batch]
+
+
+def transition_lmis(index: ProductIndex, storage: DecomposedStorage, tau_of, forms_of, K: np.ndarray, *,
+                    always: bool, batch: int = BATCH):
+    """The S-procedure LMI of every transition in K, in batches (module notes).
+
+    For a transition t: m → m′ on the coordinates of m, with ``Δ_t = loop.step_delta(t)`` (the loop's own map)::
+
+        core = (JᵀP_{m′}J − P_m + JᵀP_{m′}Δ + ΔᵀP_{m′}J + ΔᵀP_{m′}Δ)/h,    L = core + κP_m + Σ_i s_i τ_{t,i} Q_i^R
+
+    (J the coordinates both modes have, R the arrivals, s_i = ±1 for a free agent that fires or not, 0 in its
+    dead time), exactly :meth:`petlab.certificates.Delayed.inequalities` on one transition.
+
+    Parameters
+    ----------
+    index : ProductIndex
+    storage : DecomposedStorage
+    tau_of : callable
+        ``(K, arrays) → (T, N)`` multipliers.
+    forms_of : callable
+        ``arrival code → TriggerForms`` with those arrivals.
+    K : (T, N) int ndarray
+        The transitions.
+    always : bool
+        The rule broadcasts at every instant (no S-procedure terms).
+    batch : int
+
+    Yields
+    ------
+    SProcedureLMI
+        Stacked over a batch.
+    """
+    from .verify import SProcedureLMI
+
+    loop, h, N = index.loop, index.loop.h, index.N
+    arr = index.arrays(K)
+    tau = tau_of(K, arr)
+    sign = np.where(arr["fired"], 1.0, -1.0) * arr["free"]
+    akey = _bits(arr["arrived"])
+    mkey = (akey << (index.C + N)) | (_bits(arr["fired"]) << index.C) | _bits(arr["delayed"])
+    ukeys, inv = np.unique(mkey, return_inverse=True)
+    first = np.zeros(len(ukeys), dtype=np.int64)
+    first[inv[::-1]] = np.arange(len(K))[::-1]
+    maps = np.array([loop.step_delta(arr["arrived"][t], arr["fired"][t], arr["delayed"][t]) for t in first])
+    pa, pb = _bits(index.in_flight(arr["source"])), _bits(index.in_flight(arr["target"]))
+    norms = _storage_norms(index, storage, arr["source"], batch)
+    group = (pa << (2 * index.C)) | (pb << index.C) | akey
+    for sel in _groups(group, batch):
+        t0 = int(sel[0])
+        r, r2 = index.coordinates(pa[t0]), index.coordinates(pb[t0])
+        J = np.eye(loop.dim)[np.ix_(r2, r)]
+        Pa = storage.full(arr["source"][sel])[:, r][:, :, r]
+        Pb = storage.full(arr["target"][sel])[:, r2][:, :, r2]
+        D = maps[inv[sel]][:, r2][:, :, r]
+        PbD = Pb @ D
+        JPbD = J.T @ PbD
+        core = ((J.T @ Pb @ J - Pa) + JPbD + np.transpose(JPbD, (0, 2, 1)) + np.transpose(D, (0, 2, 1)) @ PbD) / h
+        core = (core + np.transpose(core, (0, 2, 1))) / 2  # symmetric up to rounding: exactly, for its norm
+        f = forms_of(int(akey[t0]))
+        terms = () if always else tuple((sign[sel, i], tau[sel, i], f.Q[i][np.ix_(r, r)], float(f.kappa[i]))
+                                        for i in range(N))
+        rows = K[sel]
+        yield SProcedureLMI(lambda q, rows=rows: f"transition {tuple(int(v) for v in rows[q])}", core, Pa,
+                            norms[sel], terms)
+
+
+def _storage_norms(index: ProductIndex, storage: DecomposedStorage, sources: np.ndarray, batch: int) -> np.ndarray:
+    """``‖P_m‖₂`` (on the mode's coordinates) of the source mode of every transition, each mode computed once."""
+    flat = index.flat(sources)
+    uniq, inv = np.unique(flat, return_inverse=True)
+    modes = sources[np.unique(flat, return_index=True)[1]]
+    code = _bits(index.in_flight(modes))
+    out = np.empty(len(uniq))
+    for sel in _groups(code, batch):
+        r = index.coordinates(code[sel[0]])
+        w = np.linalg.eigvalsh(storage.full(modes[sel])[:, r][:, :, r])
+        out[sel] = np.max(np.abs(w), axis=-1)
+    return out[inv]
+
+
+def mode_bounds(index: ProductIndex, storage: DecomposedStorage, modes: np.ndarray, batch: int = BATCH):
+    """``P_m ≻ 0`` and ``P_m ⪰ C_ijᵀC_ij`` of every mode in ``modes`` (local indices), in batches.
+
+    Parameters
+    ----------
+    index : ProductIndex
+    storage : DecomposedStorage
+    modes : (M, N) int ndarray
+    batch : int
+
+    Yields
+    ------
+    StorageBound
+        Stacked over a batch of modes with the same channels in flight.
+    """
+    from .verify import StorageBound
+
+    code = _bits(index.in_flight(modes))
+    for sel in _groups(code, batch):
+        r = index.coordinates(code[sel[0]])
+        yield StorageBound(storage.full(modes[sel])[:, r][:, :, r], np.eye(index.loop.dim)[:, r])
+
+
+def pair_factors(index: ProductIndex, storage: DecomposedStorage, modes: np.ndarray, *, points: int,
+                 batch: int = BATCH) -> tuple:
+    """The pairwise factors of every mode: at the samples, and bounded over the whole period.
+
+    ``f_ij = max_m λ_max(C_ij T_m P_m⁻¹ T_mᵀ C_ijᵀ)`` at τ = 0 (``‖x_i − x_j‖² ≤ f_ij V``), and
+    ``max_{τ∈[0,h]} max_ij ‖C_ij(τ) T_m P_m^{-1/2}‖²`` bounded from above as
+    :func:`petlab.certificates.intersample_factor` bounds it (its exact value on a grid of ``points`` instants, and
+    the flow's Lipschitz bound in between), for every mode at once (one Cholesky factor per mode).
+
+    Parameters
+    ----------
+    index : ProductIndex
+    storage : DecomposedStorage
+    modes : (M, N) int ndarray
+    points : int
+        Grid points of [0, h].
+    batch : int
+
+    Returns
+    -------
+    pair_factor : (N, N) ndarray
+    grid : float
+        The largest value on the grid.
+    bound : float
+        The bound over the whole period.
+    """
+    import math
+
+    loop = index.loop
+    N, n, h = loop.N, loop.n, loop.h
+    taus = np.linspace(0.0, h, points)
+    flows = [loop.flow_matrix(float(t)) for t in taus]
+    pairs = [(i, k) for i in range(N) for k in range(i + 1, N)]
+    Dp = np.zeros((len(pairs), n, N * n))
+    for q, (i, k) in enumerate(pairs):
+        Dp[q][:, i * n:(i + 1) * n], Dp[q][:, k * n:(k + 1) * n] = np.eye(n), -np.eye(n)
+    nA, nB = float(np.linalg.norm(loop.system.A, 2)), float(np.linalg.norm(loop.system.B, 2))
+    pf, grid, slope = np.zeros((N, N)), 0.0, 0.0
+    code = _bits(index.in_flight(modes))
+    for sel in _groups(code, batch):
+        r = index.coordinates(code[sel[0]])
+        Lc = np.linalg.cholesky(storage.full(modes[sel])[:, r][:, :, r])
+
+        def inv_sq(M):  # ‖M P^{-1/2}‖² of every mode: λ_max(M P⁻¹ Mᵀ) through L⁻¹Mᵀ
+            Y = np.linalg.solve(Lc, np.broadcast_to(M[:, r].T, (len(sel),) + M[:, r].T.shape))
+            return np.transpose(Y, (0, 2, 1)) @ Y
+
+        for q_t, F in enumerate(flows):
+            G = np.einsum("qab,kbc,qdc->kqad", Dp, inv_sq(F), Dp)  # every pair's n × n block
+            top = np.linalg.eigvalsh(G)[..., -1]  # (modes, pairs)
+            grid = max(grid, float(top.max()))
+            if q_t == 0:
+                for q, (i, k) in enumerate(pairs):
+                    pf[i, k] = pf[k, i] = max(pf[i, k], float(top[:, q].max()))
+        nX = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.x_prev))[:, -1])
+        nU = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.u_prev))[:, -1])
+        slope = max(slope, float(np.max(math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU))))
+    delta = h / (2 * (points - 1))
+    return pf, grid, (math.sqrt(grid) + delta * slope) ** 2
