@@ -120,7 +120,7 @@ def test_the_attack_does_not_break_a_certificate_with_delays(two):
                            eta=1.0, rate=0.1)
     rep = attack_delayed(cert, starts=2, seeds=2, steps=600, sizes=(1.0, 100.0))
     assert rep.held, rep.worst
-    assert rep.runs == 2 * 2 * 5 and 0.5 < rep.max_ratio <= 1 + 1e-9 and rep.max_pair_ratio <= 1 + 1e-9
+    assert rep.runs == 2 * 2 * 5 + 2 * 2 and 0.5 < rep.max_ratio <= 1 + 1e-9 and rep.max_pair_ratio <= 1 + 1e-9
 
 
 def test_the_attack_breaks_a_forged_certificate_with_delays(two):

@@ -508,7 +508,7 @@ def _sdpa_form(builder: Builder, kappa: float) -> tuple:
 
 #: SDPA's final phases read as a solution (the re-check decides) and as a proof of infeasibility.
 _SDPA_SOLVED = ("pdOPT", "pdFEAS", "pFEAS")
-_SDPA_INFEASIBLE = ("pINF_dFEAS", "dUNBD")
+_SDPA_INFEASIBLE = ("pINF_dFEAS", "dUNBD", "pdINF")
 
 
 def _solve_sdpa(builder: Builder, kappa: float) -> tuple:
