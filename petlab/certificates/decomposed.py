@@ -335,12 +335,22 @@ class Decomposed(Problem):
         return None
 
     def structure_failures(self, cert) -> list:
-        # A multiplier of an agent's transition in its dead time (it has no trigger there).
-        out = []
-        for j, a in enumerate(self.pieces.agents):
+        # A multiplier of an agent's transition in its dead time (it has no trigger there), and an agent's block that
+        # reads coordinates outside its own (another agent's model error, a lag not in flight): the decomposition's
+        # proof (module notes) rests on both.
+        st, out = self.pieces, []
+        for j, a in enumerate(st.agents):
             for k, v in enumerate(a.transitions):
                 if not v.free and np.any(np.asarray(cert.multipliers[j])[k] != 0):
                     out.append(f"agent {j + 1}, transition {k}: in its dead time but with a multiplier")
+            for m in range(len(a.modes)):
+                own = np.zeros(st.dim, dtype=bool)
+                own[np.concatenate([st.ix if len(st.xloc(j)) else st.ix[:0], st.ie[j]]
+                                   + [st.idc[c] for c in a.in_flight(m)])] = True
+                E = np.asarray(cert.storages.E[j][m])
+                if np.any(E[~own]) or np.any(E[:, ~own]):
+                    out.append(f"agent {j + 1}'s storage block of mode {m} reads coordinates outside its own (another "
+                               "agent's model error or a lag not in flight)")
         return out
 
     def _tau_of(self, cert):
@@ -381,14 +391,16 @@ class Decomposed(Problem):
         return mode_bounds(self.index, cert.storages, self.index.modes_all()) if self.enumerated else []
 
     def local_proof(self, cert) -> list:
-        """The decomposed LMIs re-evaluated at the solver's numbers (without its margins), as two
-        :class:`~petlab.certificates.verify.SplitLMI`.
+        """The decomposed LMIs re-evaluated at the solver's numbers (without its margins): the proof beyond
+        :data:`GLOBAL_LIMIT`.
 
-        Every LMI's matrix is formed from its terms (:meth:`petlab.certificates.lmi.Builder.evaluate`) and placed in
-        ξ̂ on the coordinates it is written on.  For any transition t, ``L_t`` is the sum of one LMI of every agent and
-        the network's (module notes), so by Weyl's inequality ``λ_max(L_t) ≤ Σ_j max_v λ_max(agent j's LMI, placed) +
-        λ_max(the network's)`` (a placed matrix has the eigenvalue 0 off its coordinates); likewise
-        ``λ_min(P_m − C_ijᵀC_ij) ≥ Σ_j min_m λ_min(P_j(m) − B_j) + min_ij λ_min(P_0 ⊕ Σ_jB_j − C_ijᵀC_ij)``.
+        Every LMI's matrix is formed from its terms (:meth:`petlab.certificates.lmi.Builder.evaluate`).  For any
+        transition t, ``L_t`` is the sum of one LMI of every agent (placed on the coordinates it is written on) and the
+        network's (module notes), so by Weyl's inequality ``λ_max(L_t) ≤ Σ_j max_v λ_max(agent j's LMI, placed) +
+        λ_max(the network's)`` (a placed matrix has the eigenvalue 0 off its coordinates): one
+        :class:`~petlab.certificates.verify.SplitLMI`.  The storage bounds are a sum of positive semidefinite pieces
+        on coordinates that cover every mode's (``P_j(m) − B_j`` on agent j's, ``P_0 ⊕ Σ_jB_j − C_ijᵀC_ij`` on x̂ and
+        e), so each piece is checked on its own coordinates.
 
         Parameters
         ----------
@@ -396,42 +408,32 @@ class Decomposed(Problem):
 
         Returns
         -------
-        list of SplitLMI
-            The transitions' LMIs (with the constant ``c/h ≥ Σ_j g_j``) and the storage bounds.
+        list
+            The transitions' :class:`~petlab.certificates.verify.SplitLMI` (with the constant ``c/h ≥ Σ_j g_j``), then
+            every storage bound as an :class:`~petlab.certificates.verify.SProcedureLMI` without multipliers.
         """
-        from .verify import SplitLMI
+        from .verify import SplitLMI, SProcedureLMI
 
         st, b, kappa = self.pieces, self.problem, cert.rate
         x = np.array(cert.slacks, dtype=float)
         for j in self.reps:
             for k in self.tau[j].values():
                 x[k] = max(0.0, x[k])
-        pieces = {}
+        pieces, bounds = {}, []
         for L in b.lmis:
-            kind, who = L.tag[0], (L.tag[1] if L.tag[0] in ("agent", "below") else None)
+            kind = L.tag[0]
             M = b.evaluate(L, x, kappa)
-            where = {"agent": lambda: st.supports[who], "below": lambda: st.coords(who, L.tag[2]),
-                     "pair": lambda: np.arange(M.shape[0]), "network": lambda: np.arange(st.dim)}.get(kind)
-            if where is None:
-                continue  # the upper bounds ‖P_m‖ ≤ t only scale the solver's margins
-            full = np.zeros((st.dim, st.dim))
-            idx = where()
-            full[np.ix_(idx, idx)] = M
-            pieces.setdefault((kind, who), []).append(full)
-
-        def rep(j):
-            return j if j in self.reps else self.mirror.agent[j]
-
-        def split(label, parts, need):
-            scale = sum(max(float(np.linalg.norm(X, 2)) for X in mats) for _, mats in parts)
-            return SplitLMI(label, tuple((name, tuple(mats)) for name, mats in parts), scale, need)
-
-        trans = [(f"agent {j + 1}", pieces[("agent", rep(j))]) for j in range(st.N)]
-        trans.append(("the network's LMI", pieces[("network", None)]))
-        bounds = [(f"agent {j + 1}'s storage above B_j", pieces[("below", rep(j))]) for j in range(st.N)]
-        bounds.append(("P_0 ⊕ Σ_j B_j above every C_ijᵀC_ij", pieces[("pair", None)]))
-        return [split("the decomposed LMIs (local proof)", trans, self.need(cert.multipliers)),
-                split("the decomposed storage bounds (local proof)", bounds, 0.0)]
+            if kind in ("below", "pair"):
+                bounds.append(SProcedureLMI(f"the storage bound {L.tag} (local proof)", M, np.zeros_like(M), 0.0, ()))
+            elif kind in ("agent", "network"):
+                idx = st.supports[L.tag[1]] if kind == "agent" else np.arange(st.dim)
+                full = np.zeros((st.dim, st.dim))
+                full[np.ix_(idx, idx)] = M
+                pieces.setdefault(L.tag[:2] if kind == "agent" else kind, []).append(full)
+        parts = [(f"agent {j + 1}", tuple(pieces[("agent", j if j in self.reps else self.mirror.agent[j])]))
+                 for j in range(st.N)] + [("the network's LMI", tuple(pieces["network"]))]
+        scale = sum(max(float(np.linalg.norm(X, 2)) for X in mats) for _, mats in parts)
+        return [SplitLMI("the decomposed LMIs (local proof)", tuple(parts), scale, self.need(cert.multipliers))] + bounds
 
     # -- the certificate ------------------------------------------------------------------------------------------
     def _bound(self, cert) -> None:
