@@ -11,8 +11,10 @@ storage, under every given delay seed.
 :data:`EDGE_GROWTH` times the largest of the second quarter (or of :data:`EDGE_FLOOR`, whichever is larger: a run
 that has converged may wander within a small band).  An unstable run grows exponentially, so its last quarter is
 orders of magnitude above its second; the factor 2 separates the two with a wide margin at a horizon of 100 s.  The
-edge is boundedness, not quality: near it the disagreement may be large (events become rare and the loop runs
-almost open on the models) and stay bounded.
+horizon matters: at very large σ no agent fires after the initial exchange and the loop runs open on the models,
+whose slow growth (the never-firing map of the paper's example has spectral radius 1.00025 per step) a horizon of a
+few seconds does not see — 30 s or more is needed.  The edge is boundedness, not quality: near it the disagreement
+may be large and stay bounded.
 """
 
 from __future__ import annotations
@@ -175,9 +177,9 @@ def stability_edge(system, strategy, *, sampling_period: float, x0, eta: float, 
     >>> import petlab
     >>> from petlab.certificates import stability_edge
     >>> cfg = petlab.load_paper_example()
-    >>> edge = stability_edge(cfg.system(), "theorem2", sampling_period=0.002, x0=cfg.x0, eta=10.85, horizon=4.0,
+    >>> edge = stability_edge(cfg.system(), "theorem2", sampling_period=0.002, x0=cfg.x0, eta=10.85, horizon=30.0,
     ...                       starts=2, start=100.0, rtol=0.5)
-    >>> edge.sigma_edge > 1
+    >>> 1000 < edge.sigma_edge < 10000  # theorem2 stays bounded far past the σ < 1 of Theorem 2
     True
     """
     start = as_scalar("start", start, low=0, low_open=True)
