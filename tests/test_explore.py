@@ -176,7 +176,7 @@ def test_the_adapter_gives_what_certify_gives(method, paper):
 @pytest.mark.parametrize("rule, delays, says", [
     ("zoh", False, "holds the last received values"),
     ("theorem3-state", True, "dead time of 0 steps"),
-    ("theorem3-state:dead_time=7", True, "38416 storages"),
+    ("theorem3:dead_time=7", True, "declares a 'norm' term"),  # four agents with delays: certified (decomposed)
 ])
 def test_what_the_method_refuses_is_not_covered_with_its_reason(method, paper, rule, delays, says):
     model = paper.delay_model() if delays else None
