@@ -260,3 +260,30 @@ def test_auto_chooses_the_method_and_says_which(two_agents, paper_system):
         delayed_problem(paper_system, "theorem2:dead_time=7", method="exact", **kw)
     with pytest.raises(petlab.PetlabValueError, match=r"method='decomposed' is the certificate with delays"):
         petlab.certify(two_agents, "theorem2", sampling_period=H, sigma=0.5, eta=1.0, method="decomposed")
+
+
+def test_a_certificate_carried_to_another_eta_is_re_checked_and_scales(small, two_agents):
+    """``at_eta``: the same storages and multipliers at 4η, re-checked; V_inf four times (as a solve at 4η gives, to
+    the solver's tolerance); a rule whose constant is not η (the relative rule's own option) is refused."""
+    dec = small[0]
+    four = dec.at_eta(4.0 * dec.eta)
+    assert four.certified and four.method == "decomposed" and four.V_inf == pytest.approx(4 * dec.V_inf, rel=1e-12)
+    assert four.intersample_bound == pytest.approx(4 * dec.intersample_bound, rel=1e-12)
+    solved = certify_delayed(two_agents, "theorem3-state:dead_time=3", sampling_period=H, delays=(0.004, 0.006),
+                             sigma=0.5, eta=4.0, rate=0.3, method="decomposed")
+    assert four.V_inf == pytest.approx(solved.V_inf, rel=1e-3)
+    rel = certify_delayed(two_agents, "relative:models=1,eta=1,dead_time=3", sampling_period=H, delays=(0.004, 0.006),
+                          sigma=0.05, eta=1.0, rate=0.05, method="decomposed")
+    assert rel.certified, rel.message
+    with pytest.raises(petlab.PetlabValueError, match="do not scale with η"):
+        rel.at_eta(2.0)
+
+
+def test_the_sigma_search_without_each_re_check_finds_the_same_sigma(two_agents):
+    """``verify_each=False`` (the solver's feasibility at each σ, the final certificate re-checked) ends where the search
+    that re-checks every σ ends, with a certified certificate there."""
+    kw = dict(sampling_period=H, delays=(0.004, 0.006), eta=1.0, tol=0.05, method="decomposed")
+    every = petlab.max_sigma(two_agents, "theorem2:dead_time=3", **kw)
+    last = petlab.max_sigma(two_agents, "theorem2:dead_time=3", verify_each=False, **kw)
+    assert every.sigma_max is not None and every.sigma_max > 1
+    assert last.sigma_max == pytest.approx(every.sigma_max, rel=0.05) and last.certificate.certified

@@ -350,6 +350,59 @@ class Certificate:
         """
         return [("none", None, 0, None)]
 
+    def at_eta(self, eta: float) -> "Certificate":
+        """The same storages and multipliers at another η, re-checked: the bound scales with η.
+
+        For a rule whose forms at η have the same quadratic parts and constants η/η₀ times those at η₀ (the paper's
+        rules, whose threshold's constant is η, eq:DecCond, eq:CondDelay), the LMIs do not involve η and the constant
+        ``c`` of every transition is linear in it: ``(P, τ, c·η/η₀)`` satisfies every inequality at η, and V_inf and
+        the squared bounds are η/η₀ times those at η₀.  The new certificate is re-checked
+        (:func:`petlab.certificates.verify_certificate`) before it is returned as certified: a solve-free
+        certificate, what the certified trade-off with delays uses.
+
+        Parameters
+        ----------
+        eta : float
+            η > 0.
+
+        Returns
+        -------
+        Certificate
+            Of the same kind.
+
+        Raises
+        ------
+        PetlabValueError
+            When this certificate is not certified, has η = 0, or the rule's forms do not scale with η.
+        """
+        import copy
+
+        from .._validate import as_scalar
+        from .forms import trigger_forms
+        from .verify import verify_certificate
+
+        self.require_certified()
+        eta = as_scalar("eta", eta, low=0, low_open=True)
+        if self.eta <= 0:
+            raise PetlabValueError("a certificate at η = 0 cannot be carried to η > 0 (its constant is 0)")
+        f0, ratio = self.forms, eta / self.eta
+        f1 = trigger_forms(self.loop, f0.rule, sigma=f0.sigma, eta=eta, b=f0.b, delay_bound=f0.delay_bound)
+        if not (np.array_equal(f1.Q, f0.Q) and np.allclose(f1.kappa, ratio * f0.kappa, rtol=1e-12, atol=0.0)):
+            raise PetlabValueError(f"the forms of {f0.strategy!r} do not scale with η (their quadratic parts or their "
+                                   "constants change otherwise): solve at that η instead")
+        problem = self.problem.with_forms(f1)
+        out = copy.copy(self)
+        out.problem, out.forms, out.eta = problem, f1, eta
+        out.c, out.V_inf = self.c * ratio, self.V_inf * ratio
+        out.pair_bound = None if self.pair_bound is None else self.pair_bound * ratio
+        out.intersample_bound = None if self.intersample_bound is None else self.intersample_bound * ratio
+        ver = verify_certificate(out)
+        out.margins = dict(ver.margins)
+        out.status = "certified" if ver.ok else "inconclusive"
+        out.message = (problem.certified_message(out) if ver.ok else
+                       "carried to η = %g but the re-check failed: %s" % (eta, "; ".join(ver.failures[:3])))
+        return out
+
     def summary(self) -> dict:
         """The certificate's numbers as plain data (no arrays but the margins).
 

@@ -342,6 +342,24 @@ class Problem:
             return f"the multipliers must have shape ({rows}, {N}): {self.multiplier_layout}"
         return None
 
+    def with_forms(self, forms) -> "Problem":
+        """The same problem with the rule's forms at other parameters (the LMIs' data unchanged).
+
+        Parameters
+        ----------
+        forms : TriggerForms
+
+        Returns
+        -------
+        Problem
+            A shallow copy holding ``forms`` (kinds that derive data from the forms override this).
+        """
+        import copy
+
+        out = copy.copy(self)
+        out.forms = forms
+        return out
+
     def multiplier_values(self, cert) -> np.ndarray:
         """Every multiplier of a certificate as one array (the re-check asks each to be finite and ≥ 0).
 
@@ -712,6 +730,16 @@ class Delayed(Problem):
         self.sym = self._mirror() if mirror else None
         trans_map = self.sym[1] if self.sym else list(range(len(self.trans)))
         self.rep_rows = [r for r in range(len(self.trans)) if trans_map[r] >= r]
+
+    def with_forms(self, forms) -> "Delayed":
+        # The same problem with the forms of every set of arrivals at the new parameters.
+        from .forms import delayed_trigger_forms
+
+        out = super().with_forms(forms)
+        every = delayed_trigger_forms(self.loop, forms.rule, sigma=forms.sigma, eta=forms.eta, b=forms.b,
+                                      delay_bound=forms.delay_bound, arrivals=list(self.forms_at))
+        out.forms_at = {key: (f.Q, f.kappa) for key, f in every.items()}
+        return out
 
     @property
     def selections(self) -> list:

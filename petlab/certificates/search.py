@@ -494,7 +494,8 @@ SIGMA_CAP = 1e6
 
 
 def sigma_search(problem_at, *, sigma_hi: float | None = 1.0, tol: float = 1e-3, start: float = 0.5,
-                 fraction: float | None = None, rate_start: float | None = None) -> SigmaSearch:
+                 fraction: float | None = None, rate_start: float | None = None,
+                 verify_each: bool = True) -> SigmaSearch:
     """The largest σ with a certificate over the problems ``problem_at(σ)`` builds.
 
     Each σ is tested at the rate :data:`petlab.certificates.RATE_FLOOR` (a certificate exists iff the LMIs
@@ -517,6 +518,11 @@ def sigma_search(problem_at, *, sigma_hi: float | None = 1.0, tol: float = 1e-3,
         Also certify at ``fraction · sigma_max`` (in (0, 1)): :attr:`SigmaSearch.fraction_certificate`.
     rate_start : float, optional
         The rate searches of the final certificates walk from it (:func:`search_rate`).
+    verify_each : bool
+        Re-check the solution at every σ tried (default).  False: a σ counts as certified when the solver finds the
+        LMIs feasible at the floor rate, and only the final certificates are re-checked (the decomposed method's
+        re-check of every transition costs more than its solve); if the final one fails, the σ tried below it are
+        re-checked in turn, so the σ_max reported is always that of a re-checked certificate.
 
     Returns
     -------
@@ -527,7 +533,12 @@ def sigma_search(problem_at, *, sigma_hi: float | None = 1.0, tol: float = 1e-3,
     evals = []
 
     def test(s):
-        cert = problem_at(s).finish(RATE_FLOOR, time.perf_counter(), bounds=False)
+        prob = problem_at(s)
+        if verify_each:
+            cert = prob.finish(RATE_FLOOR, time.perf_counter(), bounds=False)
+        else:
+            found = prob.solve(RATE_FLOOR)
+            cert = _Feasible(found[0] == "optimal", found[0])
         evals.append((s, cert.status))
         return cert
 
@@ -536,15 +547,36 @@ def sigma_search(problem_at, *, sigma_hi: float | None = 1.0, tol: float = 1e-3,
     else:
         lo, hi, lo_cert, low_fail = _bisected(test, as_scalar("sigma_hi", sigma_hi, low=0, low_open=True), tol)
     if lo_cert is None:
+        if isinstance(low_fail, _Feasible):  # the failure as a certificate says it
+            low_fail = problem_at(hi).finish(RATE_FLOOR, time.perf_counter(), bounds=False)
         return SigmaSearch(None, low_fail, (0.0, hi), evals, time.perf_counter() - t0)
     final = search_rate(problem_at(lo), start=rate_start)
     if not final.certified:  # the full search failed where the floor rate passed: the verified floor one, bounded
         final = problem_at(lo).finish(RATE_FLOOR, time.perf_counter())
+    while not final.certified and not verify_each:  # a σ found feasible whose solution fails the re-check: lower
+        below = sorted(s for s, st in evals if st == "certified" and s < lo)
+        if not below:
+            return SigmaSearch(None, final, (0.0, lo), evals, time.perf_counter() - t0)
+        lo = below[-1]
+        final = search_rate(problem_at(lo), start=rate_start)
     part = None
     if fraction is not None:
         fraction = as_scalar("fraction", fraction, low=0, high=1, low_open=True, high_open=True)
         part = search_rate(problem_at(fraction * lo), start=rate_start)
     return SigmaSearch(lo, final, (lo, hi), evals, time.perf_counter() - t0, part)
+
+
+@dataclass(frozen=True)
+class _Feasible:
+    """A σ tried without the re-check: feasible at the floor rate or not (:func:`sigma_search`)."""
+
+    certified: bool
+    solver_status: str
+
+    @property
+    def status(self) -> str:
+        return "certified" if self.certified else ("infeasible" if self.solver_status == "infeasible"
+                                                   else "inconclusive")
 
 
 def _bisected(test, sigma_hi: float, tol: float) -> tuple:
@@ -600,7 +632,8 @@ def _grown_bracket(test, start: float, tol: float) -> tuple:
 def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float = 0.0, b: float = 1.0,
               delay_bound: float = 0.0, delays=None, sigma_hi: float | None = None, tol: float = 1e-3,
               solver: str | None = None, regions: str = "all", method: str = "auto", start: float = 0.5,
-              fraction: float | None = None, rate_start: float | None = None) -> SigmaSearch:
+              fraction: float | None = None, rate_start: float | None = None,
+              verify_each: bool = True) -> SigmaSearch:
     """The largest σ of the rule's threshold (eq:DecCond, eq:CondDelay) for which :func:`certify` returns a certificate.
 
     The search (:func:`sigma_search`) over the problems :func:`certify` would solve.  The LMIs do not need σ < 1
@@ -634,6 +667,8 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
         Also certify at this fraction of σ_max (:attr:`SigmaSearch.fraction_certificate`).
     rate_start : float, optional
         The final certificates' rate searches walk from it (:func:`search_rate`).
+    verify_each : bool
+        As :func:`sigma_search`.
 
     Returns
     -------
@@ -652,4 +687,5 @@ def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float
                         delay_bound=delay_bound, delays=delays, solver=solver, regions=regions, method=method)
 
     problem_at(start)  # the arguments checked once, before the search
-    return sigma_search(problem_at, sigma_hi=sigma_hi, tol=tol, start=start, fraction=fraction, rate_start=rate_start)
+    return sigma_search(problem_at, sigma_hi=sigma_hi, tol=tol, start=start, fraction=fraction, rate_start=rate_start,
+                        verify_each=verify_each)
