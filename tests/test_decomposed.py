@@ -277,6 +277,12 @@ def test_a_certificate_carried_to_another_eta_is_re_checked_and_scales(small, tw
     assert rel.certified, rel.message
     with pytest.raises(petlab.PetlabValueError, match="do not scale with η"):
         rel.at_eta(2.0)
+    two = rel.at_eta(2.0, strategy="relative:models=1,eta=2,dead_time=3")  # its η is its own option: named
+    assert two.certified and two.V_inf == pytest.approx(2 * rel.V_inf, rel=1e-12)
+    with pytest.raises(petlab.PetlabValueError, match="dead time of 2 steps"):
+        rel.at_eta(2.0, strategy="relative:models=1,eta=2,dead_time=2")
+    with pytest.raises(petlab.PetlabValueError, match="do not scale with η"):  # the option left at 1
+        rel.at_eta(2.0, strategy="relative:models=1,eta=1,dead_time=3")
 
 
 def test_the_sigma_search_without_each_re_check_finds_the_same_sigma(two_agents):

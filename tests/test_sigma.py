@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import petlab
-from petlab.certificates import is_bounded, max_sigma, search_rate, stability_edge
+from petlab.certificates import is_bounded, max_sigma, search_rate, stability_edge, steady_disagreement
 from petlab.certificates.edge import EDGE_CAP, EDGE_FLOOR, EDGE_GROWTH, edge_starts
 from petlab.certificates.search import lifted_problem
 
@@ -85,6 +85,17 @@ def test_the_edge_search_brackets_the_switch_of_a_brute_force_grid(paper_config)
     assert all(flags[:switch]) and not any(flags[switch:]), flags
     assert grid[switch - 1] <= edge.sigma_edge * 1.1 and edge.sigma_edge < grid[switch]
     assert edge.bracket[1] / edge.bracket[0] <= 1.1 and edge.runs == 4
+
+
+def test_the_steady_disagreement_is_the_last_quarters_peak_of_the_edge_runs(paper_config):
+    """At one σ, the runs of the edge search and of ``steady_disagreement`` are the same: the same largest disagreement
+    of the last quarter; more starts can only raise it."""
+    s, x0 = paper_config.system(), paper_config.x0
+    kw = dict(sampling_period=H, x0=x0, eta=10.85, horizon=10.0, starts=3, decimate=25)
+    edge = stability_edge(s, "theorem2", start=0.5, rtol=10.0, growth=1e9, sigma_cap=0.5, **kw)
+    peak = steady_disagreement(s, "theorem2", sigma=0.5, **kw)
+    assert edge.evaluations[0][0] == 0.5 and peak == edge.evaluations[0][2]
+    assert 0 < peak <= steady_disagreement(s, "theorem2", sigma=0.5, **dict(kw, starts=6))
 
 
 def test_the_edge_starts_hold_the_papers_state_and_the_storages_directions(paper_config, two_agents):

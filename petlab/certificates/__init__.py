@@ -41,7 +41,7 @@ from .attack import AttackReport, attack_certificate, attack_delayed
 from .beam import BEAM_STEPS, BEAM_WIDTH, BeamPath, beam_search, path_delays
 from .certificate import Certificate, DelayedCertificate, intersample_factor
 from .decomposed import GLOBAL_LIMIT, SAMPLED_TRANSITIONS, Decomposed, DecomposedCertificate
-from .edge import EDGE_CAP, EDGE_FLOOR, EDGE_GROWTH, StabilityEdge, is_bounded, stability_edge
+from .edge import EDGE_CAP, EDGE_FLOOR, EDGE_GROWTH, StabilityEdge, is_bounded, stability_edge, steady_disagreement
 from .forms import LIFTED_VECTORS, TriggerForms, delayed_trigger_forms, trigger_forms
 from .lmi import LMI_BACKENDS, lmi_backend, sdpa_available
 from .loops import DelayedLoop, LiftedLoop, Loop, LoopTrace, Replay, delayed_loop, lifted_loop
@@ -89,7 +89,7 @@ __all__ = [
     "sigma_search", "intersample_factor", "AgentModes", "LocalTransition", "agent_modes", "lmi_backend",
     "sdpa_available",
     # the attack's optimised delay sequences and the empirical edge
-    "beam_search", "BeamPath", "path_delays", "stability_edge", "StabilityEdge", "is_bounded",
+    "beam_search", "BeamPath", "path_delays", "stability_edge", "StabilityEdge", "is_bounded", "steady_disagreement",
     # numbers
     "RATE_FLOOR", "RATE_START", "SEARCH_RTOL", "SIGMA_FLOOR", "SOLVER_MARGIN", "SOLVER_OPTIONS", "SOLVERS",
     "VERIFY_RTOL", "C_ROUND_UP", "INTERSAMPLE_POINTS", "STATUSES", "REGIONS", "MAX_LMIS", "VERIFY_ALL_MAX_N",

@@ -350,7 +350,7 @@ class Certificate:
         """
         return [("none", None, 0, None)]
 
-    def at_eta(self, eta: float) -> "Certificate":
+    def at_eta(self, eta: float, strategy=None) -> "Certificate":
         """The same storages and multipliers at another η, re-checked: the bound scales with η.
 
         For a rule whose forms at η have the same quadratic parts and constants η/η₀ times those at η₀ (the paper's
@@ -364,6 +364,9 @@ class Certificate:
         ----------
         eta : float
             η > 0.
+        strategy : str or Strategy, optional
+            The rule at η, when its η is an option of its own (``"relative:models=1,eta=2.5"``); default the
+            certificate's rule.  Its dead time must be the certificate's.
 
         Returns
         -------
@@ -378,6 +381,7 @@ class Certificate:
         import copy
 
         from .._validate import as_scalar
+        from ..strategies import get_strategy
         from .forms import trigger_forms
         from .verify import verify_certificate
 
@@ -386,13 +390,17 @@ class Certificate:
         if self.eta <= 0:
             raise PetlabValueError("a certificate at η = 0 cannot be carried to η > 0 (its constant is 0)")
         f0, ratio = self.forms, eta / self.eta
-        f1 = trigger_forms(self.loop, f0.rule, sigma=f0.sigma, eta=eta, b=f0.b, delay_bound=f0.delay_bound)
+        rule = f0.rule if strategy is None else get_strategy(strategy)
+        if rule.dead_time != f0.rule.dead_time:
+            raise PetlabValueError(f"strategy {rule.name!r} has a dead time of {rule.dead_time} steps; the certificate's "
+                                   f"rule has {f0.rule.dead_time}")
+        f1 = trigger_forms(self.loop, rule, sigma=f0.sigma, eta=eta, b=f0.b, delay_bound=f0.delay_bound)
         if not (np.array_equal(f1.Q, f0.Q) and np.allclose(f1.kappa, ratio * f0.kappa, rtol=1e-12, atol=0.0)):
             raise PetlabValueError(f"the forms of {f0.strategy!r} do not scale with η (their quadratic parts or their "
                                    "constants change otherwise): solve at that η instead")
         problem = self.problem.with_forms(f1)
         out = copy.copy(self)
-        out.problem, out.forms, out.eta = problem, f1, eta
+        out.problem, out.forms, out.eta, out.strategy = problem, f1, eta, f1.strategy
         out.c, out.V_inf = self.c * ratio, self.V_inf * ratio
         out.pair_bound = None if self.pair_bound is None else self.pair_bound * ratio
         out.intersample_bound = None if self.intersample_bound is None else self.intersample_bound * ratio

@@ -26,7 +26,7 @@ import numpy as np
 
 from .._validate import PetlabValueError, as_int, as_scalar
 
-__all__ = ["StabilityEdge", "stability_edge", "is_bounded", "edge_starts", "EDGE_GROWTH", "EDGE_FLOOR", "EDGE_CAP"]
+__all__ = ["StabilityEdge", "stability_edge", "steady_disagreement", "is_bounded", "edge_starts", "EDGE_GROWTH", "EDGE_FLOOR", "EDGE_CAP"]
 
 #: The last quarter's largest disagreement may be at most this times the second quarter's (:func:`is_bounded`).
 EDGE_GROWTH = 2.0
@@ -135,6 +135,49 @@ def _quarters(system, strategy, sigma, x0s, seeds, run) -> tuple:
                 np.max(np.where(np.isfinite(dis[:, q4]), dis[:, q4], np.inf), axis=1))
 
 
+def _run_settings(sampling_period, horizon, eta, b, delays, delay_bound, decimate) -> dict:
+    """The keyword arguments of every run of :func:`_quarters` (validated once)."""
+    return {"decimate": as_int("decimate", decimate, low=1),
+            "kw": dict(sampling_period=sampling_period, horizon=as_scalar("horizon", horizon, low=0, low_open=True),
+                       eta=eta, b=b, delays=delays, delay_bound=delay_bound)}
+
+
+def _seeds(seeds) -> list:
+    seeds = [as_int("seeds[]", s, low=0) for s in np.atleast_1d(seeds)]
+    if not seeds:
+        raise PetlabValueError("seeds must hold at least one delay seed")
+    return seeds
+
+
+def steady_disagreement(system, strategy, *, sigma: float, sampling_period: float, x0, eta: float, b: float = 1.0,
+                        delays=None, delay_bound: float = 0.0, horizon: float = 100.0, starts: int = 16, seeds=(0,),
+                        certificate=None, decimate: int = 50) -> float:
+    """The largest steady-state disagreement seen: ``max_ij ‖x_i − x_j‖`` over the last quarter of long runs.
+
+    The runs of :func:`stability_edge` at one σ (the starts of :func:`edge_starts` under every delay seed): what a
+    certified ultimate bound is compared with (the bound holds for every run; this is how close runs come to it).
+
+    Parameters
+    ----------
+    system : MultiAgentSystem
+    strategy : str or Strategy
+        The rule as simulated.
+    sigma : float
+        σ > 0.
+    sampling_period, x0, eta, b, delays, delay_bound, horizon, starts, seeds, certificate, decimate
+        As :func:`stability_edge`.
+
+    Returns
+    -------
+    float
+        The largest disagreement of the last quarter of the horizon over every run (+∞ if a run diverged).
+    """
+    run = _run_settings(sampling_period, horizon, eta, b, delays, delay_bound, decimate)
+    x0s = edge_starts(x0, count=starts, certificate=certificate)
+    _, q4 = _quarters(system, strategy, as_scalar("sigma", sigma, low=0, low_open=True), x0s, _seeds(seeds), run)
+    return float(np.max(q4))
+
+
 def stability_edge(system, strategy, *, sampling_period: float, x0, eta: float, b: float = 1.0, delays=None,
                    delay_bound: float = 0.0, horizon: float = 100.0, starts: int = 16, seeds=(0,), certificate=None,
                    start: float = 0.5, rtol: float = 0.05, growth: float = 10.0, sigma_cap: float = 1e8,
@@ -185,14 +228,9 @@ def stability_edge(system, strategy, *, sampling_period: float, x0, eta: float, 
     start = as_scalar("start", start, low=0, low_open=True)
     rtol = as_scalar("rtol", rtol, low=0, low_open=True)
     growth = as_scalar("growth", growth, low=1, low_open=True)
-    horizon = as_scalar("horizon", horizon, low=0, low_open=True)
-    seeds = [as_int("seeds[]", s, low=0) for s in np.atleast_1d(seeds)]
-    if not seeds:
-        raise PetlabValueError("seeds must hold at least one delay seed")
+    run = _run_settings(sampling_period, horizon, eta, b, delays, delay_bound, decimate)
+    horizon, seeds = run["kw"]["horizon"], _seeds(seeds)
     x0s = edge_starts(x0, count=starts, certificate=certificate)
-    run = {"decimate": as_int("decimate", decimate, low=1),
-           "kw": dict(sampling_period=sampling_period, horizon=horizon, eta=eta, b=b, delays=delays,
-                      delay_bound=delay_bound)}
     evals = []
 
     def test(s):
