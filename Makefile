@@ -230,7 +230,7 @@ mutation: $(STAMP) ## mutation score of bounds, strategies, literature, prefligh
 # `make certify` recomputes data/certificates/ only when its inputs change (inputs.json, as the atlas);
 # notebook 14 draws from the committed tables.
 CERT_CSV    := data/certificates/certificates.csv
-CERT_TABLES := $(addprefix data/certificates/,certificates.csv certificates_delays.csv tradeoff.csv \
+CERT_TABLES := $(addprefix data/certificates/,certificates.csv certificates_delays.csv edges.csv tradeoff.csv \
                  tradeoff_points.csv timings.csv meta.json)
 .PHONY: certify
 certify: $(CERT_CSV) ## certificates of the paper's example and the certified trade-off; writes data/certificates/

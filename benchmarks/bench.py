@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -385,40 +386,43 @@ def certificate_case(*, quick=False, repeats=1, log=print) -> dict:
 
 
 def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
-    """Case 8: certificates with delays (:mod:`petlab.certificates`): one solve at a fixed rate, per delay setting.
+    """Case 8: certificates with delays (:mod:`petlab.certificates`, the decomposed method): time and answer.
 
-    Two agents of the paper's example (:func:`petlab.products.certificate_tables.two_agent_system`), ``theorem3-state``
-    with a dead time of p_max steps at the example's σ, η and the rate its certificate without delays
-    has, for every delay in [0, 0.014] s (p = 0…7) and for the paper's set {0.010, 0.012, 0.014} s; then
-    the paper's four agents with its delays, which the method refuses (the count is recorded).
+    The paper's example (four agents) with its delays (every sequence of 5–7 steps, the same for every receiver),
+    ``theorem3-state`` with a dead time of 7 steps at the example's σ and η, the rate walked from the delay-free
+    certificate's (goal ≤ 60 s: the solves, the re-check of every one of its 104 976 transitions and the bounds);
+    then paths of N = 6, 8, 10 of the paper's agents with the paper's delays (storage ``"none"``: the agent blocks
+    on their own errors and lags; the proof is the local LMIs plus a sample of global transitions), at σ = 0.5 and,
+    for N = 10, also σ = 0.1 (goal: N = 10 within 10 minutes).  ``quick``: the paper's example only.
     """
     from petlab.certificates import certify_delayed, problem_size
-    from petlab.products.certificate_tables import DELAY_SETTINGS, two_agent_system
 
     cfg = petlab.load_paper_example()
     h = cfg.sampling_period
-    common = dict(sampling_period=h, sigma=cfg.sigma, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
-    two = two_agent_system(cfg)
-    base = petlab.certify(two, "theorem3-state", **common)
+    common = dict(sampling_period=h, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound, delays=(0.010, 0.014))
+    base = petlab.certify(cfg.system(), "theorem3-state", sigma=cfg.sigma, **{k: v for k, v in common.items()
+                                                                              if k != "delays"})
+    cases = [("paper's example", cfg.system(), cfg.sigma)]
+    if not quick:
+        cases += [(f"path of {N}", petlab.MultiAgentSystem((PAPER_A, PAPER_B), petlab.path_graph(N), P=cfg.system().P,
+                                                            alpha=cfg.system().alpha), sigma)
+                  for N, sigma in ((6, 0.5), (8, 0.5), (10, 0.5), (10, 0.1))]
     rows = []
-    settings = dict(DELAY_SETTINGS) if not quick else {"paper": DELAY_SETTINGS["paper"]}
-    cases = [("two agents", two, label, d) for label, d in settings.items()]
-    cases.append(("paper's example", cfg.system(), "paper", DELAY_SETTINGS["paper"]))
-    for name, system, label, d in cases:
-        size = problem_size(system, d, sampling_period=h)
-        row = {"system": name, "delays": label, "p_min": size["p_min"], "p_max": size["p_max"], "modes": size["modes"],
-               "lmis": size["lmis"], "largest_lmi": size["largest_lmi"], "rule": "theorem3-state", "rate": base.rate}
-        try:
-            t, ts, cert = _median_time(lambda: certify_delayed(system, f"theorem3-state:dead_time={size['p_max']}",
-                                                               delays=d, rate=base.rate, **common), repeats)
-            row.update(wall_s=t, wall_runs_s=ts, status=cert.status, solved_lmis=len(cert.problem.rep_rows))
-        except petlab.PetlabValueError as exc:
-            row.update(wall_s=None, status="refused", message=str(exc))
+    for name, system, sigma in cases:
+        size = problem_size(system, (0.010, 0.014), sampling_period=h)
+        t, ts, cert = _median_time(lambda: certify_delayed(system, "theorem3-state:dead_time=7", sigma=sigma,
+                                                           rate_start=base.rate, **common), repeats,
+                                   label=f"case8 {name} σ={sigma}", loops=1)
+        row = {"system": name, "N": system.N, "sigma": sigma, "rule": "theorem3-state:dead_time=7",
+               "transitions": size["lmis"], "modes": size["modes"], "wall_s": t, "wall_runs_s": ts,
+               "status": cert.status, "method": cert.method, "rate": cert.rate, "solves": cert.solves,
+               "ultimate_disagreement": math.sqrt(cert.intersample_bound) if cert.certified else None,
+               "margin_lmi": cert.margins.get("lmi"), "goal_s": 60.0 if system.N == 4 else 600.0}
         rows.append(row)
-        log(f"case 8 {name} delays={label} (p {size['p_min']}–{size['p_max']}): {size['modes']} storages, "
-            f"{size['lmis']} LMIs: {row['status']}" + (f" in {row['wall_s']:.1f} s" if row.get("wall_s") else ""))
-    return {"rows": rows, "goal": "the paper's example with its delays (p = 7) in ≤ 60 s: not reached (refused, "
-            "the count above); two agents with p = 7 is the largest case solved"}
+        log(f"case 8 {name} (N = {system.N}) σ = {sigma}, paper's delays: {size['lmis']:.3g} transitions: "
+            f"{cert.status} ({cert.method}) in {t:.1f} s" + (f", ultimate max|xi-xj| <= {row['ultimate_disagreement']:.4g}"
+                                                            if cert.certified else ""))
+    return {"rows": rows, "goal": "the paper's example with its delays in ≤ 60 s; a path of 10 within 10 minutes"}
 
 
 def run_bench(*, quick=False, repeats=3, out=None, log=print, cases=(1, 2, 3, 4, 5, 6, 7, 8)) -> dict:
@@ -613,11 +617,12 @@ def format_table(res: dict) -> str:
         for k, why in res["certificate"].get("not_run", {}).items():
             lines.append(f"  not run: {k}: {why}")
     if "certificate_delays" in res:
-        lines.append("case 8: certificates with delays (petlab.certificates), theorem3-state, one solve at a fixed rate")
+        lines.append("case 8: certificates with the paper's delays (petlab.certificates, decomposed), theorem3-state, "
+                     "the rate searched")
         for r in res["certificate_delays"]["rows"]:
-            t = f"{r['wall_s']:8.1f} s" if r.get("wall_s") is not None else "       -  "
-            lines.append(f"  {r['system']:16s} delays={r['delays']:9s} p {r['p_min']}-{r['p_max']}  {r['modes']:6d} storages "
-                         f"{r['lmis']:7d} LMIs  {r['status']:12s} {t}")
+            bound = "" if r["ultimate_disagreement"] is None else f"  bound {r['ultimate_disagreement']:.4g}"
+            lines.append(f"  {r['system']:16s} σ = {r['sigma']:<4g} {r['transitions']:10.3g} transitions  "
+                         f"{r['status']:12s} {r['wall_s']:8.1f} s (goal {r['goal_s']:g} s){bound}")
         lines.append(f"  {res['certificate_delays']['goal']}")
     return "\n".join(lines)
 

@@ -1,8 +1,8 @@
 """data/certificates (petlab.products.certificate_tables): the writer, the Makefile's cache, the report rows'
 status logic.
 
-The writer runs on two agents of the paper's dynamics on one edge (dim ξ = 6, four firing sets),
-so that its SDPs take a fraction of a second; the paper's example itself is ``make certify``.
+The writer runs on two agents of the paper's dynamics on one edge (dim ξ = 6, four firing sets) with delays of
+one step, so that its SDPs take a fraction of a second; the paper's example itself is ``make certify``.
 """
 
 import hashlib
@@ -26,14 +26,21 @@ FOLDER = ROOT / "data" / "certificates"
 @pytest.fixture(scope="module")
 def two_cfg():
     cfg = petlab.load_paper_example()
-    return cfg.replace(agents=2, edges=[[1, 2]], x0=np.asarray(cfg.x0)[:2], horizon=0.4)
+    return cfg.replace(agents=2, edges=[[1, 2]], x0=np.asarray(cfg.x0)[:2], horizon=0.4, delay_set=[0.002],
+                       delay_bound=0.002)
+
+
+#: The writer's delay settings in the test: the example's own (one step; not solved twice) and every delay of 0–1 steps.
+SETTINGS = {"own": ((0.002, 0.002), "same"), "zero-to-one": (0.002, "same")}
+EDGE = {"horizon": 4.0, "starts": 2, "seeds": (0,), "rtol": 1.0, "start": 1.0}
 
 
 @pytest.fixture(scope="module")
 def written(two_cfg, tmp_path_factory):
     out = tmp_path_factory.mktemp("certificates")
-    meta = C.write_certificates(out, two_cfg, rules=("theorem2",), delays=("none",), targets=(0.5,), fractions=(0.5,),
-                                seeds=(0, 1), attack_runs=2)
+    meta = C.write_certificates(out, two_cfg, rules=("theorem2",), settings=SETTINGS, targets=(0.5,),
+                                fractions=(C.SIGMA_REPORT_FRACTION,), seeds=(0, 1), attack_runs=2, tol=0.1, edge=EDGE,
+                                workers=1)
     return out, meta
 
 
@@ -50,10 +57,17 @@ def test_the_writer_writes_its_tables_and_provenance(written):
     tables = C.read_certificates(out)
     t = tables["certificates"]
     assert list(t.columns) == list(C.CERTIFICATE_COLUMNS)
-    assert list(t["case"]) == ["paper", "sigma_max"] and set(t["rule"]) == {"theorem2"}
-    top = t.set_index("case").loc["sigma_max"]
-    assert top["status"] == "certified", top["message"]
-    assert 0 < top["sigma_max"] < top["sigma_bracket_high"] <= C.SIGMA_HI
+    assert list(t["case"]) == ["paper", "sigma_max", "sigma_fraction"] * 2 and set(t["rule"]) == {"theorem2"}
+    assert list(t["delays"]) == ["none"] * 3 + ["paper"] * 3
+    for dl, g in t.groupby("delays"):
+        top = g.set_index("case").loc["sigma_max"]
+        assert top["status"] == "certified", top["message"]
+        assert 1 < top["sigma_max"] < top["sigma_bracket_high"] <= top["sigma_max"] * 1.1  # no cap at σ = 1
+        frac = g.set_index("case").loc["sigma_fraction"]
+        assert frac["sigma"] == pytest.approx(C.SIGMA_REPORT_FRACTION * top["sigma_max"], rel=1e-5)
+        assert frac["ultimate_disagreement"] < top["ultimate_disagreement"]  # at σ_max the rate is at the floor
+        assert (g["method"] == "exact").all()  # two agents with delays: the enumeration is small (method "auto")
+    top = t.set_index(["delays", "case"]).loc[("none", "sigma_max")]
     assert top["margin_lmi"] >= top["margin_required"] > 0
     assert top["attack_runs"] > 0 and top["attack_max_ratio"] <= 1 + CC.RATIO_TOL
     assert top["ultimate_disagreement"] == pytest.approx(math.sqrt(top["intersample_bound"]), rel=1e-5)  # 6 digits
@@ -72,49 +86,82 @@ def test_the_writer_writes_its_tables_and_provenance(written):
     assert (t["solve_s"] > 0).all()
 
 
+def test_every_row_re_runs_from_its_table(written, two_cfg):
+    """The ``strategy`` column is a spec ``get_strategy`` accepts (η and the dead time in it where the rule takes them):
+    certified again from the row's own σ, η and rate, with its bound."""
+    from petlab.strategies import get_strategy
+
+    out, _ = written
+    t = C.read_certificates(out)["certificates"]
+    assert set(t["strategy"]) == {"theorem2", "theorem2:dead_time=1"}
+    for _, r in t[t["case"] == "sigma_fraction"].iterrows():
+        assert get_strategy(r["strategy"]).dead_time == (1 if r["delays"] == "paper" else 0)
+        again = petlab.certify(two_cfg.system(), r["strategy"], sampling_period=r["sampling_period"], sigma=r["sigma"],
+                               eta=r["eta"], b=r["b"], delay_bound=r["delay_bound"], rate=r["rate"],
+                               delays=two_cfg.delay_model() if r["delays"] == "paper" else None)
+        assert again.status == r["status"] == "certified"
+        assert again.V_inf == pytest.approx(r["V_inf"], rel=1e-3)
+    assert C.rule_strategy("relative", 10.85) == "relative:models=1,eta=10.85"
+    assert get_strategy(C._with_dead_time("relative:models=1,eta=10.85", two_cfg, "paper")).dead_time == 1
+
+
+def test_the_edge_and_the_steady_disagreement_beside_the_certificates(written):
+    """σ_edge is the largest bounded σ of the edge search (edges.csv), the conservatism σ_max/σ_edge, and the
+    steady-state disagreement is beside each certified bound."""
+    out, _ = written
+    tables = C.read_certificates(out)
+    t, edges = tables["certificates"], tables["edges"]
+    assert list(edges.columns) == list(C.EDGE_COLUMNS)
+    for dl, g in t.groupby("delays"):
+        e = edges[edges["delays"] == dl]
+        assert e["bounded"].any() and not e["bounded"].all()
+        assert (g["sigma_edge"] == e[e["bounded"]]["sigma"].max()).all()
+        assert (g["sigma_edge_high"] == e[~e["bounded"]]["sigma"].min()).all()
+        top = g.set_index("case").loc["sigma_max"]
+        assert top["conservatism"] == pytest.approx(top["sigma_max"] / top["sigma_edge"], rel=1e-5)
+        ok = g[g["status"] == "certified"]
+        assert (ok["steady_disagreement"] > 0).all()
+        np.testing.assert_allclose(ok["bound_over_steady"], ok["ultimate_disagreement"] / ok["steady_disagreement"],
+                                   rtol=1e-5)
+
+
+def test_the_table_with_delays_reuses_the_examples_own_and_solves_the_others(written):
+    """certificates_delays.csv: the setting equal to the example's delays is the certificate of certificates.csv (same
+    rate and bound, σ_max with delays beside it); every delay of 0–1 steps is solved, re-checked and attacked."""
+    out, _ = written
+    tables = C.read_certificates(out)
+    d, t = tables["certificates_delays"], tables["certificates"]
+    assert list(d.columns) == list(C.DELAYED_COLUMNS) and list(d["delays"]) == list(SETTINGS)
+    own, every = d.iloc[0], d.iloc[1]
+    paper = t.set_index(["delays", "case"]).loc[("paper", "paper")]
+    assert (own["rate"], own["V_inf"]) == (paper["rate"], paper["V_inf"])
+    top = t.set_index(["delays", "case"]).loc[("paper", "sigma_max")]
+    assert own["sigma_max_with_delays"] == top["sigma_max"] and math.isnan(every["sigma_max_with_delays"])
+    assert (own["p_min"], own["p_max"], every["p_min"], every["p_max"]) == (1, 1, 0, 1)
+    assert every["status"] == "certified", every["message"]
+    assert every["strategy"] == "theorem2:dead_time=1" and every["attack_runs"] > 0
+    assert every["attack_max_ratio"] <= 1 + CC.RATIO_TOL and every["margin_lmi"] >= every["margin_required"]
+    rows = CC.delayed_claims(d)
+    assert [r[0] for r in rows] == ["certificate_four_agents_theorem2_own", "certificate_four_agents_theorem2_zero-to-one"]
+    assert [r[5] for r in rows] == ["certified", "certified"] and "Theorem 2" in rows[0][3] and "without delays" in rows[0][3]
+    broken = d.copy()
+    broken.loc[1, "attack_max_ratio"] = 1.01
+    assert CC.delayed_claims(broken)[1][5] == "not certified"
+
+
 def test_the_tradeoff_meets_its_target_with_a_certificate(written):
     out, _ = written
     tables = C.read_certificates(out)
     pts, best = tables["tradeoff_points"], tables["tradeoff"]
     assert len(pts) == 1 and len(best) == 1
     row = best.iloc[0]
+    assert row["delays"] == "paper" and row["strategy"] == "theorem2:dead_time=1"  # with the delays, certified
     assert row["status"] == "certified" and row["meets_target"]
     assert row["ultimate_disagreement"] <= row["target"] == 0.5
     # η was chosen from the bound's linearity in η: the certificate's own bound is close to the target
     assert row["ultimate_disagreement"] >= 0.9 * math.sqrt(C.ETA_SAFETY) * row["target"]
     assert row["broadcasts_q10"] <= row["broadcasts_median"] <= row["broadcasts_q90"]
     assert row["broadcasts_median"] >= 2  # the initial exchange of both agents
-
-
-def test_the_paper_example_with_its_delays_is_a_row_that_says_why_not():
-    """N = 4 with the paper's delays is beyond the method's reach (petlab.certificates.MAX_LMIS): the row says so, with the
-    count, and never solves anything."""
-    cfg = petlab.load_paper_example()
-    t = C.certificate_table(cfg, rules=("theorem2",), delays=("paper",), attack_runs=1)
-    assert set(t["status"]) == {"not covered"}
-    assert t["message"].str.contains("38416 storages and 104976 LMIs").all()
-    assert set(t["strategy"]) == {"theorem2:dead_time=7"}
-    rows = CC.certificate_claims(t)
-    assert [r[5] for r in rows] == ["not certified"] and "not computed" in rows[0][4]
-
-
-def test_the_two_agent_table_with_delays(two_cfg):
-    """certificates_delays.csv on a short delay (p = 1): the rule without delays, then with the delays at the rate found
-    without them; re-checked, attacked, and read by the report (status computed)."""
-    t = C.delayed_table(two_cfg, rules=("theorem3-state",), settings={"short": 0.002}, attack_starts=1, attack_seeds=1)
-    assert list(t.columns) == list(C.DELAYED_COLUMNS) and list(t["delays"]) == ["none", "short"]
-    r = t.iloc[1]
-    assert r["status"] == "certified", r["message"]
-    assert (r["p_min"], r["p_max"], r["dead_time"], r["modes"], r["lmis"]) == (0, 1, 1, 4, 36)
-    assert r["strategy"] == "theorem3-state:dead_time=1" and r["rate"] == t.iloc[0]["rate"]
-    assert r["margin_lmi"] >= r["margin_required"] > 0 and r["attack_runs"] > 0 and r["attack_max_ratio"] <= 1 + 1e-9
-    assert r["sigma_max_no_delays"] > 0 and r["sigma_max_with_delays"] in (r["sigma_max_no_delays"],) or \
-        math.isnan(r["sigma_max_with_delays"])
-    (row,) = CC.delayed_claims(t)
-    assert row[0] == "certificate_two_agents_theorem3-state_short" and row[5] == "certified"
-    broken = t.copy()
-    broken.loc[1, "attack_max_ratio"] = 1.01
-    assert CC.delayed_claims(broken)[0][5] == "not certified"
 
 
 # -- the report's rows: statuses from comparisons -------------------------------------------------------------------
@@ -161,10 +208,14 @@ def test_report_rows_on_a_real_pair_certified_and_not(two_cfg, written):
 
     out, _ = written
     ok = CC.certificate_claims(C.read_certificates(out)["certificates"])
-    assert [r[5] for r in ok] == ["certified"]
+    assert [r[5] for r in ok] == ["certified", "certified"]
+    assert "Theorem 2 (eq:DecCond, eq:eta) is stated without delays" in ok[1][3] and "etadel" not in ok[1][3]
+    (edge,) = [r for r in CC.conservatism_claims(C.read_certificates(out)["certificates"]) if r[0].endswith("_none")]
+    assert edge[5] == "holds empirically" and "σ_max/σ_edge" in edge[4]
     bad = certify(two_cfg.system(), "theorem2", sampling_period=1.0, sigma=0.3, eta=1.0, rate=RATE_FLOOR)
     assert bad.status == "infeasible"
-    t = pd.DataFrame([C.certificate_row(bad, rule="theorem2", delays="none", case=case) for case in ("paper", "sigma_max")])
+    t = pd.DataFrame([C.certificate_row(bad, rule="theorem2", delays="none", case=case, strategy="theorem2")
+                      for case in ("paper", "sigma_max")])
     (row,) = CC.certificate_claims(t)
     assert row[5] == "not certified" and row[4].startswith("infeasible")
 
@@ -187,6 +238,13 @@ def test_committed_tables_are_consistent():
     tables = C.read_certificates(FOLDER)
     t = tables["certificates"]
     assert set(t["rule"]) == set(C.RULES) and set(t["delays"]) == {"none", "paper"}
+    # the paper's four agents with the paper's delays: certified for the paper's two rules, every transition re-checked
+    for rule in ("theorem2", "theorem3-state"):
+        r = t.set_index(["rule", "delays", "case"]).loc[(rule, "paper", "paper")]
+        assert CC.certificate_holds(r) and r["method"] == "decomposed" and r["lmis"] == 104976, r["message"]
+        assert r["strategy"] == f"{rule}:dead_time=7"
+    d = tables["certificates_delays"]
+    assert set(d["delays"]) == set(C.DELAY_SETTINGS) and set(d["rule"]) == set(C.RULES)
     for name in C.TABLE_NAMES:
         assert tables["meta"]["files"][f"{name}.csv"] == hashlib.sha256((FOLDER / f"{name}.csv").read_bytes()).hexdigest()
     best = tables["tradeoff"]

@@ -1,37 +1,49 @@
-"""The certificates of the paper's example and what a guarantee costs in broadcasts (``make certify``).
+"""The certificates of the paper's example, with and without its delays, and what a guarantee costs (``make certify``).
 
 ``python -m petlab.products.certificate_tables OUT_DIR`` (the Makefile passes ``data/certificates``) writes, for the
-example of :func:`petlab.load_paper_example` and the rules of :data:`RULES`:
+example of :func:`petlab.load_paper_example` (four agents on a path) and the rules of :data:`RULES`:
 
 ``certificates.csv``
-    one row per (rule, delays, case): the case ``paper`` certifies the example's σ and η
-    (``[trigger]`` of ``paper_example.toml``), the case ``sigma_max`` the largest σ with a
-    certificate at that η (:func:`petlab.max_sigma`); each row has the certificate's status,
-    message, rate, λ, V_inf, the ultimate bounds on the pairwise disagreement (at the samples and
-    between them), the margins of the floating-point re-check, and the attack's largest
-    V/envelope and pair/bound ratios (:func:`petlab.certificates.attack_certificate`).  ``delays`` is ``none``
-    (the delay-free loop) or ``paper`` (the example's delay set, p = 7): a row the certificate
-    method does not cover yet has the status ``not covered`` and the method's one-line reason.
+    one row per (rule, delays, case): ``delays`` is ``none`` (the delay-free loop) or ``paper`` (the example's
+    delay set, every sequence of delays of 5–7 steps, the same for every receiver, with the rule's dead time of
+    7 steps; the decomposed method of :mod:`petlab.certificates.decomposed`, every transition re-checked); the
+    case ``paper`` certifies the example's σ and η (``[trigger]`` of ``paper_example.toml``), ``sigma_max`` the
+    largest σ with a certificate at that η (:func:`petlab.max_sigma` without an upper end: the LMIs do not need
+    σ < 1, Theorems 2 and 3 do), ``sigma_fraction`` the certificate at :data:`SIGMA_REPORT_FRACTION` of σ_max
+    (at σ_max the largest feasible rate tends to 0 and the bound with it).  Each row has the status, the
+    method, the rate, V_inf, the ultimate bounds on the pairwise disagreement, the re-check's margins, the
+    attack's largest ratios (:func:`petlab.certificates.attack_certificate`; with delays also under the delay
+    sequences a beam search over the arrivals chooses), the empirical stability edge ``sigma_edge``
+    (:func:`petlab.certificates.stability_edge`) and the conservatism ``sigma_max / sigma_edge``, and the largest
+    steady-state disagreement seen in long runs at the row's σ (:func:`petlab.certificates.steady_disagreement`)
+    beside the certified bound.
+``certificates_delays.csv``
+    the four agents with each delay setting of :data:`DELAY_SETTINGS` (the paper's set, per-neighbour delays,
+    every delay in [0, 0.014] s) at the example's σ (or at :data:`SIGMA_REPORT_FRACTION` of σ_max with the
+    paper's delays where the example's σ has no certificate), the rate searched from the delay-free one.
+``edges.csv``
+    every σ the edge searches tried: bounded or not, and the largest disagreement of the last quarter.
 ``tradeoff_points.csv``
-    the certified trade-off's candidates: for each rule, σ on a grid of fractions of σ_max and each
-    target D on the ultimate ``max_ij ‖x_i − x_j‖`` (:data:`TARGETS`), the largest η whose
-    certificate meets the target (the bound is linear in η, so η = D²/B₁(σ) with B₁ the bound at
-    η = 1, times :data:`ETA_SAFETY`), its own certificate (solved and re-checked at that η), and
-    the broadcasts and disagreement of the example's simulation (seeds :data:`SEEDS`), in the
-    certified setting and with the example's random delays (the setting of ``data/comparison/``).
+    the certified trade-off's candidates, with the paper's delays where they are certified: for each rule, σ on
+    :data:`SIGMA_FRACTIONS` of σ_max and each target D on the ultimate ``max_ij ‖x_i − x_j‖``
+    (:data:`TARGETS`), the largest η whose certificate meets the target (the bound is linear in η: the
+    certificate at the example's η carried to η = :data:`ETA_SAFETY` · D²/B₁, re-checked,
+    :meth:`petlab.certificates.Certificate.at_eta`), and the broadcasts and disagreement of the example's
+    simulation (seeds :data:`SEEDS`) in the certified setting (the rule with its dead time, the example's random
+    delays).
 ``tradeoff.csv``
     per (rule, target), the certified candidate with the fewest broadcasts (median over seeds).
 ``meta.json``
     what made the tables, their inputs and SHA-256, package versions (no path, no time stamp).
-
 ``timings.csv``
-    the wall times ``solve_s`` and ``attack_s`` of every row of the four tables (``table``, ``row``):
-    not results, so kept out of them (they change from run to run and machine to machine);
-    :func:`read_certificates` joins them back.
+    the wall times ``solve_s`` and ``attack_s`` of every row of the tables (``table``, ``row``): not results, so
+    kept out of them (they change from run to run and machine to machine); :func:`read_certificates` joins them
+    back.
 
-Numbers are written as :mod:`petlab.precision` says (results with 6 significant digits).
-The report's rows on certificates (:mod:`petlab.products.certificate_claims`) read ``certificates.csv``;
-they never solve an LMI.
+Every ``strategy`` column holds a spec :func:`petlab.strategies.get_strategy` accepts (with the relative rule's η
+and the dead time), so that a row re-runs from its table with its ``sigma``, ``eta`` and ``rate``.  Numbers are
+written as :mod:`petlab.precision` says (results with 6 significant digits).  The report's rows on certificates
+(:mod:`petlab.products.certificate_claims`) read the tables; they never solve an LMI.
 """
 
 from __future__ import annotations
@@ -48,31 +60,40 @@ from .._validate import PetlabValueError
 from ..precision import table_csv
 
 __all__ = [
-    "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SEEDS", "ETA_SAFETY", "CERTIFICATE_COLUMNS", "rule_strategy",
-    "certificate_row", "certificate_table", "tradeoff_tables", "delayed_table", "two_agent_system", "DELAY_SETTINGS", "DELAYED_RULE_SETTINGS",
-    "DELAYED_COLUMNS", "TIMING_COLUMNS", "TIMINGS_FILE", "cost_of_guarantee", "write_certificates", "read_certificates",
-    "main",
+    "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SIGMA_REPORT_FRACTION", "SEEDS",
+    "ETA_SAFETY", "CERTIFICATE_COLUMNS", "DELAY_SETTINGS", "DELAYED_COLUMNS", "EDGE_COLUMNS", "EDGE_SETTINGS",
+    "TIMING_COLUMNS", "TIMINGS_FILE", "rule_strategy", "certificate_row", "rule_tables", "tradeoff_rows",
+    "cost_of_guarantee", "two_agent_system", "write_certificates", "read_certificates", "main",
 ]
 
 #: The rules certified: the relative threshold with η and the paper's models, and the paper's own rules.
 RULES = ("relative", "theorem2", "theorem3-state")
 #: Targets on the ultimate ``max_ij ‖x_i − x_j‖`` (between samples included) of the trade-off.
 TARGETS = (0.1, 0.3, 1.0, 3.0, 10.0)
-#: σ of the trade-off's candidates, as fractions of the rule's σ_max without delays.
-SIGMA_FRACTIONS = (0.5, 0.9)
+#: σ of the trade-off's candidates, as fractions of the rule's σ_max in the trade-off's setting.
+SIGMA_FRACTIONS = (0.5, 0.75)
+#: The certificate reported beside σ_max, at this fraction of it (case ``sigma_fraction``).
+SIGMA_REPORT_FRACTION = 0.75
 #: Delay seeds of every simulated candidate (those of :mod:`petlab.products.compare`).
 SEEDS = tuple(range(10))
-#: η of a candidate is this fraction of the η at which the bound equals the target exactly
-#: (the solver's c is not exactly linear in η; the certificate's own bound is what the table reports).
+#: η of a candidate is this fraction of the η at which the bound equals the target exactly.
 ETA_SAFETY = 0.98
-#: Largest σ searched by :func:`petlab.max_sigma` (eq:DecCond asks σ < 1 of the paper's rules).
-SIGMA_HI = 1.0
+#: The edge search and the steady-state runs (:func:`petlab.certificates.stability_edge`): seconds per run,
+#: initial states, delay seeds with delays, relative width of the final bracket, first σ.
+EDGE_SETTINGS = {"horizon": 100.0, "starts": 16, "seeds": (0, 1, 2, 3), "rtol": 0.05, "start": 1.0}
+#: The delay settings of ``certificates_delays.csv``: label → (delays argument of :func:`petlab.certify` in
+#: seconds, delay mode): the paper's set {0.010, 0.012, 0.014} s the same for every receiver, the same set per
+#: neighbour, and every delay in [0, 0.014] s (Theorem 3's setting).
+DELAY_SETTINGS = {"paper": ((0.010, 0.014), "same"), "per-neighbour": ((0.010, 0.014), "per-neighbour"),
+                  "theorem3": (0.014, "same")}
 
 CERTIFICATE_COLUMNS = (
-    "rule", "strategy", "delays", "case", "sigma", "eta", "b", "sampling_period", "delay_bound", "status", "sigma_max",
-    "sigma_bracket_high", "rate", "lam", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement",
-    "margin_lmi", "margin_P", "margin_bound", "margin_required", "attack_runs", "attack_steps", "attack_max_ratio",
-    "attack_max_pair_ratio", "attack_held", "solves", "solve_s", "attack_s", "message",
+    "rule", "strategy", "delays", "case", "sigma", "eta", "b", "sampling_period", "delay_bound", "status", "method",
+    "sigma_max", "sigma_bracket_high", "rate", "lam", "V_inf", "pair_bound", "intersample_bound",
+    "ultimate_disagreement", "margin_lmi", "margin_P", "margin_bound", "margin_required", "lmis", "attack_runs",
+    "attack_steps", "attack_max_ratio", "attack_beam_ratio", "attack_max_pair_ratio", "attack_held", "solves",
+    "sigma_edge", "sigma_edge_high", "conservatism", "steady_disagreement", "bound_over_steady", "solve_s",
+    "attack_s", "message",
 )
 TRADEOFF_COLUMNS = (
     "rule", "strategy", "delays", "target", "sigma_fraction", "sigma", "eta", "status", "rate", "V_inf",
@@ -80,21 +101,19 @@ TRADEOFF_COLUMNS = (
     "final_q10", "final_median", "final_q90", "mean_q10", "mean_median", "mean_q90", "delayed_broadcasts_median",
     "delayed_final_median", "delayed_mean_median", "solve_s",
 )
+DELAYED_COLUMNS = (
+    "system", "rule", "strategy", "delays", "p_min", "p_max", "delay_mode", "dead_time", "sigma", "eta", "status",
+    "method", "rate", "rate_source", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement",
+    "margin_lmi", "margin_P", "margin_bound", "margin_required", "modes", "lmis", "attack_runs", "attack_steps",
+    "attack_max_ratio", "attack_beam_ratio", "attack_max_pair_ratio", "attack_held", "solves", "solve_s",
+    "attack_s", "sigma_max_no_delays", "sigma_max_with_delays", "message",
+)
+EDGE_COLUMNS = ("rule", "strategy", "delays", "sigma", "bounded", "last_quarter_max", "runs", "horizon")
 #: The tables of a certificates folder.
-TABLE_NAMES = ("certificates", "tradeoff_points", "tradeoff", "certificates_delays")
+TABLE_NAMES = ("certificates", "certificates_delays", "edges", "tradeoff_points", "tradeoff")
 #: The wall-time columns of the rows, written apart into ``timings.csv`` (:data:`TIMINGS_FILE`).
 TIMING_COLUMNS = ("solve_s", "attack_s")
 TIMINGS_FILE = "timings.csv"
-#: The delay settings of ``certificates_delays.csv``: label → delays argument of :func:`petlab.certify`
-#: (seconds): every delay in [0, d] (Theorem 3's setting) and the paper's set {0.010, 0.012, 0.014} s.
-DELAY_SETTINGS = {"theorem3": 0.014, "paper": (0.010, 0.014)}
-DELAYED_COLUMNS = (
-    "system", "rule", "strategy", "delays", "p_min", "p_max", "delay_mode", "dead_time", "sigma", "eta", "status",
-    "rate", "rate_source", "V_inf", "pair_bound", "intersample_bound", "ultimate_disagreement", "margin_lmi",
-    "margin_P", "margin_bound", "margin_required", "modes", "lmis", "attack_runs", "attack_steps", "attack_max_ratio",
-    "attack_max_pair_ratio", "attack_held", "solves", "solve_s", "attack_s", "sigma_max_no_delays",
-    "sigma_max_with_delays", "message",
-)
 
 
 def rule_strategy(rule: str, eta: float) -> str:
@@ -135,7 +154,7 @@ def _with_dead_time(spec: str, cfg, delays: str) -> str:
 
 
 def two_agent_system(cfg=None):
-    """Two agents of the paper's example (its A, B, P and α on a path of 2): where the certificate with delays is reachable.
+    """Two agents of the paper's example (its A, B, P and α on a path of 2): the smallest case with delays.
 
     Parameters
     ----------
@@ -155,137 +174,33 @@ def two_agent_system(cfg=None):
     return MultiAgentSystem((s.A, s.B), path_graph(2), P=s.P, alpha=s.alpha)
 
 
-def delayed_table(cfg=None, *, rules=RULES, settings=None, attack_starts: int = 4, attack_seeds: int = 3,
-                  log=None):
-    """The rows of ``certificates_delays.csv``: two agents of the paper's example, without and with delays.
-
-    For each rule (η of the example; its σ, or half the σ_max without delays when the example's σ
-    has no certificate) the certificate without delays (its rate searched), then
-    with each delay setting of :data:`DELAY_SETTINGS` (:func:`petlab.certificates.certify_delayed`, the
-    rule with a dead time of p_max steps) at the rate found without delays, else a tenth of it, else
-    :data:`petlab.certificates.RATE_FLOOR` (a full rate search costs ten solves of a minute or more each);
-    ``sigma_max_with_delays`` is the σ_max without delays when it is certified with the delays too (one
-    solve at the floor rate; NaN: it is not, and the σ_max with delays is not searched further, each σ
-    costing minutes); each certificate is attacked (:func:`petlab.certificates.attack_delayed`: worst directions, longest,
-    shortest, alternating and random delay sequences).
-
-    Parameters
-    ----------
-    cfg : Config, optional
-    rules : sequence of str
-    settings : dict, optional
-        Default :data:`DELAY_SETTINGS`.
-    attack_starts, attack_seeds : int
-        Initial directions and random delay sequences of each attack.
-    log : callable, optional
-
-    Returns
-    -------
-    DataFrame
-        Columns :data:`DELAYED_COLUMNS`.
-    """
-    import pandas as pd
-
-    from ..certificates import RATE_FLOOR, attack_certificate, certify, max_sigma
-    from ..config import load_paper_example
-    from ..parallel import map_cases
-
-    cfg = load_paper_example() if cfg is None else cfg
-    two = two_agent_system(cfg)
-    chosen = settings is None  # the default settings: each rule with its own (DELAYED_RULE_SETTINGS)
-    settings = DELAY_SETTINGS if settings is None else settings
-    h = cfg.sampling_period
-    rows = []
-
-    cases = []
-    for rule in rules:
-        spec = rule_strategy(rule, cfg.eta)
-        common = dict(sampling_period=h, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound)
-        sigma = cfg.sigma
-        srch = max_sigma(two, spec, sigma_hi=SIGMA_HI, tol=1e-2, **common)
-        base = certify(two, spec, sigma=sigma, **common)
-        if not base.certified and srch.sigma_max is not None:  # the example's σ is beyond what holds: half σ_max
-            sigma = float(f"{srch.sigma_max / 2:.3g}")
-            base = certify(two, spec, sigma=sigma, **common)
-        t0 = time.perf_counter()
-        rep = attack_certificate(base, runs=8) if base.certified else None
-        rows.append(_delayed_row(base, rep, rule, "none", "searched", time.perf_counter() - t0)
-                    | {"sigma_max_no_delays": _nan(srch.sigma_max)})
-        r0 = base.rate if base.certified else RATE_FLOOR
-        cases += [(cfg, rule, spec, sigma, dl, d, r0, attack_starts, attack_seeds, srch.sigma_max)
-                  for dl, d in settings.items() if not chosen or dl in DELAYED_RULE_SETTINGS.get(rule, settings)]
-    # the delayed certificates are independent: one per worker process (a solve takes minutes), spawned
-    # (petlab.parallel: this process has BLAS and numba threads by now)
-    for r in map_cases(_delayed_case, cases, workers=2):
-        rows.append(r)
-        if log is not None:
-            log(f"two agents {r['rule']:15s} delays={r['delays']:9s} {r['status']}: rate {r['rate']:.4g}, ultimate "
-                f"max|xi-xj| {r['ultimate_disagreement']:.4g}, {r['modes']} storages, {r['lmis']} LMIs, attack "
-                f"ratio {r['attack_max_ratio']:.4g}, {r['solve_s']:.0f} s")
-    order = {r: k for k, r in enumerate(rules)}
-    rows.sort(key=lambda r: (order[r["rule"]], r["delays"] != "none"))
-    return pd.DataFrame(rows, columns=list(DELAYED_COLUMNS))
-
-
-#: Which delay settings of :data:`DELAY_SETTINGS` each rule is certified with in ``certificates_delays.csv``
-#: (a solve with p = 7 takes minutes on two cores: Theorem 3's rule gets both, the others the paper's set).
-DELAYED_RULE_SETTINGS = {"theorem3-state": ("theorem3", "paper"), "relative": ("paper",), "theorem2": ("paper",)}
-
-
-def _delayed_case(case) -> dict:
-    """One row of ``certificates_delays.csv`` with delays (a worker's job): certify at the rate without delays, a
-    tenth of it, or RATE_FLOOR, then attack."""
-    from ..certificates import RATE_FLOOR, attack_delayed, certify_delayed, delay_set
-
-    cfg, rule, spec, sigma, dl, d, r0, starts, seeds, smax = case
-    h = cfg.sampling_period
-    two = two_agent_system(cfg)
-    dead = delay_set(d, h).p_max
-    dspec = f"{spec}{',' if ':' in spec else ':'}dead_time={dead}"
-    cert = certify_delayed(two, dspec, sampling_period=h, sigma=sigma, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound,
-                           delays=d, rates=sorted({r0, r0 / 10, RATE_FLOOR}, reverse=True))
-    src = ("the rate certified without delays" if cert.rate == r0 else
-           "a tenth of the rate certified without delays" if cert.rate == r0 / 10 else "RATE_FLOOR")
-    t0 = time.perf_counter()
-    rep = attack_delayed(cert, starts=starts, seeds=seeds) if cert.certified else None
-    row = _delayed_row(cert, rep, rule, dl, src, time.perf_counter() - t0)
-    row["sigma_max_no_delays"] = _nan(smax)
-    if smax is not None:  # does the σ_max without delays still hold with them? (one solve at the floor rate)
-        top = certify_delayed(two, dspec, sampling_period=h, sigma=smax, eta=cfg.eta, b=cfg.b,
-                              delay_bound=cfg.delay_bound, delays=d, rate=RATE_FLOOR)
-        row["sigma_max_with_delays"] = smax if top.certified else math.nan
-    return row
-
-
-def _delayed_row(cert, rep, rule, dl, rate_source, ta) -> dict:
-    m = cert.margins or {}
-    ib = cert.intersample_bound
-    ds = getattr(cert, "delays", None)
-    return {"system": "two agents (path of 2)", "rule": rule, "strategy": cert.strategy
-            if ds is None else f"{cert.strategy}:dead_time={cert.dead_time}", "delays": dl,
-            "p_min": 0 if ds is None else ds.p_min, "p_max": 0 if ds is None else ds.p_max,
-            "delay_mode": "" if ds is None else ds.mode, "dead_time": getattr(cert, "dead_time", 0),
-            "sigma": cert.sigma, "eta": cert.eta, "status": cert.status, "rate": _nan(cert.rate),
-            "rate_source": rate_source, "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
-            "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
-            "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
-            "margin_required": _nan(m.get("required")), "modes": getattr(cert, "modes", 1),
-            "lmis": getattr(cert, "lmis", 0) or (len(cert.multipliers) if cert.multipliers is not None else 0),
-            "attack_runs": 0 if rep is None else rep.runs, "attack_steps": 0 if rep is None else rep.steps,
-            "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
-            "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
-            "attack_held": False if rep is None else bool(rep.held), "solves": cert.solves,
-            "solve_s": cert.solve_s, "attack_s": ta, "sigma_max_no_delays": math.nan, "sigma_max_with_delays": math.nan,
-            "message": cert.message}
-
-
 def _nan(v):
     return math.nan if v is None else float(v)
 
 
-def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, search=None,
+def _attack_columns(rep) -> dict:
+    """The attack's columns of a row (``rep`` None: not attacked, the certificate is not certified)."""
+    return {"attack_runs": 0 if rep is None else rep.runs, "attack_steps": 0 if rep is None else rep.steps,
+            "attack_max_ratio": math.nan if rep is None else rep.max_ratio,
+            "attack_beam_ratio": math.nan if rep is None else _nan(rep.beam_ratio),
+            "attack_max_pair_ratio": math.nan if rep is None else rep.max_pair_ratio,
+            "attack_held": False if rep is None else bool(rep.held)}
+
+
+def _certificate_columns(cert) -> dict:
+    """The columns every table takes from a certificate: status, method, rate, bounds, margins."""
+    m = cert.margins or {}
+    ib = cert.intersample_bound
+    return {"sigma": cert.sigma, "eta": cert.eta, "status": cert.status, "method": cert.method,
+            "rate": _nan(cert.rate), "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
+            "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
+            "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
+            "margin_required": _nan(m.get("required")), "solves": cert.solves, "message": cert.message}
+
+
+def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, strategy: str, search=None,
                     attack_s: float = 0.0) -> dict:
-    """One row of ``certificates.csv`` from a :class:`petlab.certificates.Certificate` (and its attack and σ search).
+    """One row of ``certificates.csv`` from a certificate (and its attack and σ search); the edge columns NaN.
 
     Parameters
     ----------
@@ -294,6 +209,8 @@ def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, sea
         None when the certificate was not attacked (not certified).
     rule, delays, case : str
         The row's labels.
+    strategy : str
+        The spec the certificate was computed for (:func:`petlab.strategies.get_strategy` accepts it).
     search : SigmaSearch, optional
         The σ search the certificate came from (``sigma_max`` and its bracket).
     attack_s : float
@@ -304,99 +221,149 @@ def certificate_row(cert, attack=None, *, rule: str, delays: str, case: str, sea
     dict
         The keys of :data:`CERTIFICATE_COLUMNS`.
     """
-    m = cert.margins or {}
-    ib = cert.intersample_bound
     return {
-        "rule": rule, "strategy": cert.strategy, "delays": delays, "case": case, "sigma": cert.sigma, "eta": cert.eta,
-        "b": cert.b, "sampling_period": cert.sampling_period, "delay_bound": cert.delay_bound, "status": cert.status,
+        "rule": rule, "strategy": strategy, "delays": delays, "case": case, "b": cert.b,
+        "sampling_period": cert.sampling_period, "delay_bound": cert.delay_bound,
         "sigma_max": math.nan if search is None or search.sigma_max is None else search.sigma_max,
-        "sigma_bracket_high": math.nan if search is None else search.bracket[1],
-        "rate": _nan(cert.rate), "lam": _nan(cert.lam), "V_inf": _nan(cert.V_inf), "pair_bound": _nan(cert.pair_bound),
-        "intersample_bound": _nan(ib), "ultimate_disagreement": math.nan if ib is None else math.sqrt(ib),
-        "margin_lmi": _nan(m.get("lmi")), "margin_P": _nan(m.get("P")), "margin_bound": _nan(m.get("bound")),
-        "margin_required": _nan(m.get("required")),
-        "attack_runs": 0 if attack is None else attack.runs, "attack_steps": 0 if attack is None else attack.steps,
-        "attack_max_ratio": math.nan if attack is None else attack.max_ratio,
-        "attack_max_pair_ratio": math.nan if attack is None else attack.max_pair_ratio,
-        "attack_held": False if attack is None else bool(attack.held), "solves": cert.solves,
+        "sigma_bracket_high": math.nan if search is None else search.bracket[1], "lam": _nan(cert.lam),
+        "lmis": cert.lmis or (len(cert.multipliers) if cert.multipliers is not None else 0),
+        **_certificate_columns(cert), **_attack_columns(attack),
+        "sigma_edge": math.nan, "sigma_edge_high": math.nan, "conservatism": math.nan,
+        "steady_disagreement": math.nan, "bound_over_steady": math.nan,
         "solve_s": (search.solve_s if search is not None else cert.solve_s), "attack_s": attack_s,
-        "message": cert.message,
     }
 
 
-def _not_covered_row(cfg, rule: str, delays: str, case: str, sigma: float, eta: float, message: str,
-                     spec: str | None = None) -> dict:
-    row = {k: math.nan for k in CERTIFICATE_COLUMNS}
-    row.update(rule=rule, strategy=rule_strategy(rule, eta) if spec is None else spec, delays=delays, case=case, sigma=sigma, eta=eta, b=cfg.b,
-               sampling_period=cfg.sampling_period, delay_bound=cfg.delay_bound, status="not covered",
-               attack_runs=0, attack_steps=0, attack_held=False, solves=0, solve_s=0.0, attack_s=0.0, message=message)
-    return row
-
-
 def _attacked(cert, attack_runs: int):
-    from ..certificates import attack_certificate
+    """``(report, wall seconds)`` of the attack on a certified certificate (with delays: the beam's sequences too)."""
+    from ..certificates import attack_certificate, attack_delayed
 
     if not cert.certified:
         return None, 0.0
     t0 = time.perf_counter()
-    rep = attack_certificate(cert, runs=attack_runs)
+    delayed = getattr(cert, "delays", None) is not None
+    rep = attack_delayed(cert) if delayed else attack_certificate(cert, runs=attack_runs)
     return rep, time.perf_counter() - t0
 
 
-def certificate_table(cfg=None, *, rules=RULES, delays=("none", "paper"), attack_runs: int = 16, tol: float = 1e-2,
-                      log=None):
-    """The rows of ``certificates.csv``: per rule and delay setting, the example's σ and η, and σ_max.
+def _certified_cases(system, cfg, rule: str, dl: str, *, attack_runs: int, tol: float, rate_start=None) -> tuple:
+    """The rows ``paper``, ``sigma_max`` and ``sigma_fraction`` of one (rule, delay setting), and the certificates.
+
+    With delays the σ search tests each σ by the solver's feasibility at the floor rate (the re-check of every
+    transition costs more than a solve) and re-checks the final certificates (``verify_each=False``); the rate
+    searches walk from ``rate_start`` (the delay-free rate).
+    """
+    from ..certificates import certify, max_sigma
+
+    spec, eta = _with_dead_time(rule_strategy(rule, cfg.eta), cfg, dl), cfg.eta
+    common = dict(sampling_period=cfg.sampling_period, b=cfg.b, delay_bound=cfg.delay_bound,
+                  delays=_delays_argument(cfg, dl), eta=eta)
+    cert = certify(system, spec, sigma=cfg.sigma, rate_start=rate_start, **common)
+    rep, ta = _attacked(cert, attack_runs)
+    rows = [certificate_row(cert, rep, rule=rule, delays=dl, case="paper", strategy=spec, attack_s=ta)]
+    srch = max_sigma(system, spec, sigma_hi=None, tol=tol, fraction=SIGMA_REPORT_FRACTION, rate_start=rate_start,
+                     verify_each=dl == "none", **common)
+    certs = {"paper": cert, "sigma_max": srch.certificate, "sigma_fraction": srch.fraction_certificate}
+    for case in ("sigma_max", "sigma_fraction"):
+        if certs[case] is None:
+            continue
+        rep, ta = _attacked(certs[case], attack_runs)
+        rows.append(certificate_row(certs[case], rep, rule=rule, delays=dl, case=case, strategy=spec, search=srch,
+                                    attack_s=ta))
+    return rows, certs, srch
+
+
+def _edge_columns(system, cfg, rule: str, dl: str, rows: list, certs: dict, srch, e: dict) -> list:
+    """The empirical stability edge of (rule, delay setting) into its rows, the steady-state disagreement at each
+    row's σ; returns the edge search's evaluations (rows of ``edges.csv``)."""
+    from ..certificates import stability_edge, steady_disagreement
+
+    spec = _with_dead_time(rule_strategy(rule, cfg.eta), cfg, dl)
+    run = dict(sampling_period=cfg.sampling_period, x0=cfg.x0, eta=cfg.eta, b=cfg.b, delays=_delays_argument(cfg, dl),
+               delay_bound=cfg.delay_bound, horizon=e["horizon"], starts=e["starts"],
+               seeds=e["seeds"] if dl != "none" else (0,))
+    worst = certs["paper"] if certs["paper"].certified else None
+    edge = stability_edge(system, spec, certificate=worst, rtol=e["rtol"], start=e["start"], **run)
+    for r in rows:
+        r["sigma_edge"], r["sigma_edge_high"] = _nan(edge.sigma_edge), edge.bracket[1]
+        if srch.sigma_max is not None and edge.sigma_edge:
+            r["conservatism"] = srch.sigma_max / edge.sigma_edge
+        if r["status"] == "certified":
+            c = certs[r["case"]]
+            r["steady_disagreement"] = steady_disagreement(system, spec, sigma=r["sigma"], certificate=c, **run)
+            r["bound_over_steady"] = r["ultimate_disagreement"] / r["steady_disagreement"]
+    return [{"rule": rule, "strategy": spec, "delays": dl, "sigma": s, "bounded": ok, "last_quarter_max": peak,
+             "runs": edge.runs, "horizon": edge.horizon} for s, ok, peak in edge.evaluations]
+
+
+def _delayed_rows(system, cfg, rule: str, certs: dict, srch_free, srch_delays, rate_start, settings: dict) -> list:
+    """The rows of ``certificates_delays.csv`` of one rule: the example with each delay setting (:data:`DELAY_SETTINGS`;
+    the one equal to the example's own delays is the certificate of ``certificates.csv``, not solved again)."""
+    from ..certificates import certify_delayed, delay_set
+
+    h = cfg.sampling_period
+    base = certs["paper"]
+    sigma = cfg.sigma if base.certified or srch_delays.sigma_max is None else (
+        SIGMA_REPORT_FRACTION * srch_delays.sigma_max)
+    rows, own = [], delay_set(cfg.delay_model(), h)
+    for label, (d, mode) in settings.items():
+        ds = delay_set(d, h, mode=mode)
+        spec = f"{rule_strategy(rule, cfg.eta)}{',' if rule == 'relative' else ':'}dead_time={ds.p_max}"
+        cert = None
+        if ds == own:  # the certificate of certificates.csv at this σ: not solved twice
+            cert = next((c for c in (base, certs["sigma_fraction"]) if c is not None and c.sigma == sigma), None)
+        if cert is None:
+            cert = certify_delayed(system, spec, sampling_period=h, delays=d, mode=mode, sigma=sigma, eta=cfg.eta,
+                                   b=cfg.b, delay_bound=cfg.delay_bound, rate_start=rate_start)
+        rep, ta = _attacked(cert, 0)
+        rows.append({"system": f"the paper's example ({system.N} agents)", "rule": rule, "strategy": spec, "delays": label,
+                     "p_min": ds.p_min, "p_max": ds.p_max, "delay_mode": ds.mode, "dead_time": ds.p_max,
+                     **_certificate_columns(cert), **_attack_columns(rep),
+                     "rate_source": "searched from the delay-free rate" if rate_start else "searched",
+                     "modes": cert.modes, "lmis": cert.lmis, "solve_s": cert.solve_s, "attack_s": ta,
+                     "sigma_max_no_delays": _nan(srch_free.sigma_max),
+                     "sigma_max_with_delays": _nan(srch_delays.sigma_max) if ds == own else math.nan})
+    return rows
+
+
+def rule_tables(case: dict) -> dict:
+    """Every table's rows of one rule (a worker's job): the certificates without and with the example's delays, the
+    edges, the example with each delay setting, the trade-off's candidates.
 
     Parameters
     ----------
-    cfg : Config, optional
-        Default :func:`petlab.load_paper_example`.
-    rules : sequence of str
-        Some of :data:`RULES`.
-    delays : sequence of {"none", "paper"}
-        The delay settings.
-    attack_runs : int
-        Initial directions of each attack (each at three sizes).
-    tol : float
-        Relative tolerance of σ_max.
-    log : callable, optional
-        Receives one line per row.
+    case : dict
+        ``cfg``, ``rule``, ``delays`` (some of ``"none"``, ``"paper"``), ``settings`` (as :data:`DELAY_SETTINGS`),
+        ``attack_runs``, ``tol``, ``edge`` (as :data:`EDGE_SETTINGS`), ``targets``, ``fractions``, ``seeds``.
 
     Returns
     -------
-    DataFrame
-        Columns :data:`CERTIFICATE_COLUMNS`.
+    dict
+        ``{table name: list of rows}`` and ``log`` (lines).
     """
-    import pandas as pd
-
-    from ..certificates import certify, max_sigma
-    from ..config import load_paper_example
-
-    cfg = load_paper_example() if cfg is None else cfg
+    cfg, rule = case["cfg"], case["rule"]
     system = cfg.system()
-    common = dict(sampling_period=cfg.sampling_period, b=cfg.b, delay_bound=cfg.delay_bound)
-    rows = []
-    for dl in delays:
-        for rule in rules:
-            spec, eta, sigma = _with_dead_time(rule_strategy(rule, cfg.eta), cfg, dl), cfg.eta, cfg.sigma
-            try:
-                d_arg = _delays_argument(cfg, dl)
-                cert = certify(system, spec, sigma=sigma, eta=eta, delays=d_arg, **common)
-                rep, ta = _attacked(cert, attack_runs)
-                rows.append(certificate_row(cert, rep, rule=rule, delays=dl, case="paper", attack_s=ta))
-                srch = max_sigma(system, spec, eta=eta, delays=d_arg, sigma_hi=SIGMA_HI, tol=tol, **common)
-                rep, ta = _attacked(srch.certificate, attack_runs)
-                rows.append(certificate_row(srch.certificate, rep, rule=rule, delays=dl, case="sigma_max",
-                                            search=srch, attack_s=ta))
-            except PetlabValueError as exc:  # the method does not cover this setting (e.g. delays): say so
-                for case in ("paper", "sigma_max"):
-                    rows.append(_not_covered_row(cfg, rule, dl, case, sigma, eta, str(exc), spec))
-            if log is not None:
-                for r in rows[-2:]:
-                    log(f"{r['rule']:15s} delays={r['delays']:5s} {r['case']:9s} σ={r['sigma']:.4g} η={r['eta']:.4g}: "
-                        f"{r['status']} (σ_max {r['sigma_max']:.4g}, ultimate max|xi-xj| {r['ultimate_disagreement']:.4g},"
-                        f" attack ratio {r['attack_max_ratio']:.4g}, {r['solve_s']:.1f} s)")
-    return pd.DataFrame(rows, columns=list(CERTIFICATE_COLUMNS))
+    out = {"certificates": [], "certificates_delays": [], "edges": [], "tradeoff_points": [], "log": []}
+    found = {}
+    rate0 = None
+    for dl in case["delays"]:
+        rows, certs, srch = _certified_cases(system, cfg, rule, dl, attack_runs=case["attack_runs"], tol=case["tol"],
+                                             rate_start=rate0)
+        out["edges"] += _edge_columns(system, cfg, rule, dl, rows, certs, srch, case["edge"])
+        out["certificates"] += rows
+        found[dl] = (certs, srch)
+        rate0 = certs["paper"].rate if dl == "none" and certs["paper"].certified else rate0
+        out["log"] += [f"{r['rule']:15s} delays={dl:5s} {r['case']:14s} σ={r['sigma']:.4g}: {r['status']} (σ_max "
+                       f"{r['sigma_max']:.4g}, edge {r['sigma_edge']:.4g}, bound {r['ultimate_disagreement']:.4g}, "
+                       f"steady {r['steady_disagreement']:.4g}, attack {r['attack_max_ratio']:.4g})" for r in rows]
+    if "paper" in found and case["settings"]:
+        out["certificates_delays"] = _delayed_rows(system, cfg, rule, found["paper"][0], found.get(
+            "none", found["paper"])[1], found["paper"][1], rate0, case["settings"])
+    if case["targets"]:
+        dl = "paper" if "paper" in found and found["paper"][1].sigma_max is not None else case["delays"][0]
+        out["tradeoff_points"] = tradeoff_rows(system, cfg, rule, dl, *found[dl], targets=case["targets"],
+                                               fractions=case["fractions"], seeds=case["seeds"])
+    return out
 
 
 def _quantiles(v) -> tuple:
@@ -421,85 +388,77 @@ def _simulate_candidate(system, cfg, spec: str, sigma: float, eta: float, delaye
             "mean": _quantiles(mean)}
 
 
-def tradeoff_tables(cert_table, cfg=None, *, rules=RULES, targets=TARGETS, fractions=SIGMA_FRACTIONS, seeds=SEEDS,
-                    log=None):
-    """The certified trade-off: for each target on the ultimate disagreement, certified (σ, η) and their broadcasts.
+def tradeoff_rows(system, cfg, rule: str, delays: str, certs: dict, srch, *, targets=TARGETS,
+                  fractions=SIGMA_FRACTIONS, seeds=SEEDS) -> list:
+    """The certified trade-off's candidates of one rule: for σ = fraction · σ_max and each target D, the largest η
+    whose certificate meets D, and its broadcasts in simulation.
 
-    For each rule with a σ_max in ``cert_table`` (the delay setting ``paper`` when it is
-    certified, else ``none``) and each σ = fraction · σ_max: the certificate at η = 1 gives the
-    bound B₁(σ) on ``max_ij ‖x_i − x_j‖²``; the bound is linear in η (the LMIs do not involve η,
-    the constant is linear in it), so η = ETA_SAFETY · D²/B₁(σ) is certified afresh at B₁'s rate
-    and simulated on the example (x0, h, horizon of ``cfg``: the comparison's system ``paper``; ``seeds``), without delays
-    and with the example's delays.  The candidate of a (rule, target) is the certified one that
-    meets the target with the fewest broadcasts (median) in the certified setting.
+    The certificate at σ and the example's η₀ (the σ search's at :data:`SIGMA_REPORT_FRACTION`, else solved, its
+    rate walked from that one's) bounds ``max_ij ‖x_i − x_j‖²`` by B(η₀); the LMIs do not involve η and the
+    constant is linear in it, so at η = :data:`ETA_SAFETY` · D² η₀/B(η₀) the same storages certify the target
+    (:meth:`petlab.certificates.Certificate.at_eta`, re-checked on every transition).  Each candidate is simulated
+    on the example (x0, h, horizon of ``cfg``: the comparison's system ``paper``; ``seeds``) in the certified
+    setting (with delays: the rule with its dead time under the example's random delays), and with the example's
+    delays.
 
     Parameters
     ----------
-    cert_table : DataFrame
-        ``certificates.csv`` (from :func:`certificate_table`).
-    cfg : Config, optional
-        Default :func:`petlab.load_paper_example`.
-    rules, targets, fractions, seeds
-        See :data:`RULES`, :data:`TARGETS`, :data:`SIGMA_FRACTIONS`, :data:`SEEDS`.
-    log : callable, optional
+    system : MultiAgentSystem
+    cfg : Config
+    rule : str
+        One of :data:`RULES`.
+    delays : {"none", "paper"}
+        The setting the certificates hold in.
+    certs : dict
+        The setting's certificates (``paper``, ``sigma_max``, ``sigma_fraction``) from its σ search ``srch``.
+    srch : SigmaSearch
+    targets, fractions, seeds
+        See :data:`TARGETS`, :data:`SIGMA_FRACTIONS`, :data:`SEEDS`.
 
     Returns
     -------
-    (DataFrame, DataFrame)
-        ``tradeoff_points`` (every candidate, :data:`TRADEOFF_COLUMNS`) and ``tradeoff`` (the chosen
-        one per rule and target).
+    list of dict
+        Rows of :data:`TRADEOFF_COLUMNS`.
     """
-    import pandas as pd
-
     from ..certificates import certify
-    from ..config import load_paper_example
 
-    cfg = load_paper_example() if cfg is None else cfg
-    system = cfg.system()
-    common = dict(sampling_period=cfg.sampling_period, b=cfg.b, delay_bound=cfg.delay_bound)
+    if srch.sigma_max is None:
+        return []
+    near = certs["sigma_fraction"]
     rows = []
-    for rule in rules:
-        t = cert_table[(cert_table["rule"] == rule) & (cert_table["case"] == "sigma_max")]
-        cert_ok = t[t["status"] == "certified"]
-        if cert_ok.empty:
+    for frac in fractions:
+        sigma = frac * srch.sigma_max
+        base = near if near is not None and math.isclose(near.sigma, sigma, rel_tol=1e-12) else certify(
+            system, _with_dead_time(rule_strategy(rule, cfg.eta), cfg, delays), sampling_period=cfg.sampling_period,
+            sigma=sigma, eta=cfg.eta, b=cfg.b, delay_bound=cfg.delay_bound, delays=_delays_argument(cfg, delays),
+            rate_start=None if near is None or not near.certified else near.rate)
+        if not base.certified or not base.intersample_bound > 0:
             continue
-        dl = "paper" if (cert_ok["delays"] == "paper").any() else "none"
-        smax = float(cert_ok[cert_ok["delays"] == dl]["sigma_max"].iloc[0])
-        for frac in fractions:
-            sigma = float(f"{frac * smax:.4g}")
-            unit = certify(system, rule_strategy(rule, 1.0), sigma=sigma, eta=1.0,
-                           delays=_delays_argument(cfg, dl), **common)
-            if not unit.certified or not unit.intersample_bound > 0:
-                continue
-            for D in targets:
-                eta = float(f"{ETA_SAFETY * D * D / unit.intersample_bound:.4g}")
-                spec = rule_strategy(rule, eta)
-                c = certify(system, spec, sigma=sigma, eta=eta, rate=unit.rate, delays=_delays_argument(cfg, dl),
-                            **common)
-                row = {"rule": rule, "strategy": spec, "delays": dl, "target": D, "sigma_fraction": frac, "sigma": sigma,
-                       "eta": eta, "status": c.status, "rate": _nan(c.rate), "V_inf": _nan(c.V_inf),
-                       "ultimate_disagreement": math.sqrt(c.intersample_bound) if c.certified else math.nan,
-                       "margin_lmi": _nan(c.margins.get("lmi")), "solve_s": c.solve_s}
-                row["meets_target"] = bool(c.certified and row["ultimate_disagreement"] <= D)
-                sim = _simulate_candidate(system, cfg, spec, sigma, eta, dl == "paper", seeds)
-                for k in ("broadcasts", "final", "mean"):
-                    row[f"{k}_q10"], row[f"{k}_median"], row[f"{k}_q90"] = sim[k]
-                if dl == "none":
-                    sim_d = _simulate_candidate(system, cfg, spec, sigma, eta, True, seeds)
-                else:
-                    sim_d = sim
-                row["delayed_broadcasts_median"] = sim_d["broadcasts"][1]
-                row["delayed_final_median"], row["delayed_mean_median"] = sim_d["final"][1], sim_d["mean"][1]
-                rows.append(row)
-                if log is not None:
-                    log(f"{rule:15s} D={D:<6g} σ={sigma:<8.4g} η={eta:<10.4g} {c.status}: bound "
-                        f"{row['ultimate_disagreement']:.4g}, broadcasts {row['broadcasts_median']:.0f} "
-                        f"(with delays {row['delayed_broadcasts_median']:.0f})")
-    points = pd.DataFrame(rows, columns=list(TRADEOFF_COLUMNS))
-    ok = points[points["meets_target"]]
-    best = (ok.sort_values(["rule", "target", "broadcasts_median", "sigma"])
+        for D in targets:
+            eta = float(f"{ETA_SAFETY * D * D * base.eta / base.intersample_bound:.4g}")
+            spec = _with_dead_time(rule_strategy(rule, eta), cfg, delays)
+            t0 = time.perf_counter()
+            c = base.at_eta(eta, strategy=spec)
+            row = {"rule": rule, "strategy": spec, "delays": delays, "target": D, "sigma_fraction": frac,
+                   "sigma": sigma, "eta": eta, "status": c.status, "rate": _nan(c.rate), "V_inf": _nan(c.V_inf),
+                   "ultimate_disagreement": math.sqrt(c.intersample_bound) if c.certified else math.nan,
+                   "margin_lmi": _nan(c.margins.get("lmi")), "solve_s": time.perf_counter() - t0}
+            row["meets_target"] = bool(c.certified and row["ultimate_disagreement"] <= D)
+            sim = _simulate_candidate(system, cfg, spec, sigma, eta, delays == "paper", seeds)
+            for k in ("broadcasts", "final", "mean"):
+                row[f"{k}_q10"], row[f"{k}_median"], row[f"{k}_q90"] = sim[k]
+            sim_d = sim if delays == "paper" else _simulate_candidate(system, cfg, spec, sigma, eta, True, seeds)
+            row["delayed_broadcasts_median"] = sim_d["broadcasts"][1]
+            row["delayed_final_median"], row["delayed_mean_median"] = sim_d["final"][1], sim_d["mean"][1]
+            rows.append(row)
+    return rows
+
+
+def _best_candidates(points):
+    """Per (rule, target), the candidate that meets the target with the fewest broadcasts (``tradeoff.csv``)."""
+    ok = points[points["meets_target"].astype(bool)]
+    return (ok.sort_values(["rule", "target", "broadcasts_median", "sigma"])
             .groupby(["rule", "target"], sort=True).head(1).reset_index(drop=True))
-    return points, best
 
 
 def cost_of_guarantee(tradeoff, fronts, system: str = "paper", measure: str = "final_disagreement"):
@@ -549,7 +508,7 @@ def cost_of_guarantee(tradeoff, fronts, system: str = "paper", measure: str = "f
 
 #: The columns of each table, in order (the wall times among them, as the rows hold them).
 _COLUMNS_OF = {"certificates": CERTIFICATE_COLUMNS, "tradeoff_points": TRADEOFF_COLUMNS, "tradeoff": TRADEOFF_COLUMNS,
-               "certificates_delays": DELAYED_COLUMNS}
+               "certificates_delays": DELAYED_COLUMNS, "edges": EDGE_COLUMNS}
 
 
 def _split_timings(tables: dict):
@@ -567,9 +526,12 @@ def _split_timings(tables: dict):
     return results, pd.concat(timings, ignore_index=True)[["table", "row", *TIMING_COLUMNS]]
 
 
-def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper"), targets=TARGETS,
-                       fractions=SIGMA_FRACTIONS, seeds=SEEDS, attack_runs: int = 16, log=None) -> dict:
-    """Compute and write ``certificates.csv``, ``tradeoff_points.csv``, ``tradeoff.csv`` and ``meta.json``.
+def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper"), settings=None, targets=TARGETS,
+                       fractions=SIGMA_FRACTIONS, seeds=SEEDS, attack_runs: int = 16, tol: float = 1e-2, edge=None,
+                       workers: int = 2, log=None) -> dict:
+    """Compute and write the tables of the module notes (:data:`TABLE_NAMES`), ``timings.csv`` and ``meta.json``.
+
+    Each rule is one job (:func:`rule_tables`), on ``workers`` spawned processes (:func:`petlab.parallel.map_cases`).
 
     Parameters
     ----------
@@ -577,9 +539,24 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
         The folder (created if missing; ``make certify`` passes ``data/certificates``).
     cfg : Config, optional
         Default :func:`petlab.load_paper_example`.
-    rules, delays, targets, fractions, seeds, attack_runs
-        See :func:`certificate_table` and :func:`tradeoff_tables`; an empty ``targets`` skips the
-        trade-off (its tables are then written empty).
+    rules : sequence of str
+        Some of :data:`RULES`.
+    delays : sequence of {"none", "paper"}
+        The settings of ``certificates.csv``: without delays, with the example's (``[delays]`` of the config).
+    settings : dict, optional
+        The delay settings of ``certificates_delays.csv`` (default :data:`DELAY_SETTINGS`; written when ``delays``
+        holds ``"paper"``).
+    targets, fractions, seeds
+        See :data:`TARGETS`, :data:`SIGMA_FRACTIONS`, :data:`SEEDS`; an empty ``targets`` skips the trade-off (its
+        tables are then written empty).
+    attack_runs : int
+        Initial directions of each delay-free attack (each at three sizes).
+    tol : float
+        Relative width of the σ_max brackets.
+    edge : dict, optional
+        Changes to :data:`EDGE_SETTINGS`.
+    workers : int
+        Worker processes.
     log : callable, optional
 
     Returns
@@ -587,41 +564,48 @@ def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper
     dict
         The meta data written.
     """
+    import pandas as pd
+
     from ..config import load_paper_example
     from ..io import package_versions, write_bytes_atomic
+    from ..parallel import map_cases
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = load_paper_example() if cfg is None else cfg
-    table = certificate_table(cfg, rules=rules, delays=delays, attack_runs=attack_runs, log=log)
-    if targets:
-        points, best = tradeoff_tables(table, cfg, rules=rules, targets=targets, fractions=fractions, seeds=seeds,
-                                       log=log)
-    else:
-        import pandas as pd
-
-        points = best = pd.DataFrame(columns=list(TRADEOFF_COLUMNS))
-    delayed = delayed_table(cfg, rules=rules, log=log) if "paper" in delays else None
-    if delayed is None:
-        import pandas as pd
-
-        delayed = pd.DataFrame(columns=list(DELAYED_COLUMNS))
-    results, timings = _split_timings({"certificates": table, "tradeoff_points": points, "tradeoff": best,
-                                       "certificates_delays": delayed})
+    settings = DELAY_SETTINGS if settings is None else dict(settings)
+    edge = {**EDGE_SETTINGS, **(edge or {})}
+    parts = map_cases(rule_tables, [dict(cfg=cfg, rule=r, delays=tuple(delays), settings=settings,
+                                         attack_runs=attack_runs, tol=tol, edge=edge, targets=tuple(targets),
+                                         fractions=tuple(fractions), seeds=tuple(seeds)) for r in rules],
+                      workers=min(workers, len(rules)))
+    tables = {}
+    for name in ("certificates", "certificates_delays", "edges", "tradeoff_points"):
+        tables[name] = pd.DataFrame([r for p in parts for r in p[name]], columns=list(_COLUMNS_OF[name]))
+    tables["tradeoff"] = _best_candidates(tables["tradeoff_points"])
+    for p in parts:
+        for line in p["log"]:
+            log is not None and log(line)
+    results, timings = _split_timings({n: tables[n] for n in TABLE_NAMES})
     data = {name: table_csv(df) for name, df in results.items()}
     for name, b in data.items():
         write_bytes_atomic(out / f"{name}.csv", b)
     write_bytes_atomic(out / TIMINGS_FILE, table_csv(timings, sig=3))
     meta = {
-        "what": "certificates of practical consensus (S-procedure LMIs on the exact sampled loop, issue 22) for the "
-                "paper's example, and the certified trade-off between the ultimate disagreement and broadcasts",
+        "what": "certificates of practical consensus (S-procedure LMIs on the exact sampled loop; with delays the "
+                "decomposed method, every transition re-checked) for the paper's example without and with its delays, "
+                "the empirical stability edges, and the certified trade-off between the ultimate disagreement and "
+                "broadcasts",
         "made_by": "python -m petlab.products.certificate_tables OUT_DIR (make certify)",
         "example": {"sampling_period": cfg.sampling_period, "delay_bound": cfg.delay_bound, "eta": cfg.eta,
                     "sigma": cfg.sigma, "b": cfg.b, "delay_set": None if cfg.delay_set is None else list(cfg.delay_set),
                     "horizon": cfg.horizon},
-        "rules": {r: rule_strategy(r, cfg.eta) for r in rules}, "delays": list(delays),
-        "targets": list(targets), "sigma_fractions": list(fractions), "seeds": list(seeds), "eta_safety": ETA_SAFETY,
-        "sigma_hi": SIGMA_HI, "attack_runs": attack_runs,
+        "rules": {r: rule_strategy(r, cfg.eta) for r in rules},
+        "delays": list(delays),
+        "delay_settings": {k: [list(d) if isinstance(d, tuple) else d, m] for k, (d, m) in settings.items()},
+        "targets": list(targets), "sigma_fractions": list(fractions), "sigma_report_fraction": SIGMA_REPORT_FRACTION,
+        "seeds": list(seeds), "eta_safety": ETA_SAFETY, "sigma_tol": tol, "attack_runs": attack_runs,
+        "edge": {k: list(v) if isinstance(v, tuple) else v for k, v in edge.items()},
         "files": {f"{n}.csv": hashlib.sha256(b).hexdigest() for n, b in data.items()},
         "timings": f"{TIMINGS_FILE}: the wall times {', '.join(TIMING_COLUMNS)} of every row (not results)",
         "versions": {k: v for k, v in package_versions().items() if v is not None},
@@ -640,8 +624,8 @@ def read_certificates(folder) -> dict:
     Returns
     -------
     dict
-        ``certificates``, ``tradeoff_points``, ``tradeoff``, ``certificates_delays`` (DataFrames, with the
-        columns of ``timings.csv`` when it is there) and ``meta`` (dict).
+        The tables of :data:`TABLE_NAMES` (DataFrames, with the columns of ``timings.csv`` when it is there) and
+        ``meta`` (dict).
     """
     import pandas as pd
 

@@ -744,7 +744,7 @@ def _assumptions_table(ctx) -> list[tuple[str, str, str, str]]:
         ("initial exchange", "not described", "every agent sends x_i(0) at t = 0 with zero delay", ""),
         ("order within a sampling instant", "not described", "petlab.simulate module docstring", ""),
         ("dead time (certificates with delays)", "none: an agent may broadcast while its previous message is in "
-         "flight", "p_max steps, only in the certificates with delays (petlab.delayed; rule option dead_time)",
+         "flight", "p_max steps, only in the certificates with delays (petlab.certificates; rule option dead_time)",
          "the certified rule is simulated with the same dead time; every figure and claim above uses none"),
         *_rule_sources(),
     ]
