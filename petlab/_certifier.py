@@ -352,8 +352,8 @@ def seed_rows(folder) -> dict:
     """The rows of ``certificates.csv`` and ``tradeoff.csv`` in ``folder`` (``data/certificates/``), as dicts.
 
     The one function that reads them for the explorer (``csv``, no pandas: it runs before the first
-    solve).  The ``strategy`` column of ``certificates.csv`` is a display name; a row's rule is its
-    ``rule`` column at the row's η (:func:`rule_spec`).  Missing files give empty lists.  The wall times
+    solve).  A row's rule is its ``rule`` column at the row's η (:func:`rule_spec`; the ``strategy``
+    column holds the same spec, with the dead time in the rows with delays).  Missing files give empty lists.  The wall times
     live apart from the results, in ``timings.csv`` (``table, row, solve_s, attack_s``); they are joined
     back here, as :func:`petlab.products.certificate_tables.read_certificates` does (empty when absent).
     """

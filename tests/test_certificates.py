@@ -153,9 +153,9 @@ def test_the_tradeoff_meets_its_target_with_a_certificate(written):
     out, _ = written
     tables = C.read_certificates(out)
     pts, best = tables["tradeoff_points"], tables["tradeoff"]
-    assert len(pts) == 1 and len(best) == 1
-    row = best.iloc[0]
-    assert row["delays"] == "paper" and row["strategy"] == "theorem2:dead_time=1"  # with the delays, certified
+    assert len(pts) == 2 and list(best["delays"]) == ["none", "paper"]  # one candidate per setting
+    assert list(best["strategy"]) == ["theorem2", "theorem2:dead_time=1"]  # with the delays: the rule's dead time
+    row = best.iloc[1]
     assert row["status"] == "certified" and row["meets_target"]
     assert row["ultimate_disagreement"] <= row["target"] == 0.5
     # η was chosen from the bound's linearity in η: the certificate's own bound is close to the target

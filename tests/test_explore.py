@@ -330,8 +330,8 @@ def test_the_cache_is_seeded_from_the_tables_of_make_certify(paper):
     o = c.certificate(Request("theorem2", 0.5, ETA, 1.0, H, 0.0))  # d = 0: Theorem 2's forms do not read d
     assert o.source == "table" and o.status == "certified"
     assert o.ultimate == pytest.approx(float(t2["ultimate_disagreement"]), rel=1e-5)
-    rel = _csv_row("relative")  # its strategy column is a display name; the rule column at the table's η is the rule
-    assert rel["strategy"] == "relative-model"
+    rel = _csv_row("relative")  # its strategy column is the spec, with the table's η; the rule column names the rule
+    assert rel["strategy"] == f"relative:models=1,eta={float(rel['eta'])!r}"
     o = c.certificate(Request(RELATIVE_MODELS, 0.5, float(rel["eta"]), 1.0, H, 0.0))
     assert o.status == "infeasible" and o.source == "table"
     assert c.started == []

@@ -24,7 +24,7 @@ example of :func:`petlab.load_paper_example` (four agents on a path) and the rul
 ``edges.csv``
     every σ the edge searches tried: bounded or not, and the largest disagreement of the last quarter.
 ``tradeoff_points.csv``
-    the certified trade-off's candidates, with the paper's delays where they are certified: for each rule, σ on
+    the certified trade-off's candidates, without delays and with the paper's delays: for each rule, σ on
     :data:`SIGMA_FRACTIONS` of σ_max and each target D on the ultimate ``max_ij ‖x_i − x_j‖``
     (:data:`TARGETS`), the largest η whose certificate meets the target (the bound is linear in η: the
     certificate at the example's η carried to η = :data:`ETA_SAFETY` · D²/B₁, re-checked,
@@ -32,7 +32,7 @@ example of :func:`petlab.load_paper_example` (four agents on a path) and the rul
     simulation (seeds :data:`SEEDS`) in the certified setting (the rule with its dead time, the example's random
     delays).
 ``tradeoff.csv``
-    per (rule, target), the certified candidate with the fewest broadcasts (median over seeds).
+    per (rule, delays, target), the certified candidate with the fewest broadcasts (median over seeds).
 ``meta.json``
     what made the tables, their inputs and SHA-256, package versions (no path, no time stamp).
 ``timings.csv``
@@ -62,7 +62,7 @@ from ..precision import table_csv
 __all__ = [
     "RULES", "TARGETS", "TABLE_NAMES", "TRADEOFF_COLUMNS", "SIGMA_FRACTIONS", "SIGMA_REPORT_FRACTION", "SEEDS",
     "ETA_SAFETY", "CERTIFICATE_COLUMNS", "DELAY_SETTINGS", "DELAYED_COLUMNS", "EDGE_COLUMNS", "EDGE_SETTINGS",
-    "TIMING_COLUMNS", "TIMINGS_FILE", "rule_strategy", "certificate_row", "rule_tables", "tradeoff_rows",
+    "TIMING_COLUMNS", "TIMINGS_FILE", "rule_strategy", "certificate_row", "rule_tables", "tradeoff_rows", "tradeoff_tables",
     "cost_of_guarantee", "two_agent_system", "write_certificates", "read_certificates", "main",
 ]
 
@@ -359,10 +359,9 @@ def rule_tables(case: dict) -> dict:
     if "paper" in found and case["settings"]:
         out["certificates_delays"] = _delayed_rows(system, cfg, rule, found["paper"][0], found.get(
             "none", found["paper"])[1], found["paper"][1], rate0, case["settings"])
-    if case["targets"]:
-        dl = "paper" if "paper" in found and found["paper"][1].sigma_max is not None else case["delays"][0]
-        out["tradeoff_points"] = tradeoff_rows(system, cfg, rule, dl, *found[dl], targets=case["targets"],
-                                               fractions=case["fractions"], seeds=case["seeds"])
+    for dl in case["delays"] if case["targets"] else ():  # without delays too: the explorer's designs start there
+        out["tradeoff_points"] += tradeoff_rows(system, cfg, rule, dl, *found[dl], targets=case["targets"],
+                                                fractions=case["fractions"], seeds=case["seeds"])
     return out
 
 
@@ -455,10 +454,51 @@ def tradeoff_rows(system, cfg, rule: str, delays: str, certs: dict, srch, *, tar
 
 
 def _best_candidates(points):
-    """Per (rule, target), the candidate that meets the target with the fewest broadcasts (``tradeoff.csv``)."""
+    """Per (rule, delays, target), the candidate that meets the target with the fewest broadcasts (``tradeoff.csv``)."""
     ok = points[points["meets_target"].astype(bool)]
-    return (ok.sort_values(["rule", "target", "broadcasts_median", "sigma"])
-            .groupby(["rule", "target"], sort=True).head(1).reset_index(drop=True))
+    return (ok.sort_values(["rule", "delays", "target", "broadcasts_median", "sigma"])
+            .groupby(["rule", "delays", "target"], sort=True).head(1).reset_index(drop=True))
+
+
+def tradeoff_tables(cert_table, cfg=None, *, rules=RULES, targets=TARGETS, fractions=SIGMA_FRACTIONS, seeds=SEEDS,
+                    delays: str = "none"):
+    """The certified trade-off from a table of σ_max (:func:`tradeoff_rows` per rule): what the explorer asks off the
+    tables of ``make certify``.
+
+    Parameters
+    ----------
+    cert_table : DataFrame
+        Rows with ``rule``, ``case``, ``status``, ``delays`` and ``sigma_max``: the certified ``sigma_max`` row of
+        each rule in the setting ``delays`` gives its σ_max (rules without one are skipped).
+    cfg : Config, optional
+        Default :func:`petlab.load_paper_example`.
+    rules, targets, fractions, seeds
+        See :data:`RULES`, :data:`TARGETS`, :data:`SIGMA_FRACTIONS`, :data:`SEEDS`.
+    delays : {"none", "paper"}
+        The setting.
+
+    Returns
+    -------
+    (DataFrame, DataFrame)
+        The candidates (:data:`TRADEOFF_COLUMNS`) and the chosen one per rule and target.
+    """
+    import pandas as pd
+
+    from ..certificates import SigmaSearch
+    from ..config import load_paper_example
+
+    cfg = load_paper_example() if cfg is None else cfg
+    system, rows = cfg.system(), []
+    for rule in rules:
+        t = cert_table[(cert_table["rule"] == rule) & (cert_table["case"] == "sigma_max")
+                       & (cert_table["status"] == "certified") & (cert_table["delays"] == delays)]
+        if t.empty:
+            continue
+        srch = SigmaSearch(float(t["sigma_max"].iloc[0]), None, (), [], 0.0)
+        rows += tradeoff_rows(system, cfg, rule, delays, {"sigma_fraction": None}, srch, targets=targets,
+                              fractions=fractions, seeds=seeds)
+    points = pd.DataFrame(rows, columns=list(TRADEOFF_COLUMNS))
+    return points, _best_candidates(points)
 
 
 def cost_of_guarantee(tradeoff, fronts, system: str = "paper", measure: str = "final_disagreement"):
@@ -528,7 +568,7 @@ def _split_timings(tables: dict):
 
 def write_certificates(out_dir, cfg=None, *, rules=RULES, delays=("none", "paper"), settings=None, targets=TARGETS,
                        fractions=SIGMA_FRACTIONS, seeds=SEEDS, attack_runs: int = 16, tol: float = 1e-2, edge=None,
-                       workers: int = 2, log=None) -> dict:
+                       workers: int = 3, log=None) -> dict:
     """Compute and write the tables of the module notes (:data:`TABLE_NAMES`), ``timings.csv`` and ``meta.json``.
 
     Each rule is one job (:func:`rule_tables`), on ``workers`` spawned processes (:func:`petlab.parallel.map_cases`).
