@@ -86,6 +86,20 @@ def test_the_writer_writes_its_tables_and_provenance(written):
     assert (t["solve_s"] > 0).all()
 
 
+def test_the_tradeoff_off_the_table_for_the_explorer(written, two_cfg):
+    """``tradeoff_tables`` (what the explorer asks for a target off the tables): from a σ_max row, a certificate at
+    half of it, η for the target, the candidate simulated; the same candidate as the writer's at that fraction."""
+    out, _ = written
+    t = C.read_certificates(out)["certificates"]
+    pts, best = C.tradeoff_tables(t, two_cfg, rules=("theorem2",), targets=(0.5,), fractions=(0.5,), seeds=(0, 1))
+    smax = t.set_index(["delays", "case"]).loc[("none", "sigma_max"), "sigma_max"]
+    assert len(pts) == 1 and len(best) == 1 and pts.iloc[0]["delays"] == "none"
+    row = best.iloc[0]
+    assert row["sigma"] == pytest.approx(0.5 * smax, rel=1e-12) and row["meets_target"] and row["strategy"] == "theorem2"
+    assert 0.9 * math.sqrt(C.ETA_SAFETY) * 0.5 <= row["ultimate_disagreement"] <= 0.5
+    assert C.tradeoff_tables(t, two_cfg, rules=("relative",), targets=(0.5,))[0].empty  # no σ_max row: no candidate
+
+
 def test_every_row_re_runs_from_its_table(written, two_cfg):
     """The ``strategy`` column is a spec ``get_strategy`` accepts (η and the dead time in it where the rule takes them):
     certified again from the row's own σ, η and rate, with its bound."""
