@@ -41,6 +41,15 @@ _DELAYS_TEXT = {"none": "without delays",
                          "with a dead time of 7 steps)"}
 
 
+def _settings(table):
+    """``(delays, rule, rows by case)`` of every (delay setting, rule) of ``certificates.csv`` that has rows."""
+    for dl in ("none", "paper"):
+        for rule in RULES:
+            t = table[(table["rule"] == rule) & (table["delays"] == dl)].set_index("case")
+            if not t.empty:
+                yield dl, rule, t
+
+
 def certificate_holds(r) -> bool:
     """Whether a row of ``certificates.csv`` counts as certified: status certified, every margin at least
     the required one, the attack's largest ratios ≤ 1 + :data:`RATIO_TOL` (NaN fails every comparison).
@@ -81,40 +90,36 @@ def certificate_claims(table) -> list[tuple[str, ...]]:
         ``(key, claim, where, paper_value, reproduced_value, status, explanation)``.
     """
     out = []
-    for dl in ("none", "paper"):
-        for rule in RULES:
-            t = table[(table["rule"] == rule) & (table["delays"] == dl)].set_index("case")
-            if t.empty:
-                continue
-            top, at = t.loc["sigma_max"], t.loc["paper"]
-            ok, ok_paper = certificate_holds(top), certificate_holds(at)
-            claim = (f"a certificate of practical consensus exists for the paper's example, rule {rule}, "
-                     f"{_DELAYS_TEXT[dl]}")
-            if top["status"] == "not covered":
-                value = f"not computed: {top['message']}"
-            elif ok:
-                frac = t.loc["sigma_fraction"] if "sigma_fraction" in t.index else None
-                value = (f"σ_max = {_g(top['sigma_max'])} at η = {_g(top['eta'])} (searched without an upper end, "
-                         f"bracket [{_g(top['sigma_max'])}, {_g(top['sigma_bracket_high'])}), method "
-                         f"{top['method']}): rate {_g(top['rate'])} 1/s, ultimate max‖x_i − x_j‖ ≤ "
-                         f"{_g(top['ultimate_disagreement'])} (between samples); LMI margin {_g(top['margin_lmi'])}; "
-                         f"attack: largest V/envelope {_g(top['attack_max_ratio'])} over {int(top['attack_runs'])} runs"
-                         + (f"; at {_g(frac['sigma'] / top['sigma_max'])} σ_max = {_g(frac['sigma'])}: ultimate "
-                            f"max‖x_i − x_j‖ ≤ {_g(frac['ultimate_disagreement'])}" if frac is not None
-                            and certificate_holds(frac) else "")
-                         + f"; at the example's σ = {_g(at['sigma'])}: {at['status']}"
-                         + (f", ultimate max‖x_i − x_j‖ ≤ {_g(at['ultimate_disagreement'])} (largest steady-state "
-                            f"disagreement seen in simulation {_g(at['steady_disagreement'])})" if ok_paper else ""))
-            else:
-                value = f"{top['status']} at every σ searched: {top['message']}"
-            expl = ("S-procedure LMIs on the exact sampled loop (petlab.certify; without delays one per firing set, with "
-                    "delays the decomposed method: per-agent LMIs that imply every transition's, every transition "
-                    "re-checked), re-checked in floating point; 'certified' needs every margin ≥ the required one and "
-                    "the simulations of the attack (petlab.certificates.attack_certificate; with delays also the "
-                    "sequences of a beam search over the arrivals) under the envelope; read from "
-                    "data/certificates/certificates.csv (make certify)")
-            out.append((f"certificate_{rule}_{dl}", claim, _WHERE[rule], _PAPER_VALUE[rule, dl], value,
-                        "certified" if ok else "not certified", expl))
+    for dl, rule, t in _settings(table):
+        top, at = t.loc["sigma_max"], t.loc["paper"]
+        ok, ok_paper = certificate_holds(top), certificate_holds(at)
+        claim = (f"a certificate of practical consensus exists for the paper's example, rule {rule}, "
+                 f"{_DELAYS_TEXT[dl]}")
+        if top["status"] == "not covered":
+            value = f"not computed: {top['message']}"
+        elif ok:
+            frac = t.loc["sigma_fraction"] if "sigma_fraction" in t.index else None
+            value = (f"σ_max = {_g(top['sigma_max'])} at η = {_g(top['eta'])} (searched without an upper end, "
+                     f"bracket [{_g(top['sigma_max'])}, {_g(top['sigma_bracket_high'])}), method "
+                     f"{top['method']}): rate {_g(top['rate'])} 1/s, ultimate max‖x_i − x_j‖ ≤ "
+                     f"{_g(top['ultimate_disagreement'])} (between samples); LMI margin {_g(top['margin_lmi'])}; "
+                     f"attack: largest V/envelope {_g(top['attack_max_ratio'])} over {int(top['attack_runs'])} runs"
+                     + (f"; at {_g(frac['sigma'] / top['sigma_max'])} σ_max = {_g(frac['sigma'])}: ultimate "
+                        f"max‖x_i − x_j‖ ≤ {_g(frac['ultimate_disagreement'])}" if frac is not None
+                        and certificate_holds(frac) else "")
+                     + f"; at the example's σ = {_g(at['sigma'])}: {at['status']}"
+                     + (f", ultimate max‖x_i − x_j‖ ≤ {_g(at['ultimate_disagreement'])} (largest steady-state "
+                        f"disagreement seen in simulation {_g(at['steady_disagreement'])})" if ok_paper else ""))
+        else:
+            value = f"{top['status']} at every σ searched: {top['message']}"
+        expl = ("S-procedure LMIs on the exact sampled loop (petlab.certify; without delays one per firing set, with "
+                "delays the decomposed method: per-agent LMIs that imply every transition's, every transition "
+                "re-checked), re-checked in floating point; 'certified' needs every margin ≥ the required one and "
+                "the simulations of the attack (petlab.certificates.attack_certificate; with delays also the "
+                "sequences of a beam search over the arrivals) under the envelope; read from "
+                "data/certificates/certificates.csv (make certify)")
+        out.append((f"certificate_{rule}_{dl}", claim, _WHERE[rule], _PAPER_VALUE[rule, dl], value,
+                    "certified" if ok else "not certified", expl))
     return out
 
 
@@ -184,11 +189,8 @@ def conservatism_claims(table) -> list[tuple[str, ...]]:
         ``(key, claim, where, paper_value, reproduced_value, status, explanation)``.
     """
     out = []
-    for dl in ("none", "paper"):
-        for rule in RULES:
-            t = table[(table["rule"] == rule) & (table["delays"] == dl)].set_index("case")
-            if t.empty or "sigma_max" not in t.index or math.isnan(t.loc["sigma_max", "sigma_edge"]):
-                continue
+    for dl, rule, t in _settings(table):
+        if "sigma_max" in t.index and not math.isnan(t.loc["sigma_max", "sigma_edge"]):
             top = t.loc["sigma_max"]
             ratio = top["conservatism"]
             value = (f"σ_edge = {_g(top['sigma_edge'])} (bracket [{_g(top['sigma_edge'])}, "
