@@ -163,7 +163,7 @@ class Certificate:
     #: The keys of :meth:`summary`.
     SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate",
                     "lam", "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound",
-                    "solve_s", "solves", "solver", "regions")
+                    "solve_s", "solves", "solver", "regions", "method")
 
     @property
     def certified(self) -> bool:
@@ -174,6 +174,12 @@ class Certificate:
     def regions(self) -> str:
         """The problem kind: ``"all"`` (one LMI per firing set or transition), ``"per-agent"`` or ``"local"``."""
         return "all" if self.problem is None else self.problem.regions
+
+    @property
+    def method(self) -> str:
+        """How the certificate covers the loop: ``"exact"``, ``"reduced"`` or ``"decomposed"`` (its problem kind's
+        :attr:`~petlab.certificates.Problem.method`)."""
+        return "exact" if self.problem is None else self.problem.method
 
     @property
     def rule(self):
@@ -324,20 +330,86 @@ class Certificate:
         return [max(float(np.linalg.eigvalsh(C @ Pinv @ C.T)[-1]) for C in
                     (loop.pair_matrix(i, j, t) for i in range(loop.N) for j in range(i + 1, loop.N))) for t in taus]
 
-    def attack_sequences(self, seeds: int = 6) -> list:
+    def attack_sequences(self, seeds: int = 6, starts=(), beam: int = 0) -> list:
         """The delay sequences an attack runs (:func:`petlab.certificates.attack_certificate`): without delays one.
 
         Parameters
         ----------
         seeds : int
             Random sequences (with delays).
+        starts : sequence of (nx,) ndarray
+            The attack's initial disagreements x̃(0) (a sequence may be chosen for one of them).
+        beam : int
+            With delays: how many of ``starts`` get a sequence of their own from the beam search over the arrivals
+            (:func:`petlab.certificates.beam.beam_search`).
 
         Returns
         -------
-        list of (str, DelayModel or None, int)
-            Name, delay model and seed of each sequence.
+        list of (str, DelayModel or None, int, tuple or None)
+            Name, delay model, seed, and the starts it is run from (None: every one).
         """
-        return [("none", None, 0)]
+        return [("none", None, 0, None)]
+
+    def at_eta(self, eta: float, strategy=None) -> "Certificate":
+        """The same storages and multipliers at another η, re-checked: the bound scales with η.
+
+        For a rule whose forms at η have the same quadratic parts and constants η/η₀ times those at η₀ (the paper's
+        rules, whose threshold's constant is η, eq:DecCond, eq:CondDelay), the LMIs do not involve η and the constant
+        ``c`` of every transition is linear in it: ``(P, τ, c·η/η₀)`` satisfies every inequality at η, and V_inf and
+        the squared bounds are η/η₀ times those at η₀.  The new certificate is re-checked
+        (:func:`petlab.certificates.verify_certificate`) before it is returned as certified: a solve-free
+        certificate, what the certified trade-off with delays uses.
+
+        Parameters
+        ----------
+        eta : float
+            η > 0.
+        strategy : str or Strategy, optional
+            The rule at η, when its η is an option of its own (``"relative:models=1,eta=2.5"``); default the
+            certificate's rule.  Its dead time must be the certificate's.
+
+        Returns
+        -------
+        Certificate
+            Of the same kind.
+
+        Raises
+        ------
+        PetlabValueError
+            When this certificate is not certified, has η = 0, or the rule's forms do not scale with η.
+        """
+        import copy
+
+        from .._validate import as_scalar
+        from ..strategies import get_strategy
+        from .forms import trigger_forms
+        from .verify import verify_certificate
+
+        self.require_certified()
+        eta = as_scalar("eta", eta, low=0, low_open=True)
+        if self.eta <= 0:
+            raise PetlabValueError("a certificate at η = 0 cannot be carried to η > 0 (its constant is 0)")
+        f0, ratio = self.forms, eta / self.eta
+        rule = f0.rule if strategy is None else get_strategy(strategy)
+        if rule.dead_time != f0.rule.dead_time:
+            raise PetlabValueError(f"strategy {rule.name!r} has a dead time of {rule.dead_time} steps; the certificate's "
+                                   f"rule has {f0.rule.dead_time}")
+        f1 = trigger_forms(self.loop, rule, sigma=f0.sigma, eta=eta, b=f0.b, delay_bound=f0.delay_bound)
+        if not (np.array_equal(f1.Q, f0.Q) and np.allclose(f1.kappa, ratio * f0.kappa, rtol=1e-12, atol=0.0)):
+            raise PetlabValueError(f"the forms of {f0.strategy!r} do not scale with η (their quadratic parts or their "
+                                   "constants change otherwise): solve at that η instead")
+        problem = self.problem.with_forms(f1)
+        out = copy.copy(self)
+        out.problem, out.forms, out.eta, out.strategy = problem, f1, eta, f1.strategy
+        out.c, out.V_inf = self.c * ratio, self.V_inf * ratio
+        out.pair_bound = None if self.pair_bound is None else self.pair_bound * ratio
+        out.intersample_bound = None if self.intersample_bound is None else self.intersample_bound * ratio
+        ver = verify_certificate(out)
+        out.margins = dict(ver.margins)
+        out.status = "certified" if ver.ok else "inconclusive"
+        out.message = (problem.certified_message(out) if ver.ok else
+                       "carried to η = %g but the re-check failed: %s" % (eta, "; ".join(ver.failures[:3])))
+        return out
 
     def summary(self) -> dict:
         """The certificate's numbers as plain data (no arrays but the margins).
@@ -387,7 +459,7 @@ class DelayedCertificate(Certificate):
     ATTACK_STEPS = 3000
     SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound",
                     "dead_time", "rate", "lam", "c", "V_inf", "pair_bound", "intersample_bound", "modes", "lmis",
-                    "solve_s", "solves", "solver")
+                    "solve_s", "solves", "solver", "method")
 
     def V(self, xi, mode=None) -> np.ndarray:
         """``V_m(ξ) = (T_mᵀξ)ᵀ P_m (T_mᵀξ)`` of one lifted state in a mode.
@@ -410,8 +482,23 @@ class DelayedCertificate(Certificate):
 
     def storage_values(self, trace) -> np.ndarray:
         # ``V_{m_μ}(ξ_μ)`` along a run (each instant in the mode the run is in).
-        V = np.empty(len(trace.xi))
-        for k, (x, m) in enumerate(zip(trace.xi, trace.modes)):
+        return self.storage_batch(trace.xi, trace.modes)
+
+    def storage_batch(self, xi, modes) -> np.ndarray:
+        """``V_{m_k}(ξ_k)`` of lifted states, each in its own mode of the network.
+
+        Parameters
+        ----------
+        xi : (K, dim) array_like
+        modes : sequence of K tuples
+            Per-agent ``(clock, in-flight flags)``.
+
+        Returns
+        -------
+        (K,) ndarray
+        """
+        V = np.empty(len(xi))
+        for k, (x, m) in enumerate(zip(xi, modes)):
             V[k] = self.V(x, m)
         return V
 
@@ -426,16 +513,22 @@ class DelayedCertificate(Certificate):
         self.require_certified()
         return [self.intersample_factor] * len(taus)
 
-    def attack_sequences(self, seeds: int = 6) -> list:
-        # The delay sequences an attack runs with delays: the longest, the shortest, alternating and random ones.
+    def attack_sequences(self, seeds: int = 6, starts=(), beam: int = 0) -> list:
+        # The delay sequences an attack runs with delays: the longest, the shortest, alternating and random ones, and
+        # for the first ``beam`` starts the beam search's worst sequence (replayed in the kernel through a trace).
         from ..delays import FixedDelay, RandomDelay, TraceDelay
+        from .beam import beam_search, path_delays
 
         ds, h = self.delays, self.sampling_period
         lo, hi = ds.p_min * h, ds.p_max * h
-        out = [("longest", FixedDelay(hi), 0), ("shortest", FixedDelay(lo), 0),
-               ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode), 0)]
-        return out + [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode), 3 + s)
-                      for s in range(seeds)]
+        out = [("longest", FixedDelay(hi), 0, None), ("shortest", FixedDelay(lo), 0, None),
+               ("alternating", TraceDelay(lambda s, r, k, g: lo if k % 2 else hi, max_seconds=hi, mode=ds.mode), 0,
+                None)]
+        out += [(f"random{s}", RandomDelay([h * p for p in range(ds.p_min, ds.p_max + 1)], mode=ds.mode), 3 + s, None)
+                for s in range(seeds)]
+        for k, x in enumerate(starts[:beam]):
+            out.append((f"beam{k}", path_delays(self, beam_search(self, x)), 0, (k,)))
+        return out
 
     def summary(self) -> dict:
         # The certificate's numbers as plain data.
