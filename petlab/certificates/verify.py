@@ -222,7 +222,10 @@ def recheck(lmis, storages, pairs, *, rate: float, c_per_h: float, multipliers, 
     """
     tau = np.asarray(multipliers, dtype=float)
     failures = list(failures)
-    if np.any(tau < 0) or not np.all(np.isfinite(tau)):
+    if not np.all(np.isfinite(tau)):  # no LMI can be evaluated with it (eigvalsh would raise)
+        failures.insert(0, f"a multiplier is negative or not finite (smallest {np.nanmin(tau):.3g})")
+        return Verification(False, {"multipliers": float(np.nanmin(tau)), "required": VERIFY_RTOL}, tuple(failures))
+    if np.any(tau < 0):
         failures.insert(0, f"a multiplier is negative or not finite (smallest {tau.min():.3g})")
     lmi_margin = np.inf
     for q in lmis:
