@@ -201,14 +201,16 @@ APP_PORT ?= 8866
 app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://127.0.0.1:$(APP_PORT)/
 	$(BIN)/voila app/explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1
 
-# -- mutation score (issue 20): tests/mutate.py mutates the modules that decide results in memory and runs their
-# fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some
-# (bounds strategies literature preflight report claims kernel); MUTATION_ARGS="--sample K" tests every K-th mutant only.
+# -- mutation score (issues 20, 30): tests/mutate.py mutates the modules that decide results in memory and runs the
+# fast tests that call the mutated function against each mutant.  `make mutation` runs every module that decides a result (tests/mutate.py SCOPE, and the kernel), 1 mutant in 2;
+# `make mutation MUTATION_MODULES="certificates.verify kernel"` runs those only (a module added to
+# petlab/certificates/ since is known by its name), MUTATION_ARGS="--retest" again only the survivors.  Not part of
+# `make test`: CPU-heavy, niced, each child's address space capped (4 GiB, two at a time).
 MUTATION_MODULES ?=
-MUTATION_ARGS ?=
+MUTATION_ARGS ?= --sample 2
 .PHONY: mutation
-mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses, the claim registry (products/claims.py) and the kernel; writes data/mutation/
-	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
+mutation: $(STAMP) ## mutation score of every module that decides a result (tests/mutate.py); writes data/mutation/
+	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 19 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
 
 # -- certificates (issue 22): S-procedure certificates of the paper's example, the certified trade-off ----------
 # `make certify` recomputes data/certificates/ only when the code it comes from changes (inputs.sha256, as the

@@ -116,6 +116,16 @@ DOTTED = {"report": "products.report", "claims": "products.claims", "kernel": "_
 CHILD_MEMORY = 4 * 2**30
 
 
+def scope_of(modname: str) -> tuple:
+    """``(tests, functions in scope)`` of a module: its entry of :data:`SCOPE`; a module of the certificate method
+    that has none yet (one added since) gets the certificate tests and all of its code."""
+    if modname in SCOPE:
+        return SCOPE[modname]
+    if modname.startswith("certificates.") and _source(modname).exists():
+        return _CERT, None
+    raise KeyError(modname)
+
+
 def _module(modname: str) -> str:
     """``petlab.<dotted name>`` of a module of :data:`SCOPE`."""
     return f"petlab.{DOTTED.get(modname, modname)}"
@@ -819,8 +829,8 @@ def _trace(modname, tests, timeout=3600):
 def run_module(modname, args, equivalent, out: Path):
     """Every (sampled) mutant of one module: a table row each, written after every mutant."""
     kernel = modname == "kernel"
-    tests = _existing(KERNEL_TESTS if kernel else SCOPE[modname][0])
-    scope_names = "functions" if kernel else SCOPE[modname][1]
+    tests = _existing(KERNEL_TESTS if kernel else scope_of(modname)[0])
+    scope_names = "functions" if kernel else scope_of(modname)[1]
     path = _source(modname)
     tree = ast.parse(path.read_text(), filename=str(path))
     muts = mutations(tree, scope_names)
@@ -907,6 +917,14 @@ def run_module(modname, args, equivalent, out: Path):
     return rows, tests
 
 
+def _known(modname: str) -> bool:
+    try:
+        scope_of(modname)
+    except KeyError:
+        return False
+    return True
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", default=[*SCOPE, "kernel"])
@@ -933,13 +951,13 @@ def main(argv=None):
     sys.path.insert(0, str(TESTS))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    unknown = [m for m in args.modules if m not in SCOPE and m != "kernel"]
+    unknown = [m for m in args.modules if m != "kernel" and not _known(m)]
     if unknown:
         sys.exit(f"mutation: unknown module {', '.join(unknown)}; known: {', '.join([*SCOPE, 'kernel'])}")
     if args.list:
         for m in args.modules:
             tree = ast.parse(_source(m).read_text())
-            print(f"{m}\t{len(mutations(tree, 'functions' if m == 'kernel' else SCOPE[m][1]))}")
+            print(f"{m}\t{len(mutations(tree, 'functions' if m == 'kernel' else scope_of(m)[1]))}")
         return
     if args.summary_only:
         write_summary(out, [])
@@ -956,13 +974,13 @@ def main(argv=None):
 def write_summary(out: Path, summary):
     """summary.md from every <module>.csv in ``out`` (this run's modules and earlier ones)."""
     equivalent = load_equivalent(out / "equivalent.toml")
-    known = [*SCOPE, "kernel"]
+    known = [*SCOPE, *sorted(p.stem for p in out.glob("certificates.*.csv") if p.stem not in SCOPE), "kernel"]
     done = {m for m, _, _ in summary}
     for path in sorted(out.glob("*.csv")):
         if path.stem not in done and path.stem in known and path.stat().st_size:
             with open(path, newline="") as fh:
                 rows = list(csv.DictReader(fh))
-            summary.append((path.stem, rows, SCOPE[path.stem][0] if path.stem in SCOPE else KERNEL_TESTS))
+            summary.append((path.stem, rows, KERNEL_TESTS if path.stem == "kernel" else scope_of(path.stem)[0]))
     for modname, rows, _ in summary:  # explanations are read afresh: equivalent.toml may be newer than a table
         for r in rows:
             r["equivalent"] = equivalent.get((modname, int(r["line"]), r["operator"]), "")
