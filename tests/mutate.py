@@ -845,6 +845,11 @@ def run_module(modname, args, equivalent, out: Path):
                  if r["outcome"] in ("survived", "timeout", "error")}
         kept = [dict(r, first_outcome=r.get("first_outcome") or r["outcome"]) for r in old_rows
                 if (int(r["line"]), r["operator"]) not in again]
+    elif args.resume and (out / f"{modname}.csv").exists():  # an interrupted run: keep what it found
+        with open(out / f"{modname}.csv", newline="") as fh:
+            kept = [r for r in csv.DictReader(fh) if r["outcome"] != "timeout"]
+        done = {(int(r["line"]), r["operator"]) for r in kept}
+        again = {m[1:3]: "" for m in muts if m[1:3] not in done}
     if args.limit:
         muts = muts[: args.limit]
     t0 = time.perf_counter()
@@ -871,7 +876,7 @@ def run_module(modname, args, equivalent, out: Path):
     (out / f"{modname}.sample").write_text(f"{args.sample}\n")
     imports = _import_map()
     for k, (idx, line, desc, apply) in enumerate(muts):
-        if args.retest and (line, desc) not in again:
+        if (args.retest or args.resume) and (line, desc) not in again:
             continue
         if k in invalid:
             rows.append(dict(line=line, operator=desc, outcome="invalid", killed_by=invalid[k], seconds=0,
@@ -939,6 +944,7 @@ def main(argv=None):
     ap.add_argument("--retest", action="store_true",
                     help="run again only the survivors (and the timeouts) of the module's table in --out (after new "
                          "tests were added); their earlier outcome is kept in the column first_outcome")
+    ap.add_argument("--resume", action="store_true", help="keep the rows of the module's table and run the rest")
     ap.add_argument("--tests-of", metavar="REV", help="use only the test files of this git revision (a first run)")
     args = ap.parse_args(argv)
     os.chdir(ROOT)
