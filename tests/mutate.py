@@ -583,6 +583,91 @@ def _install(dotted: str, tree: ast.Module, imports: dict):
                 d[k] = moved[id(v)]
 
 
+#: modules whose mutants change what an SDP solve returns for the same inputs (its compile, the solver call, the
+#: symmetry, the lifted maps): the solve cache is off for them
+SOLVE_CACHE_OFF = {"certificates.problems", "certificates.reduced", "certificates.symmetry", "certificates.sdp",
+                   "certificates.loops"}
+
+
+def _digest(obj, h=None, seen=None, depth=0):
+    """A digest of everything a problem's solve depends on: arrays by their bytes, objects by their attributes
+    (the compiled cvxpy problem left out)."""
+    import hashlib
+
+    import numpy as np
+
+    h = h or hashlib.sha256()
+    seen = set() if seen is None else seen
+    if depth > 12:
+        raise TypeError("too deep")
+    if isinstance(obj, np.ndarray):
+        h.update(repr((obj.shape, obj.dtype.str)).encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, (int, float, complex, str, bool, bytes, type(None), np.generic)):
+        h.update(repr((type(obj).__name__, obj)).encode())
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"{type(obj).__name__}{len(obj)}".encode())
+        for v in obj:
+            _digest(v, h, seen, depth + 1)
+    elif isinstance(obj, dict):
+        h.update(f"dict{len(obj)}".encode())
+        for k in sorted(obj, key=repr):
+            if k in ("problem", "solves") or str(type(obj[k]).__module__).startswith("cvxpy"):
+                continue
+            h.update(repr(k).encode())
+            _digest(obj[k], h, seen, depth + 1)
+    elif callable(obj) and not hasattr(obj, "__dict__"):
+        h.update(repr(obj).encode())
+    elif hasattr(obj, "__dict__") or hasattr(type(obj), "__slots__"):
+        if id(obj) in seen:
+            h.update(b"<seen>")
+            return h
+        seen.add(id(obj))
+        h.update(f"{type(obj).__module__}.{type(obj).__qualname__}".encode())
+        state = dict(vars(obj)) if hasattr(obj, "__dict__") else {}
+        if hasattr(obj, "_asdict"):
+            state.update(obj._asdict())
+        if hasattr(obj, "toarray"):  # a sparse matrix
+            state = {"dense": obj.toarray()}
+        _digest(state, h, seen, depth + 1)
+    else:
+        h.update(repr(type(obj)).encode())
+    return h
+
+
+def _cache_solves(folder: Path):
+    """Serve :meth:`Problem.solve` from ``folder`` (keyed by the digest of the problem and the rate), restoring the
+    cvxpy variables' values as the solver left them; a miss solves and stores."""
+    import pickle
+
+    from petlab.certificates import problems
+
+    plain = problems.Problem.solve
+
+    def solve(self, kappa):
+        try:
+            key = _digest((type(self).__qualname__, vars(self), float(kappa))).hexdigest()
+        except (TypeError, RecursionError):
+            return plain(self, kappa)
+        f = folder / f"{key}.pkl"
+        if f.exists():
+            found, values = pickle.loads(f.read_bytes())
+            variables = self.problem.variables()
+            if len(variables) == len(values):
+                self.kappa.value = float(kappa)
+                self.solves += 1
+                for v, val in zip(variables, values):
+                    v.save_value(val)
+                return found
+        found = plain(self, kappa)
+        tmp = folder / f"{key}.{os.getpid()}.tmp"
+        tmp.write_bytes(pickle.dumps((found, [v.value for v in self.problem.variables()])))
+        os.replace(tmp, f)
+        return found
+
+    problems.Problem.solve = solve
+
+
 def _limit_memory():
     try:
         resource.setrlimit(resource.RLIMIT_AS, (CHILD_MEMORY, CHILD_MEMORY))
@@ -608,6 +693,8 @@ def _prepare_child(modname, job, timeout):
     if job.get("schemata") is not None:
         _bind_kernel(job["schemata"], job["k"])
         return  # the library's modules are not touched: the test modules (and their oracle caches) stay
+    if job.get("solves") is not None:
+        _cache_solves(job["solves"])
     if job.get("tree") is not None:
         dotted = _module(modname)
         _install(dotted, job["tree"], job["imports"])
@@ -817,9 +904,9 @@ def _kernel_baseline(schemata, tests) -> tuple:
     return time.perf_counter() - t0, code, plug.failed
 
 
-def _trace(modname, tests, timeout=3600):
+def _trace(modname, tests, solves=None, timeout=3600):
     """The traced run of the module's tests, unmutated (they must pass)."""
-    res = _finish(_start(modname, {"tests": tests}, timeout, target=_trace_child), block=True)
+    res = _finish(_start(modname, {"tests": tests, "solves": solves}, timeout, target=_trace_child), block=True)
     if res["code"] != 0:
         sys.exit(f"mutation: the unmutated {modname} fails its tests ({res.get('failed')}, pytest exit "
                  f"{res['code']}); fix that first")
@@ -862,7 +949,8 @@ def run_module(modname, args, equivalent, out: Path):
               f"({len(invalid)} numba cannot type)", flush=True)
     else:
         invalid = {}
-    traced = _trace(modname, tests) if not kernel else None
+    solves = None if kernel or modname in SOLVE_CACHE_OFF else Path(tempfile.mkdtemp(prefix="petlab-solves-"))
+    traced = _trace(modname, tests, solves) if not kernel else None
     if kernel:  # the tests of every mutant: all of them (numba's code cannot be traced), oracle results cached
         base_secs, code, failed = _kernel_baseline(schemata, tests)
         if code != 0:
@@ -891,7 +979,7 @@ def run_module(modname, args, equivalent, out: Path):
                 rows.append(dict(line=line, operator=desc, outcome="invalid", killed_by=str(exc)[:60], seconds=0,
                                  equivalent="", first_outcome="invalid"))
                 continue
-            job.update(tree=mtree, imports=imports, schemata=None)
+            job.update(tree=mtree, imports=imports, schemata=None, solves=solves)
             if not selected[k]:  # no test calls the function: a survivor, without a run
                 rows.append(dict(line=line, operator=desc, outcome="survived", killed_by="(no test calls it)",
                                  seconds=0, equivalent="", order=k,
