@@ -408,3 +408,37 @@ def test_the_intersample_bound_covers_a_ten_times_finer_grid(plain):
     assert plain.intersample_factor < 1.5 * fine.max()  # a bound, and a tight one
     # at τ = 0 the pairs at the samples: V bounds them through P ⪰ CᵀC
     assert fine[0] == pytest.approx(float(plain.pair_factor.max()), rel=1e-9)
+
+
+def test_a_non_finite_multiplier_comes_first_even_after_a_structure_failure(delayed):
+    """A NaN where an agent is in its dead time breaks two rules: the non-finite line is the first."""
+    tau = delayed.multipliers.copy()
+    frees = np.array([tr.free for tr in delayed.problem.trans])
+    r, i = np.argwhere(~frees)[0]
+    tau[r, i] = np.nan
+    ver = verify_certificate(_forge(delayed, multipliers=tau))
+    assert not ver.ok and len(ver.failures) == 2
+    assert ver.failures[0].startswith("a multiplier is negative or not finite")
+    assert ver.failures[1] == f"transition {r}: agent {i + 1} is in its dead time but has a multiplier"
+
+
+@pytest.mark.parametrize("missing", ["storages", "multipliers", "rate", "problem"])
+def test_a_certificate_without_its_numbers_has_nothing_to_check(plain, missing):
+    ver = verify_certificate(_forge(plain, **{missing: None}))
+    assert not ver.ok and ver.margins == {} and ver.failures == ("the certificate has no storage function to check",)
+
+
+def test_a_verification_cannot_be_changed_after_the_fact(plain):
+    import dataclasses
+
+    ver = verify_certificate(plain)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ver.ok = False
+    assert ver.ok
+
+
+def test_the_verifier_refuses_what_is_not_a_certificate():
+    import petlab
+
+    with pytest.raises(petlab.PetlabTypeError, match="cert must be a petlab.certificates.Certificate; got dict"):
+        verify_certificate({})
