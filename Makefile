@@ -201,11 +201,12 @@ APP_PORT ?= 8866
 app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://127.0.0.1:$(APP_PORT)/
 	$(BIN)/voila app/explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1
 
-# -- mutation score (issues 20, 30): tests/mutate.py mutates the modules that decide results in memory and runs the
-# fast tests that call the mutated function against each mutant.  `make mutation` runs every module that decides a result (tests/mutate.py SCOPE, and the kernel), 1 mutant in 2;
-# `make mutation MUTATION_MODULES="certificates.verify kernel"` runs those only (a module added to
-# petlab/certificates/ since is known by its name), MUTATION_ARGS="--retest" again only the survivors.  Not part of
-# `make test`: CPU-heavy, niced, each child's address space capped (4 GiB, two at a time).
+# -- mutation score (issues 20, 30): tests/mutate.py mutates the modules that decide results in memory and runs, for
+# each mutant, the fast tests that ran its line.  `make mutation` runs every module that decides a result (tests/mutate.py
+# SCOPE, every module of petlab/certificates/ added since, the kernel), 1 mutant in 2; `make mutation
+# MUTATION_MODULES="certificates.verify kernel"` runs those only (a new module of petlab/certificates/ by its name),
+# MUTATION_ARGS="--sample 2 --resume" continues an interrupted run, "--sample 2 --retest" runs the survivors again.
+# Not part of `make test`: CPU-heavy, niced, each child's address space capped (4 GiB, two at a time).
 MUTATION_MODULES ?=
 MUTATION_ARGS ?= --sample 2
 .PHONY: mutation

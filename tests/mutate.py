@@ -458,21 +458,28 @@ class _FirstFailure:
 
 
 class _CallTracer:
-    """pytest plugin: which functions of one file each test (and each test's fixture set-up) calls, and the
-    tests' durations."""
+    """pytest plugin: which functions and lines of some files each test (and each test's fixture set-up) runs, and
+    the tests' durations."""
 
-    def __init__(self, filename: str):
-        self.filename = filename
+    def __init__(self, filenames):
+        self.files = set(filenames)
         self.current = ("", "setup")
-        self.calls = collections.defaultdict(set)
+        self.calls = collections.defaultdict(lambda: collections.defaultdict(set))
+        self.lines = collections.defaultdict(lambda: collections.defaultdict(set))
         self.durations = collections.defaultdict(float)
         self.order = []
         self.failed = []
 
     def tracer(self, frame, event, arg):
-        if event == "call" and frame.f_code.co_filename == self.filename:
-            self.calls[self.current].add(frame.f_code.co_firstlineno)
+        if event == "call" and frame.f_code.co_filename in self.files:
+            self.calls[frame.f_code.co_filename][self.current].add(frame.f_code.co_firstlineno)
+            return self.lines_tracer  # the lines of these files' frames only
         return None
+
+    def lines_tracer(self, frame, event, arg):
+        if event == "line":
+            self.lines[frame.f_code.co_filename][self.current].add(frame.f_lineno)
+        return self.lines_tracer
 
     def _phase(self, nodeid, phase):
         self.current = (nodeid, phase)
@@ -583,89 +590,71 @@ def _install(dotted: str, tree: ast.Module, imports: dict):
                 d[k] = moved[id(v)]
 
 
-#: modules whose mutants change what an SDP solve returns for the same inputs (its compile, the solver call, the
-#: symmetry, the lifted maps): the solve cache is off for them
-SOLVE_CACHE_OFF = {"certificates.problems", "certificates.reduced", "certificates.symmetry", "certificates.sdp",
-                   "certificates.loops"}
+#: modules whose mutants change what the solver answers to the same compiled SDP (the solver call and its
+#: options): the solve cache is off for them; for every other module a mutant that changes the SDP changes its key
+SOLVE_CACHE_OFF = {"certificates.sdp"}
 
 
-def _digest(obj, h=None, seen=None, depth=0):
-    """A digest of everything a problem's solve depends on: arrays by their bytes, objects by their attributes
-    (the compiled cvxpy problem left out)."""
+def _problem_key(problem, solver) -> str:
+    """A digest of what the solver is given: cvxpy's compiled data of ``problem`` (A, b, c, P and the cones, its
+    parameters applied) and the solver's name.  Whatever code built the problem, the same digest is the same SDP."""
     import hashlib
 
     import numpy as np
 
-    h = h or hashlib.sha256()
-    seen = set() if seen is None else seen
-    if depth > 12:
-        raise TypeError("too deep")
-    if isinstance(obj, np.ndarray):
-        h.update(repr((obj.shape, obj.dtype.str)).encode())
-        h.update(np.ascontiguousarray(obj).tobytes())
-    elif isinstance(obj, (int, float, complex, str, bool, bytes, type(None), np.generic)):
-        h.update(repr((type(obj).__name__, obj)).encode())
-    elif isinstance(obj, (list, tuple)):
-        h.update(f"{type(obj).__name__}{len(obj)}".encode())
-        for v in obj:
-            _digest(v, h, seen, depth + 1)
-    elif isinstance(obj, dict):
-        h.update(f"dict{len(obj)}".encode())
-        for k in sorted(obj, key=repr):
-            if k in ("problem", "solves") or str(type(obj[k]).__module__).startswith("cvxpy"):
-                continue
-            h.update(repr(k).encode())
-            _digest(obj[k], h, seen, depth + 1)
-    elif callable(obj) and not hasattr(obj, "__dict__"):
-        h.update(repr(obj).encode())
-    elif hasattr(obj, "__dict__") or hasattr(type(obj), "__slots__"):
-        if id(obj) in seen:
-            h.update(b"<seen>")
-            return h
-        seen.add(id(obj))
-        h.update(f"{type(obj).__module__}.{type(obj).__qualname__}".encode())
-        state = dict(vars(obj)) if hasattr(obj, "__dict__") else {}
-        if hasattr(obj, "_asdict"):
-            state.update(obj._asdict())
-        if hasattr(obj, "toarray"):  # a sparse matrix
-            state = {"dense": obj.toarray()}
-        _digest(state, h, seen, depth + 1)
-    else:
-        h.update(repr(type(obj)).encode())
-    return h
+    data, _, _ = problem.get_problem_data(solver)
+    h = hashlib.sha256(solver.encode())
+    for name in ("A", "b", "c", "P"):
+        v = data.get(name)
+        if v is None:
+            continue
+        h.update(name.encode())
+        if hasattr(v, "indptr"):  # a sparse matrix, canonical form
+            v = v.tocsc()
+            v.sum_duplicates()
+            v.sort_indices()
+            for part in (np.asarray(v.shape), v.indptr, v.indices, v.data):
+                h.update(np.ascontiguousarray(part).tobytes())
+        else:
+            h.update(np.ascontiguousarray(np.asarray(v, dtype=float)).tobytes())
+    dims = data.get("dims")
+    h.update(repr(sorted(vars(dims).items()) if hasattr(dims, "__dict__") else dims).encode())
+    return h.hexdigest()
 
 
-def _cache_solves(folder: Path):
-    """Serve :meth:`Problem.solve` from ``folder`` (keyed by the digest of the problem and the rate), restoring the
-    cvxpy variables' values as the solver left them; a miss solves and stores."""
+def _cache_solves(folder: Path, store_only=False):
+    """Serve the solver's answers (:func:`petlab.certificates.sdp.solve_sdp` as :mod:`problems` calls it) from
+    ``folder``, keyed by :func:`_problem_key`: a hit restores the status, the variables' values, the objective and
+    the solver's status as the solver left them, and everything around the solve (the problem's build, its
+    solution, the slacks) still runs; a miss solves and stores (``store_only``: every call solves, as in the traced
+    run, whose lines of the solve must run)."""
     import pickle
 
     from petlab.certificates import problems
 
-    plain = problems.Problem.solve
+    plain = problems.solve_sdp
 
-    def solve(self, kappa):
+    def solve_sdp(problem, solver):
         try:
-            key = _digest((type(self).__qualname__, vars(self), float(kappa))).hexdigest()
-        except (TypeError, RecursionError):
-            return plain(self, kappa)
+            key = _problem_key(problem, solver)
+        except Exception:  # noqa: BLE001 - a problem cvxpy cannot compile: the plain call says why
+            return plain(problem, solver)
         f = folder / f"{key}.pkl"
-        if f.exists():
-            found, values = pickle.loads(f.read_bytes())
-            variables = self.problem.variables()
+        variables = problem.variables()
+        if f.exists() and not store_only:
+            status, solver_status, value, values = pickle.loads(f.read_bytes())
             if len(variables) == len(values):
-                self.kappa.value = float(kappa)
-                self.solves += 1
                 for v, val in zip(variables, values):
                     v.save_value(val)
-                return found
-        found = plain(self, kappa)
+                problem._status, problem._value = solver_status, value
+                return status
+        status = plain(problem, solver)
         tmp = folder / f"{key}.{os.getpid()}.tmp"
-        tmp.write_bytes(pickle.dumps((found, [v.value for v in self.problem.variables()])))
+        tmp.write_bytes(pickle.dumps((status, problem.status, problem.value, [v.value for v in variables])))
         os.replace(tmp, f)
-        return found
+        return status
 
-    problems.Problem.solve = solve
+    problems.solve_sdp = solve_sdp
 
 
 def _limit_memory():
@@ -693,14 +682,14 @@ def _prepare_child(modname, job, timeout):
     if job.get("schemata") is not None:
         _bind_kernel(job["schemata"], job["k"])
         return  # the library's modules are not touched: the test modules (and their oracle caches) stay
-    if job.get("solves") is not None:
-        _cache_solves(job["solves"])
     if job.get("tree") is not None:
         dotted = _module(modname)
         _install(dotted, job["tree"], job["imports"])
         for name in _dependents(dotted) + RELOAD.get(modname, []):
             m = sys.modules[name]
             _install(name, ast.parse(Path(m.__file__).read_text()), job["imports"])
+    if job.get("solves") is not None:  # after the mutant: a mutated problems module imports solve_sdp afresh
+        _cache_solves(job["solves"], job.get("store_only", False))
     for name in [n for n, m in sys.modules.items()
                  if getattr(m, "__file__", None) and str(m.__file__).startswith(str(TESTS))]:
         del sys.modules[name]
@@ -716,13 +705,14 @@ def _child(modname, job, timeout):
 def _trace_child(modname, job, timeout):
     """Run the module's tests unmutated, with the call tracer; the result goes to the parent as JSON."""
     _prepare_child(modname, dict(job, tree=None), timeout)
-    plug = _CallTracer(str(_source(modname)))
+    plug = _CallTracer(job["files"])
     code = _quiet_pytest(job["tests"], [plug])
     sys.settrace(None)
     threading.settrace(None)
-    calls = {f"{n}\t{p}": sorted(v) for (n, p), v in plug.calls.items()}
+    calls = {f: {f"{n}\t{p}": sorted(v) for (n, p), v in t.items()} for f, t in plug.calls.items()}
+    lines = {f: {f"{n}\t{p}": sorted(v) for (n, p), v in t.items()} for f, t in plug.lines.items()}
     return {"code": code, "failed": plug.failed[:3], "order": plug.order, "durations": plug.durations,
-            "calls": calls}
+            "calls": calls, "lines": lines}
 
 
 def _start(modname, job, timeout, target=_child):
@@ -761,17 +751,21 @@ def _finish(h, block=False):
     secs = time.perf_counter() - h["t0"]
     if text:
         return dict(json.loads(text), seconds=secs)
-    if killed or (os.WIFSIGNALED(status) and os.WTERMSIG(status) in (signal.SIGALRM, signal.SIGKILL)):
-        return {"code": None, "failed": "", "seconds": secs}  # a timeout: no verdict on a loaded machine
     sig = os.WTERMSIG(status) if os.WIFSIGNALED(status) else None
+    if killed or sig in (signal.SIGALRM, signal.SIGKILL):
+        return {"code": None, "failed": "", "seconds": secs}  # past its time: killed by the timeout
+    if sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):  # ended from outside (the run was stopped)
+        return {"code": None, "failed": f"{INTERRUPTED[0]} (signal {sig})", "seconds": secs}
     return {"code": 98, "failed": f"crash (signal {sig})", "seconds": secs}
 
 
 def _verdict(res) -> tuple:
     """(outcome, killer, seconds) of a child's result."""
     code, failed, secs = res["code"], res.get("failed") or "", res["seconds"]
+    if code is None and failed.startswith(INTERRUPTED):
+        return "interrupted", failed, secs
     if code is None:
-        return "timeout", "", secs
+        return "timeout", f"timeout ({secs:.0f} s)", secs
     if code == 0:
         return "survived", "", secs
     if code in (4, 5):  # a usage error or no test collected: a broken selection, not a kill
@@ -795,6 +789,10 @@ def run_many(modname, jobs, timeout_of, workers):
         time.sleep(0.05)
 
 
+#: the start of ``killed_by`` of a child stopped from outside (no verdict; ``--resume`` runs it again); the
+#: second: how an earlier version of this tool wrote it
+INTERRUPTED = ("interrupted", "crash (signal 15)")
+
 FIELDS = ["line", "operator", "outcome", "killed_by", "seconds", "equivalent", "first_outcome"]
 
 
@@ -815,28 +813,73 @@ def load_equivalent(path: Path) -> dict:
     return {(m, int(e["line"]), e["operator"]): e["why"] for m, items in data.items() for e in items}
 
 
+def _statement_lines(tree: ast.Module) -> dict:
+    """id(node) -> the lines of the innermost statement inside a function body that holds it (a compound
+    statement: its header only, up to its first inner statement).  Any code of that statement that runs runs one
+    of these lines; nodes of a ``def`` line (defaults, decorators) and outside functions are absent."""
+    out = {}
+
+    def visit(node, lines, in_body):
+        if isinstance(node, ast.stmt) and in_body and not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef,
+                                                                               ast.ClassDef)):
+            inner = [c for f in ("body", "orelse", "finalbody", "handlers") for c in getattr(node, f, [])
+                     if isinstance(c, (ast.stmt, ast.excepthandler))]
+            last = min(c.lineno for c in inner) - 1 if inner else node.end_lineno
+            lines = range(node.lineno, max(last, node.lineno) + 1)
+        if lines is not None:
+            out[id(node)] = lines
+        for field, value in ast.iter_fields(node):
+            children = value if isinstance(value, list) else [value]
+            for child in children:
+                if not isinstance(child, ast.AST):
+                    continue
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                    body = field == "body"  # the args' defaults and the decorators run at the def
+                    visit(child, lines if body else None, body)
+                elif isinstance(node, ast.ClassDef):
+                    visit(child, None, False)
+                else:
+                    visit(child, lines, in_body)
+
+    visit(tree, None, False)
+    return out
+
+
 def _selection(tree, muts, traced, all_tests) -> list:
-    """The tests of every mutant: those that called its innermost function (with a shared fixture's later users),
-    in the order they ran; every test for a mutant outside any function."""
+    """The tests of every mutant, in the order they ran: those that ran a line of its statement (with a shared
+    fixture's later users); for a mutant in a ``def`` line, those that called the function; every test for a
+    mutant outside any function (module and class level)."""
     order = traced["order"]
     pos = {t: k for k, t in enumerate(order)}
-    by_line = collections.defaultdict(set)
-    for key, lines in traced["calls"].items():
-        nodeid, phase = key.split("\t")
-        if nodeid not in pos:
-            continue
-        users = {nodeid}
-        if phase == "setup":  # a fixture set up here serves the file's later tests too
-            fname = nodeid.split("::")[0]
-            users |= {t for t in order[pos[nodeid]:] if t.split("::")[0] == fname}
-        for line in lines:
-            by_line[line] |= users
+
+    def users_of(table):
+        by_line = collections.defaultdict(set)
+        for key, lines in table.items():
+            nodeid, phase = key.split("\t")
+            if nodeid not in pos:
+                continue
+            users = {nodeid}
+            if phase == "setup":  # a fixture set up here serves the file's later tests too
+                fname = nodeid.split("::")[0]
+                users |= {t for t in order[pos[nodeid]:] if t.split("::")[0] == fname}
+            for line in lines:
+                by_line[line] |= users
+        return by_line
+
+    by_call, by_line = users_of(traced["calls"]), users_of(traced.get("lines", {}))
     owner = _enclosing(tree)
+    statement = _statement_lines(tree) if "lines" in traced else {}
     nodes = list(ast.walk(tree))
     out = []
     for idx, _, _, _ in muts:
-        first = owner.get(id(nodes[idx]))
-        tests = order if first is None else sorted(by_line.get(first, ()), key=pos.get)
+        node = nodes[idx]
+        first = owner.get(id(node))
+        if first is None:
+            tests = order
+        elif id(node) in statement:
+            tests = sorted(set().union(*(by_line.get(n, set()) for n in statement[id(node)])), key=pos.get)
+        else:
+            tests = sorted(by_call.get(first, ()), key=pos.get)
         out.append(tests)
     return out
 
@@ -904,13 +947,49 @@ def _kernel_baseline(schemata, tests) -> tuple:
     return time.perf_counter() - t0, code, plug.failed
 
 
+def _sources_key(tests, with_tests=True) -> str:
+    """A digest of the test selection and of every source a traced run (petlab, tests) or a solve (petlab) depends
+    on."""
+    import hashlib
+
+    h = hashlib.sha256(json.dumps([tests, sys.version]).encode())
+    mine = [*(ROOT / "petlab").rglob("*.py"), *(ROOT / "data").glob("*.toml"), *(TESTS.glob("*.py") if with_tests else [])]
+    for f in sorted(mine):
+        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:20]
+
+
 def _trace(modname, tests, solves=None, timeout=3600):
-    """The traced run of the module's tests, unmutated (they must pass)."""
-    res = _finish(_start(modname, {"tests": tests, "solves": solves}, timeout, target=_trace_child), block=True)
-    if res["code"] != 0:
-        sys.exit(f"mutation: the unmutated {modname} fails its tests ({res.get('failed')}, pytest exit "
-                 f"{res['code']}); fix that first")
-    return res
+    """The traced run of the module's tests, unmutated (they must pass).  One run traces every module that has the
+    same tests (the certificate modules), kept in the temporary folder by the digest of the sources: the next of
+    those modules reads it instead of tracing again."""
+    group = [m for m in default_modules() if m != "kernel" and _known(m) and scope_of(m)[0] == scope_of(modname)[0]]
+    files = sorted({str(_source(m)) for m in [modname, *group]})
+    cache = Path(tempfile.gettempdir()) / f"petlab-mut-trace-{_sources_key([tests, files])}.json"
+    if cache.exists():
+        res = json.loads(cache.read_text())
+        print(f"{modname}: the traced run of {cache.name}", flush=True)
+    else:
+        job = {"tests": tests, "solves": solves, "files": files, "store_only": True}
+        t0 = time.time()
+        res = _finish(_start(modname, job, timeout, target=_trace_child), block=True)
+        if solves is not None and not any(f.stat().st_mtime >= t0 - 1 for f in solves.glob("*.pkl")):
+            solves = None  # these tests solve no SDP: no cache
+        if res["code"] != 0:
+            sys.exit(f"mutation: the unmutated {modname} fails its tests ({res.get('failed')}, pytest exit "
+                     f"{res['code']}); fix that first")
+        if solves is not None:  # the unmutated code served from the cache must pass: else the cache is off
+            null = _finish(_start(modname, {"tests": tests, "solves": solves}, timeout), block=True)
+            res["cache_ok"] = null["code"] == 0
+            if not res["cache_ok"]:
+                print(f"{modname}: the unmutated tests fail with cached solves ({null.get('failed')}): cache off",
+                      flush=True)
+        tmp = cache.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(res))
+        os.replace(tmp, cache)
+    mine = str(_source(modname))
+    return dict(res, calls=res["calls"].get(mine, {}), lines=res["lines"].get(mine, {}))
 
 
 def run_module(modname, args, equivalent, out: Path):
@@ -933,8 +1012,8 @@ def run_module(modname, args, equivalent, out: Path):
         kept = [dict(r, first_outcome=r.get("first_outcome") or r["outcome"]) for r in old_rows
                 if (int(r["line"]), r["operator"]) not in again]
     elif args.resume and (out / f"{modname}.csv").exists():  # an interrupted run: keep what it found
-        with open(out / f"{modname}.csv", newline="") as fh:
-            kept = [r for r in csv.DictReader(fh) if r["outcome"] != "timeout"]
+        with open(out / f"{modname}.csv", newline="") as fh:  # a child ended by a signal from outside: no verdict
+            kept = [r for r in csv.DictReader(fh) if not r["killed_by"].startswith(INTERRUPTED)]
         done = {(int(r["line"]), r["operator"]) for r in kept}
         again = {m[1:3]: "" for m in muts if m[1:3] not in done}
     if args.limit:
@@ -949,8 +1028,11 @@ def run_module(modname, args, equivalent, out: Path):
               f"({len(invalid)} numba cannot type)", flush=True)
     else:
         invalid = {}
-    solves = None if kernel or modname in SOLVE_CACHE_OFF else Path(tempfile.mkdtemp(prefix="petlab-solves-"))
-    traced = _trace(modname, tests, solves) if not kernel else None
+    # one folder of solves for every module (unmutated solves depend on the sources only); the traced run fills it
+    shared = Path(tempfile.gettempdir()) / f"petlab-mut-sdp-{_sources_key([], with_tests=False)}"
+    shared.mkdir(exist_ok=True)
+    traced = _trace(modname, tests, shared) if not kernel else None
+    solves = None if kernel or modname in SOLVE_CACHE_OFF or not traced.get("cache_ok", False) else shared
     if kernel:  # the tests of every mutant: all of them (numba's code cannot be traced), oracle results cached
         base_secs, code, failed = _kernel_baseline(schemata, tests)
         if code != 0:
@@ -964,7 +1046,7 @@ def run_module(modname, args, equivalent, out: Path):
     (out / f"{modname}.sample").write_text(f"{args.sample}\n")
     imports = _import_map()
     for k, (idx, line, desc, apply) in enumerate(muts):
-        if (args.retest or args.resume) and (line, desc) not in again:
+        if (args.retest or (args.resume and kept)) and (line, desc) not in again:
             continue
         if k in invalid:
             rows.append(dict(line=line, operator=desc, outcome="invalid", killed_by=invalid[k], seconds=0,
@@ -1005,9 +1087,17 @@ def run_module(modname, args, equivalent, out: Path):
 
         K._compiled.clear()
     wall = time.perf_counter() - t0
-    (out / f"{modname}.time").write_text(f"{wall:.0f}\n")
+    (out / f"{modname}{'.retest' if args.retest else ''}.time").write_text(f"{wall:.0f}\n")
     print(f"{modname}: done in {wall:.0f} s", flush=True)
     return rows, tests
+
+
+def default_modules() -> list:
+    """Every module that decides a result: :data:`SCOPE`, each module of ``petlab/certificates/`` added since (issue
+    29's: known by its name, tested by the certificate tests), and the kernel."""
+    found = sorted(f"certificates.{p.stem}" for p in (ROOT / "petlab" / "certificates").glob("*.py")
+                   if not p.stem.startswith("_"))
+    return [*SCOPE, *[m for m in found if m not in SCOPE], "kernel"]
 
 
 def _known(modname: str) -> bool:
@@ -1020,7 +1110,7 @@ def _known(modname: str) -> bool:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("modules", nargs="*", default=[*SCOPE, "kernel"])
+    ap.add_argument("modules", nargs="*", default=None, help="default: every module that decides a result")
     ap.add_argument("--out", default="data/mutation")
     ap.add_argument("--limit", type=int, default=0, help="at most this many mutants per module (0: all)")
     ap.add_argument("--workers", type=int, default=2, help="mutants tested at the same time")
@@ -1035,6 +1125,7 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true", help="keep the rows of the module's table and run the rest")
     ap.add_argument("--tests-of", metavar="REV", help="use only the test files of this git revision (a first run)")
     args = ap.parse_args(argv)
+    args.modules = args.modules or default_modules()
     os.chdir(ROOT)
     if args.tests_of:
         import subprocess
@@ -1047,7 +1138,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     unknown = [m for m in args.modules if m != "kernel" and not _known(m)]
     if unknown:
-        sys.exit(f"mutation: unknown module {', '.join(unknown)}; known: {', '.join([*SCOPE, 'kernel'])}")
+        sys.exit(f"mutation: unknown module {', '.join(unknown)}; known: {', '.join(default_modules())}")
     if args.list:
         for m in args.modules:
             tree = ast.parse(_source(m).read_text())
@@ -1083,12 +1174,12 @@ def write_summary(out: Path, summary):
         "# Mutation score (`make mutation`, tests/mutate.py)\n"
     lines = [head.rstrip("\n"), "", "## Scores", "",
              "| module | 1 in K | mutants | first run: killed / all | now: killed | survived | explained "
-             "(equivalent.toml) | score: killed / (all − explained) | timed out | invalid | time (s) |",
+             "(equivalent.toml) | score: killed / (all − explained) | timed out | invalid | time (s): first run + retest |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     detail = []
     for modname, rows, tests in summary:
-        real = [r for r in rows if r["outcome"] in ("killed", "survived")]
-        killed = sum(r["outcome"] == "killed" for r in real)
+        real = [r for r in rows if r["outcome"] in ("killed", "survived", "timeout")]
+        killed = sum(r["outcome"] in ("killed", "timeout") for r in real)
         surv = [r for r in real if r["outcome"] == "survived"]
         eq = [r for r in surv if r.get("equivalent")]
         denom = len(real) - len(eq)
@@ -1099,7 +1190,9 @@ def write_summary(out: Path, summary):
         k = int(sample_file.read_text()) if sample_file.exists() else 1
         time_file = out / f"{modname}.time"
         secs = time_file.read_text().strip() if time_file.exists() else "-"
-        first_killed = sum((r.get("first_outcome") or r["outcome"]) == "killed" for r in real)
+        if (out / f"{modname}.retest.time").exists():
+            secs += f" + {(out / f'{modname}.retest.time').read_text().strip()}"
+        first_killed = sum((r.get("first_outcome") or r["outcome"]) in ("killed", "timeout") for r in real)
         before = f"{100.0 * first_killed / len(real):.1f} %" if real else "-"
         label = "_jit.py (kernel)" if modname == "kernel" else _module(modname).removeprefix("petlab.").replace(
             ".", "/") + ".py"
@@ -1114,9 +1207,11 @@ def write_summary(out: Path, summary):
                           f" — NOT explained{' (no test calls it)' if r.get('killed_by') else ''}"))
     notes = ["", "'first run' is the outcome before the survivors' new tests (`--retest` ran the survivors and the "
              "timeouts again after them; the column first_outcome of each table keeps the first). A module run "
-             "'1 in K' tested every K-th mutant only (`--sample K`). A timeout (10 × the selected tests' unmutated "
-             "time + 30 s, on a shared machine) is no verdict: it counts neither as killed nor in the score. An "
-             "invalid mutant does not compile (for the kernel: numba cannot type it)."]
+             "'1 in K' tested every K-th mutant only (`--sample K`). A mutant past its time (10 × the unmutated time "
+             "of the tests selected for it + 30 s) is killed by the timeout: it counts as killed and is listed under "
+             "'timed out'. A mutant whose run was stopped from outside is no verdict (`--resume` runs it again). An "
+             "invalid mutant does not compile (for the kernel: numba cannot type it). 'now: killed' includes the "
+             "timed out."]
     (out / "summary.md").write_text("\n".join(lines + notes + ["", "## Survivors"] + detail) + "\n")
 
 
