@@ -147,3 +147,57 @@ def test_the_dense_matrices_are_refused_beyond_3000_rows():
     for what in ("Lhat", "Ac"):
         with pytest.raises(petlab.PetlabValueError, match=f"{what} is a dense"):
             getattr(big, what)
+
+
+def _with_Lbar(diagonal):
+    """A scalar system on a path whose L̄ is replaced by ``diag(diagonal)`` (the eigenvalue rule of Theorem 1's
+    report and of β, tested on eigenvalues chosen next to the zero tolerance)."""
+    one = petlab.MultiAgentSystem((np.array([[0.0]]), np.array([[1.0]])), petlab.path_graph(len(diagonal)), P=[[1.0]])
+    one.__dict__["Lbar"] = np.diag(np.asarray(diagonal, dtype=float))  # cached_property: the instance's value wins
+    return one
+
+
+def test_an_eigenvalue_is_zero_below_1e9_of_the_larger_of_one_and_the_spectrum():
+    """|λ| ≤ 1e-9·max(1, max|λ|): with every |λ| < 1 the floor 1 sets the tolerance to 1e-9 exactly."""
+    rep = _with_Lbar([0.0, -1.5e-9]).theorem1()
+    assert rep.n_zero == 1 and rep.max_nonzero == -1.5e-9
+    assert _with_Lbar([0.0, -1.5e-9]).beta == pytest.approx(1.5e-9 / 2.0, rel=1e-12)  # λ_max(L̂) = λ_max(ℒ)·1 = 2
+    assert _with_Lbar([0.0, -0.5e-9, -0.7]).theorem1().n_zero == 2
+    # a spectrum above 1: the tolerance scales with it
+    assert _with_Lbar([0.0, -3e-9, -10.0]).theorem1().n_zero == 2
+
+
+def test_no_zero_eigenvalue_has_an_empty_null_space_with_no_residual():
+    rep = _with_Lbar([-1.0, -2.0]).theorem1()
+    assert rep.n_zero == 0 and rep.null_space_residual == 0.0 and not rep.holds
+
+
+def test_V_and_the_disagreement_of_a_diverged_state_are_infinite_not_an_error(weighted):
+    """A diverging run reaches inf: V and the disagreement report a non-finite value, they do not refuse it."""
+    x = np.ones((5, 2))
+    x[2, 0] = np.inf
+    with np.errstate(invalid="ignore"):  # inf·0 in the quadratic form, inf − inf on the diagonal: nan
+        assert not np.isfinite(lyapunov_value(x, weighted.graph, P))
+        assert not np.isfinite(petlab.disagreement(x))
+        big = np.zeros((70, 1))
+        big[3, 0] = np.inf
+        assert not np.isfinite(petlab.disagreement(big))
+
+
+@pytest.mark.parametrize("N", [3, 65])
+def test_the_disagreement_keeps_every_batch_axis(N, rng):
+    x = rng.normal(size=(2, 3, N, 2))
+    want = np.array([[max(np.linalg.norm(x[a, b, i] - x[a, b, j]) for i in range(N) for j in range(N))
+                      for b in range(3)] for a in range(2)])
+    got = petlab.disagreement(x)
+    assert got.shape == (2, 3)
+    np.testing.assert_allclose(got, want, rtol=1e-13)
+
+
+def test_a_repeated_instant_is_allowed_in_the_continuous_flow(weighted, rng):
+    """t non-decreasing (not increasing): a repeated instant gives the same state twice."""
+    x0 = rng.normal(size=(5, 2))
+    t = np.array([0.0, 0.4, 0.4, 1.0])
+    res = petlab.simulate_continuous(weighted, x0, t)
+    want = np.array([sla.expm(weighted.Ac * s) @ x0.ravel() for s in t]).reshape(4, 5, 2)
+    np.testing.assert_allclose(res.x, want, rtol=1e-9, atol=1e-12)
