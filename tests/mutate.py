@@ -947,13 +947,21 @@ def _kernel_baseline(schemata, tests) -> tuple:
     return time.perf_counter() - t0, code, plug.failed
 
 
+#: the traced run's format and meaning (a change of the tracer or of the selection rules changes it)
+TRACE_VERSION = 2
+
+
 def _sources_key(tests, with_tests=True) -> str:
-    """A digest of the test selection and of every source a traced run (petlab, tests) or a solve (petlab) depends
-    on."""
+    """A digest of the test selection and of every source a traced run (petlab, the selected test files and the
+    tests' helpers) or a solve (petlab) depends on."""
     import hashlib
 
-    h = hashlib.sha256(json.dumps([tests, sys.version]).encode())
-    mine = [*(ROOT / "petlab").rglob("*.py"), *(ROOT / "data").glob("*.toml"), *(TESTS.glob("*.py") if with_tests else [])]
+    h = hashlib.sha256(json.dumps([tests, sys.version, TRACE_VERSION]).encode())
+    chosen = {ROOT / t.split("::")[0] for t in tests[0]} if with_tests and tests else set()
+    chosen = {f for f in chosen if f.is_file()}  # not the "-k" filters
+    helpers = [f for f in TESTS.glob("*.py") if not f.name.startswith("test_") and f.name != "mutate.py"]
+    mine = [*(ROOT / "petlab").rglob("*.py"), *(ROOT / "data").glob("*.toml"),
+            *([*chosen, *helpers] if with_tests else [])]
     for f in sorted(mine):
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
