@@ -1178,8 +1178,14 @@ def write_summary(out: Path, summary):
         for r in rows:
             r["equivalent"] = equivalent.get((modname, int(r["line"]), r["operator"]), "")
     summary.sort(key=lambda item: known.index(item[0]))
-    head = (out / "summary_head.md").read_text() if (out / "summary_head.md").exists() else \
-        "# Mutation score (`make mutation`, tests/mutate.py)\n"
+    # the text above "## Scores" is summary.md's own (the tool, the sampling, the time): kept as it is
+    old = (out / "summary.md").read_text() if (out / "summary.md").exists() else ""
+    if (out / "summary_head.md").exists():
+        head = (out / "summary_head.md").read_text()
+    elif "\n## Scores" in old:
+        head = old.split("\n## Scores")[0]
+    else:
+        head = "# Mutation score (`make mutation`, tests/mutate.py)\n"
     lines = [head.rstrip("\n"), "", "## Scores", "",
              "| module | 1 in K | mutants | first run: killed / all | now: killed | survived | explained "
              "(equivalent.toml) | score: killed / (all − explained) | timed out | invalid | time (s): first run + retest |",

@@ -98,3 +98,10 @@ def test_a_hung_mutant_is_killed_by_its_timeout_and_an_outside_stop_is_no_verdic
     # mutants (the interrupted one is no verdict), first run, killed (with the timeout), survived, explained,
     # score, timed out
     assert cells[2:9] == ["3", "66.7 %", "2", "1", "0", "66.7 %", "1"]
+
+
+def test_the_summary_keeps_its_own_text_above_the_scores(tmp_path):
+    (tmp_path / "summary.md").write_text("# Mutation score\n\nThe tool, measured.\n\n## Scores\n\nold table\n")
+    mutate.write_summary(tmp_path, [])
+    text = (tmp_path / "summary.md").read_text()
+    assert text.startswith("# Mutation score\n\nThe tool, measured.\n\n## Scores\n") and "old table" not in text
