@@ -63,8 +63,8 @@ TESTS = ROOT / "tests"
 
 FAST = "not slow and not browser and not notebooks and not docs"
 
-_CERT = ["tests/test_verify_terms.py", "tests/test_cert_mutants.py", "tests/test_certify.py", "tests/test_delayed.py",
-         "tests/test_lifted.py"]
+_CERT = ["tests/test_verify_terms.py", "tests/test_cert_mutants.py", "tests/test_cert_survivors.py",
+         "tests/test_certify.py", "tests/test_delayed.py", "tests/test_lifted.py"]
 
 #: module -> (tests to run against its mutants (files, node ids; a "-k" pair filters them), functions/classes in
 #: scope (None: the whole module; "claims": the claim functions)).  Files that do not exist yet are skipped.

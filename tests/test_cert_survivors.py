@@ -44,3 +44,12 @@ def test_a_split_lmi_names_its_worst_piece_with_the_eigenvalues_of_its_symmetric
     assert q.tops() == pytest.approx([-0.25, max(2.0, want_y)], rel=1e-12)
     assert q.evaluate(0.0) == pytest.approx((-0.25 + max(2.0, want_y), 10.0, 0.0), rel=1e-12)
     assert q.detail() == f" (the largest: agent 2 (2, {want_y:.3g}))"
+
+
+def test_trigger_forms_declared_without_delays_have_none():
+    """``TriggerForms`` built by hand (a rule of one's own) without a delay bound: d = 0 and no rule attached."""
+    from petlab.certificates.forms import TriggerForms
+
+    f = TriggerForms(strategy="mine", Q=np.zeros((2, 3, 3)), kappa=np.zeros(2), always=False, sigma=0.3, eta=1.0,
+                     b=1.0)
+    assert f.delay_bound == 0.0 and f.rule is None
