@@ -53,3 +53,13 @@ def test_trigger_forms_declared_without_delays_have_none():
     f = TriggerForms(strategy="mine", Q=np.zeros((2, 3, 3)), kappa=np.zeros(2), always=False, sigma=0.3, eta=1.0,
                      b=1.0)
     assert f.delay_bound == 0.0 and f.rule is None
+
+
+def test_trigger_forms_compare_by_identity_and_hash(plain):
+    """Forms hold arrays: they compare by identity (an elementwise == has no truth value) and can key a cache."""
+    import copy
+
+    f = plain.forms
+    twin = copy.copy(f)
+    assert f == f and not (f == twin)
+    assert len({f, twin}) == 2 and {f: 1}[f] == 1
