@@ -1048,6 +1048,8 @@ def run_module(modname, args, equivalent, out: Path):
         selected, secs_of = [tests] * len(muts), {}
     else:
         selected = _selection(tree, muts, traced, tests)
+        if args.also:  # test files written after the traced run: every mutant runs them whole, after its own
+            selected = [sel + args.also for sel in selected]
         secs_of = traced["durations"]
         base_secs = sum(secs_of.values())
     print(f"{modname}: {len(muts)} mutants (1 in {args.sample}), tests {base_secs:.1f} s unmutated", flush=True)
@@ -1079,7 +1081,7 @@ def run_module(modname, args, equivalent, out: Path):
         meta[k] = (line, desc)
 
     def timeout_of(job):
-        secs = base_secs if kernel else sum(secs_of.get(t, 1.0) for t in job["tests"])
+        secs = base_secs if kernel else sum(secs_of.get(t, 30.0 if t in args.also else 1.0) for t in job["tests"])
         return args.timeout_factor * secs + 30
 
     for n_done, (k, (outcome, killer, secs)) in enumerate(run_many(modname, jobs, timeout_of, args.workers)):
@@ -1130,6 +1132,9 @@ def main(argv=None):
     ap.add_argument("--retest", action="store_true",
                     help="run again only the survivors (and the timeouts) of the module's table in --out (after new "
                          "tests were added); their earlier outcome is kept in the column first_outcome")
+    ap.add_argument("--also", nargs="*", default=[], metavar="TEST_FILE",
+                    help="with --retest: test files not in the traced run (new tests), run whole for every mutant "
+                         "that has tests")
     ap.add_argument("--resume", action="store_true", help="keep the rows of the module's table and run the rest")
     ap.add_argument("--tests-of", metavar="REV", help="use only the test files of this git revision (a first run)")
     args = ap.parse_args(argv)
