@@ -1,0 +1,43 @@
+"""More survivors of the certificate modules' mutation run (data/mutation/), each killed by what it got wrong."""
+
+import numpy as np
+import pytest
+
+import petlab
+from petlab.certificates import lifted_loop, trigger_forms
+
+H = 0.002
+
+
+def test_a_trigger_needs_a_positive_sigma(two_agents):
+    loop = lifted_loop(two_agents, H)
+    with pytest.raises(petlab.PetlabValueError, match="sigma"):
+        trigger_forms(loop, "theorem2", sigma=0.0, eta=1.0)
+    forms = trigger_forms(loop, "theorem2", sigma=1e-6, eta=1.0)
+    assert forms.sigma == 1e-6 and np.all(np.isfinite(forms.Q))
+
+
+def test_the_trigger_forms_default_to_b_one_as_the_paper(two_agents):
+    """b = 1 when not given (the paper's b, eq:etadel), for the delay-free and the delayed forms alike."""
+    from petlab.certificates import delayed_loop, delayed_trigger_forms
+
+    loop = lifted_loop(two_agents, H)
+    plain = trigger_forms(loop, "theorem2", sigma=0.3, eta=1.0, delay_bound=0.004)
+    one = trigger_forms(loop, "theorem2", sigma=0.3, eta=1.0, b=1.0, delay_bound=0.004)
+    two = trigger_forms(loop, "theorem2", sigma=0.3, eta=1.0, b=2.0, delay_bound=0.004)
+    assert plain.b == 1.0 and np.abs(two.Q - one.Q).max() > 0.1  # b enters the trigger
+    np.testing.assert_array_equal(plain.Q, one.Q)
+    dl = delayed_loop(two_agents, H, 0.004)
+    forms = delayed_trigger_forms(dl, "theorem2", sigma=0.3, eta=1.0, delay_bound=0.004)
+    assert {f.b for f in forms.values()} == {1.0}
+
+
+def test_the_delayed_forms_cover_every_arrival_pattern(two_agents):
+    """One form per arrival pattern of the C channels: all 2^C of them."""
+    from itertools import product
+
+    from petlab.certificates import delayed_loop, delayed_trigger_forms
+
+    dl = delayed_loop(two_agents, H, 0.004)
+    forms = delayed_trigger_forms(dl, "theorem2", sigma=0.3, eta=1.0)
+    assert set(forms) == set(product((False, True), repeat=dl.C)) and len(forms) == 2 ** dl.C
