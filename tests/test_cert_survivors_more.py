@@ -41,3 +41,20 @@ def test_the_delayed_forms_cover_every_arrival_pattern(two_agents):
     dl = delayed_loop(two_agents, H, 0.004)
     forms = delayed_trigger_forms(dl, "theorem2", sigma=0.3, eta=1.0)
     assert set(forms) == set(product((False, True), repeat=dl.C)) and len(forms) == 2 ** dl.C
+
+
+@pytest.mark.parametrize("flight", [(False, False), (True, False), (False, True), (True, True)])
+def test_a_modes_selection_is_the_identitys_columns_of_its_coordinates(two_agents, flight):
+    """T_m keeps x̃ and e⁺ (the first nx + N n coordinates) and the n coordinates of each channel in flight, in
+    order (module notes of modes): built here column by column from the identity."""
+    from petlab.certificates import delayed_loop
+    from petlab.certificates.modes import selection
+
+    dl = delayed_loop(two_agents, H, 0.004)
+    assert dl.C == len(flight)
+    core = dl.nx + dl.N * dl.n
+    cols = list(range(core)) + [core + c * dl.n + k for c in range(dl.C) if flight[c] for k in range(dl.n)]
+    want = np.zeros((dl.dim, len(cols)))
+    for j, i in enumerate(cols):
+        want[i, j] = 1.0
+    np.testing.assert_array_equal(selection(dl, flight), want)
