@@ -1,0 +1,34 @@
+"""Survivors of design.py's mutation run (data/mutation/), each killed by what it got wrong."""
+
+import numpy as np
+
+import petlab
+from petlab.design import feedback_gain
+
+P = np.array([[2.0, 0.3], [0.3, 1.0]])
+
+
+def test_the_gain_is_minus_b_transpose_p_for_one_and_for_two_inputs():
+    """F = −BᵀP (eq:F), B given as a column, as a vector (one input) or with two inputs."""
+    B1 = np.array([[0.5], [-1.5]])
+    np.testing.assert_allclose(feedback_gain(P, B1), -(B1.T @ P), rtol=1e-15)
+    np.testing.assert_allclose(feedback_gain(P, B1.ravel()), -(B1.T @ P), rtol=1e-15)
+    B2 = np.array([[0.5, 1.0], [-1.5, 0.25]])
+    F = feedback_gain(P, B2)
+    assert F.shape == (2, 2)
+    np.testing.assert_allclose(F, [[-(0.5 * 2.0 - 1.5 * 0.3), -(0.5 * 0.3 - 1.5 * 1.0)],
+                                   [-(1.0 * 2.0 + 0.25 * 0.3), -(1.0 * 0.3 + 0.25 * 1.0)]], rtol=1e-15)
+
+
+def test_the_designs_defaults_are_the_documented_ones():
+    """lmi_design's margin is LMI_MARGIN = 1e-6 (above the solvers' 1e-8, its comment); riccati_design's α is 0.1,
+    the paper's (as lmi_design's)."""
+    import inspect
+
+    from petlab.design import LMI_MARGIN, lmi_design, riccati_design
+
+    assert LMI_MARGIN == 1e-6 and inspect.signature(lmi_design).parameters["margin"].default == LMI_MARGIN
+    cfg = petlab.load_paper_example()
+    res = riccati_design(cfg.A, cfg.B)
+    assert res.alpha == 0.1 == inspect.signature(lmi_design).parameters["alpha"].default
+    np.testing.assert_allclose(res.P, riccati_design(cfg.A, cfg.B, alpha=0.1).P, rtol=0, atol=0)
