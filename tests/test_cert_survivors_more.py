@@ -58,3 +58,14 @@ def test_a_modes_selection_is_the_identitys_columns_of_its_coordinates(two_agent
     for j, i in enumerate(cols):
         want[i, j] = 1.0
     np.testing.assert_array_equal(selection(dl, flight), want)
+
+
+def test_an_infeasible_search_ends_at_the_documented_rate_floor(two_agents):
+    """Past what holds (σ = 50 on the two agents), the rate search tries 1e-3 1/s last (RATE_FLOOR, documented as
+    the smallest useful decay rate) and says so."""
+    from petlab.certificates import RATE_FLOOR, certify
+
+    assert RATE_FLOOR == 1e-3
+    cert = certify(two_agents, "theorem2", sampling_period=H, sigma=50.0, eta=1.0)
+    assert cert.status == "infeasible"
+    assert "for any decay rate ≥ 0.001 1/s" in cert.message
