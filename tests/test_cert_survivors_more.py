@@ -69,3 +69,17 @@ def test_an_infeasible_search_ends_at_the_documented_rate_floor(two_agents):
     cert = certify(two_agents, "theorem2", sampling_period=H, sigma=50.0, eta=1.0)
     assert cert.status == "infeasible"
     assert "for any decay rate ≥ 0.001 1/s" in cert.message
+
+
+def test_the_rate_search_stops_within_its_documented_tolerance(two_agents):
+    """The golden section over the rate stops when its inner points' V_inf agree within 1 % (SEARCH_RTOL): the
+    certificate's V_inf is within 2 % of the best of the rates around it (both inner points may miss the top by 1 %)."""
+    from petlab.certificates import SEARCH_RTOL, certify
+
+    assert SEARCH_RTOL == 0.01
+    cert = certify(two_agents, "theorem2", sampling_period=H, sigma=0.3, eta=1.0)
+    assert cert.certified, cert.message
+    others = [certify(two_agents, "theorem2", sampling_period=H, sigma=0.3, eta=1.0, rate=f * cert.rate)
+              for f in (0.9, 0.95, 1.05, 1.1)]
+    best = min(o.V_inf for o in others if o.certified)
+    assert cert.V_inf <= best * (1 + 0.02)
