@@ -1,9 +1,10 @@
 """Survivors of design.py's mutation run (data/mutation/), each killed by what it got wrong."""
 
 import numpy as np
+import pytest
 
 import petlab
-from petlab.design import feedback_gain
+from petlab.design import feedback_gain, lmi_design
 
 P = np.array([[2.0, 0.3], [0.3, 1.0]])
 
@@ -32,3 +33,20 @@ def test_the_designs_defaults_are_the_documented_ones():
     res = riccati_design(cfg.A, cfg.B)
     assert res.alpha == 0.1 == inspect.signature(lmi_design).parameters["alpha"].default
     np.testing.assert_allclose(res.P, riccati_design(cfg.A, cfg.B, alpha=0.1).P, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("alpha", [0.1, 0.3])
+def test_the_lmi_design_sits_on_its_margin_and_its_normalisation(alpha):
+    """max t subject to tI ⪯ W ⪯ I and sym(AW + WAᵀ − 2BBᵀ + 2αW) ⪯ −LMI_MARGIN·I (eq:LMI in W = P⁻¹): at the
+    paper's example both the normalisation (λ_max(W) = 1) and the LMI's margin (−1e-6) are active; recomputed here
+    from P with numpy, and eq:LMI itself holds for P."""
+    cfg = petlab.load_paper_example()
+    A, B = np.asarray(cfg.A), np.asarray(cfg.B)
+    res = lmi_design(A, B, alpha)
+    P = res.P
+    W = np.linalg.inv(P)
+    L = A @ W + W @ A.T - 2 * B @ B.T + 2 * alpha * W
+    assert np.linalg.eigvalsh((L + L.T) / 2)[-1] == pytest.approx(-1e-6, rel=0.01)
+    assert np.linalg.eigvalsh(W)[-1] == pytest.approx(1.0, rel=1e-6)
+    M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
+    assert np.linalg.eigvalsh((M + M.T) / 2)[-1] < 0 and res.max_eig == pytest.approx(np.linalg.eigvalsh(M)[-1])
