@@ -50,3 +50,17 @@ def test_the_lmi_design_sits_on_its_margin_and_its_normalisation(alpha):
     assert np.linalg.eigvalsh(W)[-1] == pytest.approx(1.0, rel=1e-6)
     M = P @ A + A.T @ P - 2 * P @ B @ B.T @ P + 2 * alpha * P
     assert np.linalg.eigvalsh((M + M.T) / 2)[-1] < 0 and res.max_eig == pytest.approx(np.linalg.eigvalsh(M)[-1])
+
+
+def test_verify_lmi_takes_half_the_largest_alpha_and_refuses_what_is_not_a_design():
+    """Without α, verify_lmi checks α = max_alpha / 2; P must be positive definite and α > 0."""
+    from petlab.design import max_alpha, verify_lmi
+
+    cfg = petlab.load_paper_example()
+    A, B, P = np.asarray(cfg.A), np.asarray(cfg.B), np.asarray(cfg.P)
+    res = verify_lmi(P, A, B)
+    assert res.alpha == pytest.approx(max_alpha(P, A, B) / 2, rel=1e-12) and res.status == "verified"
+    with pytest.raises(petlab.PetlabValueError, match="alpha"):
+        verify_lmi(P, A, B, alpha=0.0)
+    with pytest.raises(petlab.PetlabValueError, match="P must be .*positive definite"):
+        verify_lmi(-P, A, B, alpha=0.1)
