@@ -201,3 +201,12 @@ def test_a_repeated_instant_is_allowed_in_the_continuous_flow(weighted, rng):
     res = petlab.simulate_continuous(weighted, x0, t)
     want = np.array([sla.expm(weighted.Ac * s) @ x0.ravel() for s in t]).reshape(4, 5, 2)
     np.testing.assert_allclose(res.x, want, rtol=1e-9, atol=1e-12)
+
+
+def test_a_system_without_p_is_designed_at_alpha_one_tenth():
+    """MultiAgentSystem without P and α: P from eq:LMI at α = 0.1 (lmi_design's default, the paper's)."""
+    from petlab.design import lmi_design
+
+    sys_ = petlab.MultiAgentSystem((A, B), petlab.Graph.from_edges(EDGES, weights=WEIGHTS))
+    np.testing.assert_allclose(sys_.P, lmi_design(A, B, 0.1).P, rtol=1e-9)
+    assert sys_.lmi.alpha == 0.1
