@@ -83,3 +83,13 @@ def test_the_rate_search_stops_within_its_documented_tolerance(two_agents):
               for f in (0.9, 0.95, 1.05, 1.1)]
     best = min(o.V_inf for o in others if o.certified)
     assert cert.V_inf <= best * (1 + 0.02)
+
+
+def test_a_trace_delay_model_covers_zero_up_to_its_largest_delay():
+    """A delay model other than FixedDelay/RandomDelay (here a TraceDelay with max_seconds) gives the set [0, its
+    largest]: p_min = 0, p_max = its largest in sampling periods, its own mode."""
+    from petlab.certificates.modes import delay_set
+    from petlab.delays import TraceDelay
+
+    ds = delay_set(TraceDelay(lambda s, r, k, rng: 0.004, max_seconds=0.004, mode="same"), H)
+    assert (ds.p_min, ds.p_max, ds.mode) == (0, 2, "same")
