@@ -1140,6 +1140,9 @@ def main(argv=None):
     ap.add_argument("--tests-of", metavar="REV", help="use only the test files of this git revision (a first run)")
     args = ap.parse_args(argv)
     args.modules = args.modules or default_modules()
+    unknown = [m for m in args.modules if m != "kernel" and not _known(m)]
+    if unknown:
+        sys.exit(f"mutation: unknown module {', '.join(unknown)}; known: {', '.join(default_modules())}")
     os.chdir(ROOT)
     if args.tests_of:
         import subprocess
@@ -1150,9 +1153,6 @@ def main(argv=None):
     sys.path.insert(0, str(TESTS))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    unknown = [m for m in args.modules if m != "kernel" and not _known(m)]
-    if unknown:
-        sys.exit(f"mutation: unknown module {', '.join(unknown)}; known: {', '.join(default_modules())}")
     if args.list:
         for m in args.modules:
             tree = ast.parse(_source(m).read_text())

@@ -21,6 +21,7 @@ def fake_root(tmp_path, monkeypatch):
     (cert / "verify.py").write_text("")
     (cert / "edge.py").write_text("def f(x):\n    return x + 1 if x > 0 else -x\n")
     monkeypatch.setattr(mutate, "ROOT", tmp_path)
+    monkeypatch.chdir(tmp_path)  # main() changes to ROOT: the working directory is restored after the test
     return tmp_path
 
 
