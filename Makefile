@@ -217,14 +217,17 @@ APP_PORT ?= 8866
 app: $(STAMP) ## serve the interactive explorer as a web app (Voila) on http://127.0.0.1:$(APP_PORT)/
 	cd app && ../$(BIN)/voila explorer.ipynb --port=$(APP_PORT) --no-browser --Voila.ip=127.0.0.1  # reads app/voila.json
 
-# -- mutation score (issue 20): tests/mutate.py mutates the modules that decide results in memory and runs their
-# fast tests against each mutant (slow: an hour or more on two cores; not part of `make test`).  MUTATION_MODULES= picks some
-# (bounds strategies literature preflight report claims kernel); MUTATION_ARGS="--sample K" tests every K-th mutant only.
+# -- mutation score (issues 20, 30): tests/mutate.py mutates the modules that decide results in memory and runs, for
+# each mutant, the fast tests that ran its line.  `make mutation` runs every module that decides a result (tests/mutate.py
+# SCOPE, every module of petlab/certificates/ added since, the kernel), 1 mutant in 2; `make mutation
+# MUTATION_MODULES="certificates.verify kernel"` runs those only (a new module of petlab/certificates/ by its name),
+# MUTATION_ARGS="--sample 2 --resume" continues an interrupted run, "--sample 2 --retest" runs the survivors again.
+# Not part of `make test`: CPU-heavy, niced, each child's address space capped (4 GiB, two at a time).
 MUTATION_MODULES ?=
-MUTATION_ARGS ?=
+MUTATION_ARGS ?= --sample 2
 .PHONY: mutation
-mutation: $(STAMP) ## mutation score of bounds, strategies, literature, preflight, the report's statuses, the claim registry (products/claims.py) and the kernel; writes data/mutation/
-	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 10 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
+mutation: $(STAMP) ## mutation score of every module that decides a result (tests/mutate.py); writes data/mutation/
+	PETLAB_SAVE=0 OPENBLAS_NUM_THREADS=1 nice -n 19 $(PY) tests/mutate.py $(MUTATION_MODULES) $(MUTATION_ARGS) --out data/mutation
 
 # -- certificates (issue 22): S-procedure certificates of the paper's example, the certified trade-off ----------
 # `make certify` recomputes data/certificates/ only when its inputs change (inputs.json, as the atlas);
