@@ -416,12 +416,13 @@ def delayed_certificate_case(*, quick=False, repeats=1, log=print) -> dict:
         row = {"system": name, "N": system.N, "sigma": sigma, "rule": "theorem3-state:dead_time=7",
                "transitions": size["lmis"], "modes": size["modes"], "wall_s": t, "wall_runs_s": ts,
                "status": cert.status, "method": cert.method, "rate": cert.rate, "solves": cert.solves,
-               "ultimate_disagreement": math.sqrt(cert.intersample_bound) if cert.certified else None,
+               "ultimate_disagreement": (math.sqrt(cert.intersample_bound)  # a path's storage "none": no bound
+                                         if cert.certified and cert.intersample_bound is not None else None),
                "margin_lmi": cert.margins.get("lmi"), "goal_s": 60.0 if system.N == 4 else 600.0}
         rows.append(row)
         log(f"case 8 {name} (N = {system.N}) σ = {sigma}, paper's delays: {size['lmis']:.3g} transitions: "
             f"{cert.status} ({cert.method}) in {t:.1f} s" + (f", ultimate max|xi-xj| <= {row['ultimate_disagreement']:.4g}"
-                                                            if cert.certified else ""))
+                                                            if row["ultimate_disagreement"] is not None else ""))
     return {"rows": rows, "goal": "the paper's example with its delays in ≤ 60 s; a path of 10 within 10 minutes"}
 
 
