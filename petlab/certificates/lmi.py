@@ -27,6 +27,7 @@ three minutes (its factorisation of the dense cones), the numbers the docs page 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -511,6 +512,26 @@ _SDPA_SOLVED = ("pdOPT", "pdFEAS", "pFEAS")
 _SDPA_INFEASIBLE = ("pINF_dFEAS", "dUNBD", "pdINF")
 
 
+@contextlib.contextmanager
+def _quiet_fd(fd: int):
+    """Send the file descriptor ``fd`` to the null device while the block runs (SDPA's C++ code writes its
+    step-length notes straight to the process's stdout, past ``print: no``; they are the solver's path, not
+    results, and would land in whatever captures the process's output)."""
+    import os
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 def _solve_sdpa(builder: Builder, kappa: float) -> tuple:
     """SDPA through sdpa-python (``sdpap``): ``(status, x, raw status, iterations)``."""
     import warnings
@@ -520,8 +541,8 @@ def _solve_sdpa(builder: Builder, kappa: float) -> tuple:
     from sdpap import SymCone
 
     AA, bb, q, nl, sizes = _sdpa_form(builder, kappa)
-    with warnings.catch_warnings():  # its own recomputation of the feasibility errors: the re-check decides
-        warnings.simplefilter("ignore", RuntimeWarning)
+    with warnings.catch_warnings(), _quiet_fd(1), _quiet_fd(2):  # its C++ notes go to the process's own stdout
+        warnings.simplefilter("ignore", RuntimeWarning)  # its own recomputation of the feasibility errors
         x, _, _, _, info = sdpap.solve(AA, sp.csc_matrix(bb).T, sp.csc_matrix(q).T, SymCone(f=AA.shape[1]),
                                        SymCone(l=nl, s=sizes), {"print": "no", "numThreads": 1})
     raw = str(info.get("phasevalue", "noINFO"))

@@ -349,9 +349,10 @@ def verify_certificate(cert) -> Verification:
     (True, True)
     """
     from .._validate import PetlabTypeError
-    from .certificate import Certificate
 
-    if not isinstance(cert, Certificate):
+    # by its fields, not isinstance: certificate.py imports this module (Certificate.at_eta re-checks), and an
+    # import back would be a circle
+    if not all(hasattr(cert, a) for a in ("problem", "storages", "rate", "multipliers", "loop", "sampling_period")):
         raise PetlabTypeError(f"cert must be a petlab.certificates.Certificate; got {type(cert).__name__}")
     prob = cert.problem
     if cert.storages is None or prob is None or cert.rate is None or cert.multipliers is None:
