@@ -36,18 +36,6 @@ templates_path = ["_templates"]  # relative to this folder
 # -- warnings: the build runs with -W -n; every reference to a petlab object must resolve
 nitpicky = True
 suppress_warnings = []
-# The class attributes listed in a numpydoc "Attributes" section are rendered as a list without a target of
-# their own (numpydoc_show_class_members = False), so a reference to one has nothing to resolve to. It is
-# documented on its class's entry (petlab.Strategy, "Attributes"); the reference in petlab.simulate's
-# docstring names it. Give it a target in the API pages and remove this line.
-nitpick_ignore = [("py:attr", "petlab.Strategy.sigma_limit")]
-# References without a target in the docstrings of the modules issue 29 added (petlab.certificates: lmi,
-# agents, product, decomposed): short names of methods and attributes the API pages do not index. Fixing the
-# docstrings is a one-line edit each, but any edit of petlab/certificates/* makes `make certify` (about an hour
-# on 2 cores) stale by its recorded hashes, so they wait for the next recompute of the certificates; then these
-# lines go.
-nitpick_ignore += [("py:meth", "Builder.solve"), ("py:meth", "summary"), ("py:attr", "AgentPieces.zeroed"),
-                   ("py:attr", "lmis"), ("py:meth", "ProductIndex.transitions")]
 
 # -- autodoc / numpydoc
 autodoc_typehints = "none"  # the numpydoc sections carry the types

@@ -284,8 +284,9 @@ class Method:
                        intersample_bound=s["intersample_bound"], rate=s["rate"], solves=s["solves"],
                        solve_s=s["solve_s"])
 
-    def max_sigma(self, req: Request, sigma_hi: float = 1.0, tol: float = 1e-2) -> SigmaOutcome:
-        """``petlab.max_sigma`` for the request's rule at h (σ in (0, ``sigma_hi``), the range of ``make certify``)."""
+    def max_sigma(self, req: Request, sigma_hi: float | None = None, tol: float = 1e-2) -> SigmaOutcome:
+        """``petlab.max_sigma`` for the request's rule at h: σ in (0, ``sigma_hi``), by default with no upper end
+        (the bracket grows from 0.5, as in ``make certify``; the LMIs do not need σ < 1)."""
         import petlab
 
         try:
@@ -294,7 +295,8 @@ class Method:
         except PetlabValueError as exc:
             return SigmaOutcome(NOT_COVERED, _one_line(exc))
         if s.sigma_max is None:
-            return SigmaOutcome("none", f"no σ in (0, {sigma_hi:g}) has a certificate ({s.certificate.status})",
+            where = f"in (0, {sigma_hi:g})" if sigma_hi is not None else f"down to {s.bracket[1]:.4g}"
+            return SigmaOutcome("none", f"no σ {where} has a certificate ({s.certificate.status})",
                                 bracket_high=float(s.bracket[1]), solve_s=s.solve_s)
         return SigmaOutcome("found", f"σ_max {s.sigma_max:.4g} (no certificate at {s.bracket[1]:.4g})",
                             sigma_max=float(s.sigma_max), bracket_high=float(s.bracket[1]), solve_s=s.solve_s)

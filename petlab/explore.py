@@ -28,6 +28,7 @@ with the fewest broadcasts (the trade-off of ``make certify``), and a button mov
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -407,7 +408,10 @@ class Explorer(_widget_base().VBox):
             "eta": w.FloatSlider(value=start["eta"], min=eta_step * max(1, round(eta0 / 20 / eta_step)),
                                  max=eta_step * round(max(eta0, start["eta"]) * 5 / eta_step), step=eta_step,
                                  description="η", readout_format=_readout(eta_step), **slider),
-            "sigma": w.FloatSlider(value=start["sigma"], min=0.05, max=0.95, step=sigma_step, description="σ",
+            # σ past 1: the LMIs do not need σ < 1 (the paper's theorems do), and the certified σ_max of the paper's
+            # rules is 1.5–3.3 at its h; a value beyond the range (typed, or the design's) widens it (_fit)
+            "sigma": w.FloatSlider(value=start["sigma"], min=0.05, max=max(5.0, start["sigma"]), step=sigma_step,
+                                   description="σ",
                                    readout_format=_readout(sigma_step), **slider),
             "b": w.SelectionSlider(options=_options([0.1, 0.3, 1.0, 3.0, 10.0], start["b"]), value=start["b"],
                                    description="b", **slider),
@@ -710,8 +714,12 @@ def _certificate_html(req, cert, smax, design, started: int, running) -> str:
             verdict = (f"<b>{cert.status}</b>: ultimately max‖x<sub>i</sub> − x<sub>j</sub>‖ ≤ {cert.ultimate:.4g} "
                        "(the green band and line)" if cert.ultimate is not None else
                        f"<b>{cert.status}</b>: {_html(_without_status(cert))}")
-            verdict += {"table": " [from data/certificates]", "rescaled": " [the certificate at another η, rescaled]"
-                        }.get(source, "")
+            if source == "table":
+                verdict += " [from data/certificates]"
+            elif source == "rescaled" and cert.ultimate is not None:
+                verdict += " [the certificate at another η, rescaled]"
+            elif source == "rescaled" and cert.status in ("infeasible", "inconclusive"):
+                verdict += " [solved at another η: the LMIs do not involve η]"
         text = f"<b>Certificate</b> ({what}): {verdict}"
         text += "<br>" + _sigma_html(smax, cert)
         text += "<br>" + _design_html(design)
@@ -730,8 +738,9 @@ def _sigma_html(smax, cert=None) -> str:
     if smax is None:
         return "σ<sub>max</sub> for this rule and h: searching…"
     if smax.status == "found":
-        if smax.bracket_high is not None and smax.bracket_high >= 1.0:
-            return f"σ<sub>max</sub> ≥ {smax.sigma_max:.4g}: every σ tried below 1 is certified (σ ≤ {smax.sigma_max:.4g})"
+        if smax.bracket_high is not None and math.isinf(smax.bracket_high):
+            return (f"σ<sub>max</sub> ≥ {smax.sigma_max:.4g}: every σ tried is certified (the search stops at "
+                    f"{smax.sigma_max:.4g})")
         return (f"σ<sub>max</sub> = {smax.sigma_max:.4g} for this rule and h (none certified at "
                 f"{smax.bracket_high:.4g})")
     if cert is not None and smax.message == cert.message:

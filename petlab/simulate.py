@@ -576,7 +576,7 @@ def simulate(
         η > 0 of eq:DecCond / eq:CondDelay.
     sigma : float
         σ > 0 of eq:DecCond / eq:CondDelay.  The kernel runs any σ > 0: Theorems 2 and 3 state their guarantee
-        for 0 < σ < 1, and a rule that is undefined beyond some σ says so (:attr:`petlab.Strategy.sigma_limit`).
+        for 0 < σ < 1, and a rule that is undefined beyond some σ says so (``Strategy.sigma_limit``).
     b : float
         b > 0 of eq:kekz / eq:deltadel.
     delay_bound : float, optional

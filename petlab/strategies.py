@@ -360,7 +360,7 @@ def sigma_limits(strategy) -> dict:
     Parameters
     ----------
     strategy : Strategy
-        A rule (its :attr:`Strategy.sigma_limit`).
+        A rule (its ``Strategy.sigma_limit``).
 
     Returns
     -------

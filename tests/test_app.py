@@ -60,6 +60,22 @@ def _band_pixels(page) -> int:
     return int((np.abs(left - BAND).max(axis=2) <= 3).sum())
 
 
+def _table_row(name, **match) -> dict:
+    """The first row of ``data/certificates/<name>.csv`` whose columns have the given values (as text)."""
+    import csv
+
+    with open(ROOT / "data" / "certificates" / f"{name}.csv", newline="", encoding="utf-8") as f:
+        return next(r for r in csv.DictReader(f) if all(r[k] == v for k, v in match.items()))
+
+
+def _sigma_max_shown(text: str) -> float | None:
+    """The σ_max a certificate line states ("σmax = 0.06396 for this rule"), or None."""
+    import re
+
+    m = re.search(r"σmax = ([0-9.e+-]+) for this rule", text)
+    return float(m.group(1)) if m else None
+
+
 def _cert(ex, what, done, timeout=240.0):
     return ex.wait(lambda s: s["cert"] is not None and done(s["cert"]), what, timeout)
 
@@ -94,7 +110,12 @@ def test_app_redraws_and_shows_what_is_certified():
         s = ex.change(s, [ex.keys("d (s)", "ArrowLeft", 2), ex.select("relative:models=1"), ex.type("σ", 0.05)],
                       {"strategy": "relative-model", "sigma": 0.05})
         s = _cert(ex, "certified at σ = 0.05", lambda c: c["status"] == "certified")
-        _cert(ex, "σ_max", lambda c: "= 0.06396" in c["text"])  # σ_max of the rule at h, searched in the background
+        # σ_max of the rule at h, searched in the background (tolerance 1 %): inside the bracket of make certify's
+        # search (tolerance 0.1 %), [σ_max, σ_bracket_high), widened by the explorer's tolerance
+        row = _table_row("certificates", rule="relative", delays="none", case="sigma_max")
+        lo, hi = float(row["sigma_max"]), float(row["sigma_bracket_high"])
+        shown = _sigma_max_shown(_cert(ex, "σ_max", lambda c: _sigma_max_shown(c["text"]) is not None)["cert"]["text"])
+        assert lo * (1 - 0.011) <= shown <= hi, (shown, lo, hi)
         bound = float(s["cert"]["bound"])
         assert _band_pixels(page) > 1000
         page.screenshot(path=str(SCREENSHOTS / "app_certified.png"))
@@ -111,10 +132,11 @@ def test_app_redraws_and_shows_what_is_certified():
         page.wait_for_timeout(300)
         assert _band_pixels(page) < 50
         page.screenshot(path=str(SCREENSHOTS / "app_infeasible.png"))
-        # a solve in flight (Theorem 2's rule at σ = 0.1: not in the tables) does not hold up a redraw: η's picture
-        # comes while it runs
+        # a job in flight does not hold up a redraw: the new rule starts the certificate at σ = 0.1 (not in the tables)
+        # and then the rule's σ_max search (many solves); on a quiet machine the first can end before any redraw
+        # shows it (CI saw that), so the test waits for either and draws η's picture while it runs
         s = ex.change(s, [ex.select("theorem2")], {"strategy": "theorem2", "sigma": 0.1})
-        s = _cert(ex, "a solve running", lambda c: c["running"] == "certificate", 60)
+        s = _cert(ex, "a solve running", lambda c: c["running"] in ("certificate", "sigma_max"), 60)
         s2 = ex.change(s, [ex.type("η", 10.85)], {"eta": 10.85})
         assert s2["cert"]["running"] in ("certificate", "sigma_max")  # drawn while a solve (or the σ_max after it) runs
         _cert(ex, "certified at σ = 0.1", lambda c: c["status"] == "certified")
@@ -122,8 +144,11 @@ def test_app_redraws_and_shows_what_is_certified():
         page.locator("button.petlab-explore-apply").click()
         s = _cert(ex, "the design's certificate", lambda c: c["status"] == "certified" and c["bound"] != ""
                   and float(c["bound"]) <= 1.0, 120)
-        s = ex.wait(lambda st: st["sigma"] == 0.8955 and st["eta"] == 0.4781, "the design's σ and η")
-        assert ex.readout("σ") == 0.8955 and ex.readout("η") == 0.4781
+        # the design is make certify's for Theorem 2 and D = 1 (tradeoff.csv): σ past 1 (the slider widens to it)
+        row = _table_row("tradeoff", rule="theorem2", delays="none", target="1")
+        sigma, eta = float(row["sigma"]), float(row["eta"])
+        s = ex.wait(lambda st: st["sigma"] == sigma and st["eta"] == eta, "the design's σ and η")
+        assert ex.readout("σ") == sigma and ex.readout("η") == eta
         page.screenshot(path=str(SCREENSHOTS / "app_design.png"))
         # a σ not solved yet: the time from the key press to its certificate on the page (measured, not asserted)
         t1 = time.perf_counter()

@@ -15,7 +15,7 @@ arrivals (eq:zidelay), so its quadratic form depends on the arrival bits of the 
 Everything here is in the coordinates ``ξ̂ = T̂ξ``: the disagreement as the differences x_parent − x_v along a
 BFS spanning tree (:attr:`~petlab.certificates.Loop.spanning_tree`; on a path every map is banded), e and d
 unchanged.  Entries of ``T̂ F T̂⁻¹`` below 1e-13 of its largest are round-off of the change of coordinates and are
-set to zero (:attr:`AgentPieces.zeroed` records the largest): the SDP's model only — every re-check is on the
+set to zero (``AgentPieces.zeroed`` records the largest): the SDP's model only — every re-check is on the
 loop's own maps in ξ.
 """
 

@@ -160,7 +160,7 @@ class Certificate:
 
     #: Longest default attack run (sampling periods).
     ATTACK_STEPS = 4000
-    #: The keys of :meth:`summary`.
+    #: The keys of ``summary()``.
     SUMMARY_KEYS = ("status", "message", "strategy", "sampling_period", "sigma", "eta", "b", "delay_bound", "rate",
                     "lam", "c", "V_inf", "intersample_factor", "intersample_grid", "pair_bound", "intersample_bound",
                     "solve_s", "solves", "solver", "regions", "method")

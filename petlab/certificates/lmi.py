@@ -39,7 +39,7 @@ from .._validate import as_choice
 
 __all__ = ["Sym", "Sel", "Cross", "Scal", "Builder", "LMI_BACKENDS", "lmi_backend", "sdpa_available"]
 
-#: The backends of :meth:`Builder.solve`: ``"auto"`` is SDPA when ``sdpa-python`` is importable, else Clarabel.
+#: The backends of ``Builder.solve``: ``"auto"`` is SDPA when ``sdpa-python`` is importable, else Clarabel.
 LMI_BACKENDS = ("auto", "SDPA", "CLARABEL")
 SQRT2 = math.sqrt(2.0)
 
@@ -59,7 +59,7 @@ def sdpa_available() -> bool:
 
 
 def lmi_backend(backend: str = "auto") -> str:
-    """The backend :meth:`Builder.solve` uses for ``backend`` (``"auto"``: SDPA if importable, else Clarabel).
+    """The backend ``Builder.solve`` uses for ``backend`` (``"auto"``: SDPA if importable, else Clarabel).
 
     Parameters
     ----------
@@ -271,7 +271,7 @@ class Builder:
         margin : (int, float), optional
             ``(t, ε)``: the solver's margin ``ε·x_t·I`` (left out by :meth:`evaluate`).
         tag : object, optional
-            Kept with the LMI (:attr:`lmis`).
+            Kept with the LMI (``Builder.lmis``).
         """
         terms = tuple(terms)
         self.lmis.append(LMI(size, terms, None if const is None else np.asarray(const, float), margin, tag))
@@ -410,7 +410,7 @@ class Builder:
         Parameters
         ----------
         lmi : LMI
-            One of :attr:`lmis`.
+            One of ``Builder.lmis``.
         x : (n,) ndarray
         kappa : float
 

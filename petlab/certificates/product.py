@@ -2,7 +2,7 @@
 
 A transition of the network is one transition of every agent (:class:`~petlab.certificates.modes.LocalTransition`),
 so it is a row of local indices ``K[t] = (k_1, …, k_N)`` and the whole set is the product of the agents' lists
-(:meth:`ProductIndex.transitions`), or a uniform sample of it (:meth:`ProductIndex.sample`) when it is too large to
+(``ProductIndex.transitions``), or a uniform sample of it (:meth:`ProductIndex.sample`) when it is too large to
 enumerate.  A mode of the network is a row of local mode indices.  The storage of a decomposed certificate in a
 mode is ``P_m = T_mᵀ(P_0 + Σ_j E_j(m_j))T_m`` (:class:`DecomposedStorage`, E_j agent j's block embedded in ξ), so
 every storage a batch of transitions needs is one gather and one sum.

@@ -588,8 +588,15 @@ def _bisected(test, sigma_hi: float, tol: float) -> tuple:
     if top.certified:
         return s, hi, top, low_fail
     # stop at the bracket's tolerance, or when no σ down to SIGMA_FLOOR·σ_hi has a certificate (sigma_max None)
-    while hi - lo > tol * hi and (lo > 0 or hi > SIGMA_FLOOR * sigma_hi):
-        mid = 0.5 * (lo + hi)
+    return _bisect(test, lo, hi, lo_cert, low_fail, tol, lambda lo, hi: 0.5 * (lo + hi),
+                   lambda lo, hi: lo > 0 or hi > SIGMA_FLOOR * sigma_hi)
+
+
+def _bisect(test, lo, hi, lo_cert, low_fail, tol, middle, go_on=lambda lo, hi: True) -> tuple:
+    """``(lo, hi, certificate at lo, last failure)``: the bracket ``[lo, hi)`` narrowed to ``tol · hi`` at the
+    points ``middle(lo, hi)``, while ``go_on(lo, hi)``."""
+    while hi - lo > tol * hi and go_on(lo, hi):
+        mid = middle(lo, hi)
         cert = test(mid)
         if cert.certified:
             lo, lo_cert = mid, cert
@@ -619,14 +626,7 @@ def _grown_bracket(test, start: float, tol: float) -> tuple:
             hi, low_fail = hi / SIGMA_GROWTH, cert
     if lo is None:
         return 0.0, hi, None, low_fail
-    while hi - lo > tol * hi:
-        mid = math.sqrt(lo * hi)
-        cert = test(mid)
-        if cert.certified:
-            lo, lo_cert = mid, cert
-        else:
-            hi, low_fail = mid, cert
-    return lo, hi, lo_cert, low_fail
+    return _bisect(test, lo, hi, lo_cert, low_fail, tol, lambda lo, hi: math.sqrt(lo * hi))
 
 
 def max_sigma(system, strategy="theorem2", *, sampling_period: float, eta: float = 0.0, b: float = 1.0,

@@ -187,7 +187,11 @@ class SplitLMI:
         -------
         list of float
         """
-        return [max(float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats) for _, mats in self.pieces]
+        return [max(t) for t in self._piece_tops()]
+
+    def _piece_tops(self) -> list:
+        """The largest eigenvalue of each matrix of each piece (symmetrised), one list per piece."""
+        return [[float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats] for _, mats in self.pieces]
 
     def label_of(self, k: int = 0) -> str:
         """Its label.
@@ -215,7 +219,7 @@ class SplitLMI:
         -------
         str
         """
-        tops = [[float(np.linalg.eigvalsh((X + X.T) / 2)[-1]) for X in mats] for _, mats in self.pieces]
+        tops = self._piece_tops()
         k = int(np.argmax([max(t) for t in tops]))
         return f" (the largest: {self.pieces[k][0]} ({', '.join(f'{t:.3g}' for t in tops[k])}))"
 
