@@ -111,10 +111,11 @@ def test_app_redraws_and_shows_what_is_certified():
         page.wait_for_timeout(300)
         assert _band_pixels(page) < 50
         page.screenshot(path=str(SCREENSHOTS / "app_infeasible.png"))
-        # a solve in flight (Theorem 2's rule at σ = 0.1: not in the tables) does not hold up a redraw: η's picture
-        # comes while it runs
+        # a job in flight does not hold up a redraw: the new rule starts the certificate at σ = 0.1 (not in the tables)
+        # and then the rule's σ_max search (many solves, seconds to minutes); on a quiet machine the first can end
+        # before any redraw shows it (CI saw that), so the test waits for either and draws η's picture while it runs
         s = ex.change(s, [ex.select("theorem2")], {"strategy": "theorem2", "sigma": 0.1})
-        s = _cert(ex, "a solve running", lambda c: c["running"] == "certificate", 60)
+        s = _cert(ex, "a solve running", lambda c: c["running"] in ("certificate", "sigma_max"), 60)
         s2 = ex.change(s, [ex.type("η", 10.85)], {"eta": 10.85})
         assert s2["cert"]["running"] in ("certificate", "sigma_max")  # drawn while a solve (or the σ_max after it) runs
         _cert(ex, "certified at σ = 0.1", lambda c: c["status"] == "certified")
