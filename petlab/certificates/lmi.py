@@ -28,6 +28,7 @@ three minutes (its factorisation of the dense cones), the numbers the docs page 
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import time
 from dataclasses import dataclass
@@ -541,7 +542,9 @@ def _solve_sdpa(builder: Builder, kappa: float) -> tuple:
     from sdpap import SymCone
 
     AA, bb, q, nl, sizes = _sdpa_form(builder, kappa)
-    with warnings.catch_warnings(), _quiet_fd(1), _quiet_fd(2):  # its C++ notes go to the process's own stdout
+    # its C++ notes go to the process's own stdout (fd 1); its Python layer prints an ARPACK failure of its own
+    # recomputation of the feasibility errors (sys.stdout): the solver's path, not results (the re-check decides)
+    with warnings.catch_warnings(), _quiet_fd(1), _quiet_fd(2), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore", RuntimeWarning)  # its own recomputation of the feasibility errors
         x, _, _, _, info = sdpap.solve(AA, sp.csc_matrix(bb).T, sp.csc_matrix(q).T, SymCone(f=AA.shape[1]),
                                        SymCone(l=nl, s=sizes), {"print": "no", "numThreads": 1})
