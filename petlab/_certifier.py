@@ -47,7 +47,7 @@ import numpy as np
 from ._validate import PetlabValueError
 
 __all__ = ["NOT_COVERED", "CERTIFYING", "Request", "Outcome", "SigmaOutcome", "Design", "Method", "LatestWins",
-           "Certifier", "seed_rows", "tables_module", "RELATIVE_MODELS"]
+           "Certifier", "seed_rows", "tables_module", "RELATIVE_MODELS", "delays_key", "with_delays"]
 
 #: The status of a setting the certificate method refuses (its message says why).
 NOT_COVERED = "not covered"
@@ -73,6 +73,20 @@ def rule_spec(rule: str, eta: float) -> str:
     if rule == RELATIVE_MODELS:
         return tables_module().rule_strategy("relative", eta)
     return rule
+
+
+def delays_key(cfg) -> tuple | None:
+    """The hashable description of a configuration's ``[delays]`` in a :class:`Request` (None: no delays)."""
+    if cfg.delay_bound == 0:
+        return None
+    return (None if cfg.delay_set is None else tuple(cfg.delay_set), cfg.delay_fixed, cfg.delay_mode)
+
+
+def with_delays(cfg, rule: str, eta: float, sigma: float, b: float | None = None) -> "Request":
+    """The :class:`Request` of ``rule`` at σ and η on ``cfg``'s h, d and delays (``b``: the configuration's)."""
+    key = delays_key(cfg)
+    return Request(rule, float(sigma), float(eta), float(cfg.b if b is None else b), float(cfg.sampling_period),
+                   float(cfg.delay_bound), delays=key, model=None if key is None else cfg.delay_model())
 
 
 def table_rule(rule: str) -> str | None:
@@ -167,7 +181,7 @@ class SigmaOutcome:
     status: str
     message: str
     sigma_max: float | None = None
-    bracket_high: float | None = None
+    bracket_high: float | None = None  # None: not known (a row of the tables, which keep σ_max only)
     solve_s: float = 0.0
     source: str = "solved"
 
@@ -351,7 +365,8 @@ def _run_job(job):
 # seeds: the committed tables of make certify
 # ------------------------------------------------------------------------------------------------
 def seed_rows(folder) -> dict:
-    """The rows of ``certificates.csv`` and ``tradeoff.csv`` in ``folder`` (``data/certificates/``), as dicts.
+    """The rows of ``certificates.csv``, ``tradeoff.csv`` and ``certificates_delays.csv`` in ``folder``
+    (``data/certificates/``), as dicts.
 
     The one function that reads them for the explorer (``csv``, no pandas: it runs before the first
     solve).  A row's rule is its ``rule`` column at the row's η (:func:`rule_spec`; the ``strategy``
@@ -370,7 +385,7 @@ def seed_rows(folder) -> dict:
     for t in rows("timings"):
         times[(t["table"], t["row"])] = t
     out = {}
-    for name in ("certificates", "tradeoff"):
+    for name in ("certificates", "tradeoff", "certificates_delays"):
         out[name] = [{"solve_s": "", "attack_s": "", **r, **{k: v for k, v in times.get((name, str(i)), {}).items()
                                                             if k in ("solve_s", "attack_s")}}
                      for i, r in enumerate(rows(name))]
@@ -638,6 +653,32 @@ class Certifier:
                                              intersample_bound=_num(r["intersample_bound"]), rate=_num(r["rate"]),
                                              solves=int(float(r["solves"] or 0)), solve_s=float(r["solve_s"] or 0),
                                              source="table")
+            n += 1
+        n += self._seed_delayed(rows["certificates_delays"], paper)
+        return n
+
+    def _seed_delayed(self, rows, paper) -> int:
+        """The four agents with the paper's delays (``certificates_delays.csv``, delays ``paper``): the certificate
+        of each rule with its dead time at the table's σ and η, and its σ_max with these delays."""
+        n = 0
+        for r in rows:
+            if r.get("delays") != "paper" or r["rule"] == "relative":
+                continue  # the relative rule's spec carries η (the explorer's relative:models=1 takes it from η)
+            req = with_delays(paper, r["strategy"], float(r["eta"]), float(r["sigma"]))
+            try:
+                key, proportional = self.method.certificate_key(req)
+            except PetlabValueError:
+                continue
+            self.certificates[key] = Outcome(r["status"], r["message"], eta=req.eta, V_inf=_num(r["V_inf"]),
+                                             pair_bound=_num(r["pair_bound"]),
+                                             intersample_bound=_num(r["intersample_bound"]), rate=_num(r["rate"]),
+                                             solves=int(float(r["solves"] or 0)), solve_s=float(r["solve_s"] or 0),
+                                             source="table")
+            smax = _num(r.get("sigma_max_with_delays"))
+            if smax is not None:
+                self.sigmas[self.method.sigma_key(req, proportional)] = SigmaOutcome(
+                    "found", f"σ_max {smax:.4g} with these delays (make certify's search)", sigma_max=smax,
+                    source="table")
             n += 1
         return n
 

@@ -36,6 +36,10 @@ import time
 import numpy as np
 
 from ._certifier import RELATIVE_MODELS
+
+#: The rules the explorer also offers with a dead time of the configuration's longest delay, when it has delays:
+#: the paper's Theorem 3 setting, which the certificate method covers with delays (issue 29).
+DEAD_TIME_RULES = ("theorem3-state", "theorem2")
 from ._validate import PetlabError, PetlabTypeError, PetlabValueError
 
 __all__ = ["explore", "Explorer", "CONTROLS"]
@@ -399,6 +403,9 @@ class Explorer(_widget_base().VBox):
         eta_step = _grid_step(eta0, start["eta"])
         strategies = [s for s in STRATEGY_NAMES if s != "dfj"] if start["strategy"] != "dfj" else list(STRATEGY_NAMES)
         strategies.insert(strategies.index("relative") + 1, RELATIVE_MODELS)  # the relative rule with models: certifiable
+        if d0 > 0:  # with delays the certificates need a dead time of the longest delay (eq:CondDelay): offered too
+            p_max = int(math.ceil(d0 / h0 - 1e-9))
+            strategies += [f"{rule}:dead_time={p_max}" for rule in DEAD_TIME_RULES]
         if start["strategy"] not in strategies:
             strategies.append(start["strategy"])
         sigma_step = 0.05 if abs(start["sigma"] / 0.05 - round(start["sigma"] / 0.05)) < 1e-9 else _grid_step(
@@ -477,7 +484,9 @@ class Explorer(_widget_base().VBox):
         if d == 0:
             delays = dict(delay_set=None, delay_fixed=None, delay_bound=0.0)
         elif delay_set is not None and d0 > 0:
-            delays = dict(delay_set=[x * d / d0 for x in delay_set], delay_bound=d)
+            # rounded to 12 digits: the file's own set at d = d0 (not 0.014000000000000002), so that its
+            # certificates (keyed by the delays) are the tables' ones
+            delays = dict(delay_set=[float(f"{x * d / d0:.12g}") for x in delay_set], delay_bound=d)
         else:
             delays = dict(delay_fixed=d, delay_bound=d)
         return self.config.replace(eta=v["eta"], sigma=v["sigma"], b=v["b"], sampling_period=v["h"],
@@ -547,10 +556,9 @@ class Explorer(_widget_base().VBox):
 
     # -- the certificate of the setting drawn --------------------------------------------------------
     def _request(self, v: dict, cfg):
-        from ._certifier import Request
+        from ._certifier import Request, delays_key
 
-        delays = None if cfg.delay_bound == 0 else (
-            None if cfg.delay_set is None else tuple(cfg.delay_set), cfg.delay_fixed, cfg.delay_mode)
+        delays = delays_key(cfg)
         return Request(v["strategy"], float(v["sigma"]), float(v["eta"]), float(v["b"]), float(v["h"]), float(v["d"]),
                        delays=delays, model=None if delays is None else cfg.delay_model())
 
@@ -738,7 +746,10 @@ def _sigma_html(smax, cert=None) -> str:
     if smax is None:
         return "σ<sub>max</sub> for this rule and h: searching…"
     if smax.status == "found":
-        if smax.bracket_high is not None and math.isinf(smax.bracket_high):
+        if smax.bracket_high is None:
+            return (f"σ<sub>max</sub> = {smax.sigma_max:.4g} for this rule, h and delays"
+                    f"{' [from data/certificates]' if smax.source == 'table' else ''}")
+        if math.isinf(smax.bracket_high):
             return (f"σ<sub>max</sub> ≥ {smax.sigma_max:.4g}: every σ tried is certified (the search stops at "
                     f"{smax.sigma_max:.4g})")
         return (f"σ<sub>max</sub> = {smax.sigma_max:.4g} for this rule and h (none certified at "

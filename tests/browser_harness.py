@@ -293,7 +293,8 @@ class ExplorerPage:
                          r"(?P<ms>\d+) ms, simulation (?P<sim>\d+) ms\]", re.S)
 
     #: dropdown entries whose run carries another name (the relative rule with the paper's models)
-    DROPDOWN_NAMES = {"relative:models=1": "relative-model"}
+    DROPDOWN_NAMES = {"relative:models=1": "relative-model",  # and the rules with the dead time of the delays
+                      "theorem3-state:dead_time=7": "theorem3-state", "theorem2:dead_time=7": "theorem2"}
 
     def __init__(self, page, timeout: float = 30.0):
         self.page, self.timeout = page, timeout

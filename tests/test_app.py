@@ -104,7 +104,16 @@ def test_app_redraws_and_shows_what_is_certified():
         # the paper's four agents with their delays: not covered, and why
         s = _cert(ex, "the certificate of the paper's setting", lambda c: c["status"] == "not covered")
         assert "dead time" in s["cert"]["text"] and s["cert"]["bound"] == ""
-        s = ex.change(first, [ex.keys("σ", "ArrowRight", 2)], {"sigma": 0.6})
+        # the same rule with the dead time of the delays (7 samples): the paper's own setting, certified (the table
+        # of make certify: no solve), the band drawn; then back (a σ change there would start a minute-long solve)
+        s = ex.change(first, [ex.select("theorem3-state:dead_time=7")], {"strategy": "theorem3-state"})
+        s = _cert(ex, "the paper's setting certified", lambda c: c["status"] == "certified" and c["source"] == "table")
+        row = _table_row("certificates_delays", rule="theorem3-state", delays="paper")
+        assert float(s["cert"]["bound"]) == pytest.approx(float(row["ultimate_disagreement"]), rel=1e-5)
+        assert "dead_time=7" in s["cert"]["text"] and _band_pixels(page) > 1000
+        page.screenshot(path=str(SCREENSHOTS / "app_delays_certified.png"))
+        s = ex.change(s, [ex.select("theorem3-state")], {"strategy": "theorem3-state"})
+        s = ex.change(s, [ex.keys("σ", "ArrowRight", 2)], {"sigma": 0.6})
         assert s["counts"] != first["counts"] or s["dis"] != first["dis"]
         # no delays, the relative rule with the paper's models, σ = 0.05: certified, the band drawn
         s = ex.change(s, [ex.keys("d (s)", "ArrowLeft", 2), ex.select("relative:models=1"), ex.type("σ", 0.05)],

@@ -416,3 +416,47 @@ def test_the_explorer_shows_the_certificate_and_eta_starts_no_solve(paper):
         assert not pic.line_bound.get_visible() and len(ex.certifier.started) == n
     finally:
         ex.close()
+
+
+def _delayed_row(rule):
+    return next(r for r in seed_rows(CERTS)["certificates_delays"] if r["rule"] == rule and r["delays"] == "paper")
+
+
+def test_the_papers_four_agents_with_their_delays_are_seeded_certificate_and_sigma_max(paper):
+    """certificates_delays.csv's rows for the paper's delays: the rule with its dead time at the table's σ and η is
+    certified from the table, with its σ_max with delays; the same rule without the dead time is not covered."""
+    c = Certifier(paper.system(), seeds=CERTS, executor=_Gate())
+    row = _delayed_row("theorem3-state")
+    req = cz.with_delays(paper, row["strategy"], float(row["eta"]), float(row["sigma"]))
+    assert row["strategy"] == "theorem3-state:dead_time=7" and req.delays is not None
+    o = c.certificate(req)
+    assert o.source == "table" and o.status == "certified"
+    assert o.ultimate == pytest.approx(float(row["ultimate_disagreement"]), rel=1e-5)
+    s = c.sigma_max(req)
+    assert s.source == "table" and s.sigma_max == float(row["sigma_max_with_delays"]) and s.bracket_high is None
+    o5 = c.certificate(cz.with_delays(paper, row["strategy"], 5.0, float(row["sigma"])))  # κ ∝ η: rescaled
+    assert o5.source == "rescaled" and o5.ultimate == pytest.approx(o.ultimate * np.sqrt(5.0 / float(row["eta"])))
+    assert c.started == []
+    plain = cz.with_delays(paper, "theorem3-state", float(row["eta"]), float(row["sigma"]))
+    assert Method(paper.system()).certify(plain).status == NOT_COVERED
+    c.close()
+
+
+def test_the_explorer_offers_the_rules_with_the_dead_time_of_its_delays_and_shows_their_certificate():
+    ex = petlab.explore(horizon=2.0, certificates=CERTS)  # the paper's example, with its delays (d = 14 ms)
+    try:
+        options = ex.controls["strategy"].options
+        assert "theorem3-state:dead_time=7" in options and "theorem2:dead_time=7" in options
+        assert ex.wait(120, certificates=True)  # the paper's rule without a dead time: not covered (a job says so)
+        assert 'data-status="not covered"' in ex.certificate_html and "dead time" in ex.certificate_html
+        n = len(ex.certifier.started)
+        ex.controls["strategy"].value = "theorem3-state:dead_time=7"
+        assert ex.wait(120, certificates=True)
+        html = ex.certificate_html
+        row = _delayed_row("theorem3-state")
+        assert 'data-status="certified"' in html and 'data-source="table"' in html, html
+        assert f'data-bound="{float(row["ultimate_disagreement"]):.6g}"' in html
+        assert f"= {float(row['sigma_max_with_delays']):.4g} for this rule, h and delays" in html
+        assert ex.result.broadcast_counts.sum() > 0 and len(ex.certifier.started) == n  # no solve: the tables
+    finally:
+        ex.close()
