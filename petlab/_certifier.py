@@ -648,11 +648,7 @@ class Certifier:
                 key, _ = self.method.certificate_key(req)
             except PetlabValueError:
                 continue
-            self.certificates[key] = Outcome(r["status"], r["message"], eta=req.eta, V_inf=_num(r["V_inf"]),
-                                             pair_bound=_num(r["pair_bound"]),
-                                             intersample_bound=_num(r["intersample_bound"]), rate=_num(r["rate"]),
-                                             solves=int(float(r["solves"] or 0)), solve_s=float(r["solve_s"] or 0),
-                                             source="table")
+            self.certificates[key] = _row_outcome(r, req.eta)
             n += 1
         n += self._seed_delayed(rows["certificates_delays"], paper)
         return n
@@ -669,11 +665,7 @@ class Certifier:
                 key, proportional = self.method.certificate_key(req)
             except PetlabValueError:
                 continue
-            self.certificates[key] = Outcome(r["status"], r["message"], eta=req.eta, V_inf=_num(r["V_inf"]),
-                                             pair_bound=_num(r["pair_bound"]),
-                                             intersample_bound=_num(r["intersample_bound"]), rate=_num(r["rate"]),
-                                             solves=int(float(r["solves"] or 0)), solve_s=float(r["solve_s"] or 0),
-                                             source="table")
+            self.certificates[key] = _row_outcome(r, req.eta)
             smax = _num(r.get("sigma_max_with_delays"))
             if smax is not None:
                 self.sigmas[self.method.sigma_key(req, proportional)] = SigmaOutcome(
@@ -698,6 +690,13 @@ class Certifier:
                 return None
             return _design_of(r, req.rule, target, source="table") if same else None
         return None
+
+
+def _row_outcome(r: dict, eta: float) -> Outcome:
+    """A row of ``certificates.csv`` or ``certificates_delays.csv`` as an :class:`Outcome` (source ``table``)."""
+    return Outcome(r["status"], r["message"], eta=eta, V_inf=_num(r["V_inf"]), pair_bound=_num(r["pair_bound"]),
+                   intersample_bound=_num(r["intersample_bound"]), rate=_num(r["rate"]),
+                   solves=int(float(r["solves"] or 0)), solve_s=float(r["solve_s"] or 0), source="table")
 
 
 def _failed(kind: str, key, exc: Exception):
