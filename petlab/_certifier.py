@@ -426,6 +426,7 @@ class LatestWins:
         self._pending = {}
         self._cv = threading.Condition()
         self.started, self.replaced, self.running = [], 0, None
+        self._delivering = None  # the (kind, key) whose result is being handed over (no longer running)
         self._closed = False
         self._thread = threading.Thread(target=self._loop, daemon=True, name="petlab-certifier")
         self._thread.start()
@@ -433,7 +434,7 @@ class LatestWins:
     def submit(self, kind: str, key, job) -> None:
         """Ask for ``job`` (its result is for ``key``); a pending job of the same kind is replaced."""
         with self._cv:
-            if self.running == (kind, key) or self._pending.get(kind, (None,))[0] == key:
+            if (kind, key) in (self.running, self._delivering) or self._pending.get(kind, (None,))[0] == key:
                 return
             if kind in self._pending:
                 self.replaced += 1
@@ -450,14 +451,17 @@ class LatestWins:
         with self._cv:
             return self._pending.get(kind, (None,))[0]
 
+    def _idle(self) -> bool:
+        return self.running is None and self._delivering is None and not self._pending
+
     def idle(self) -> bool:
         with self._cv:
-            return self.running is None and not self._pending
+            return self._idle()
 
     def wait(self, timeout: float = 120.0) -> bool:
-        """Block until no job runs or waits (True), or ``timeout`` seconds passed (False)."""
+        """Block until no job runs, waits or is being handed over (True), or ``timeout`` seconds passed (False)."""
         with self._cv:
-            return self._cv.wait_for(lambda: self.running is None and not self._pending, timeout)
+            return self._cv.wait_for(self._idle, timeout)
 
     def close(self) -> None:
         with self._cv:
@@ -480,11 +484,15 @@ class LatestWins:
                 result = self._start(job).result()
             except Exception as exc:  # the worker died or the job raised: reported to the callback
                 result = exc
+            # no longer running before the callback: the redraw it asks for reads ``running`` (a page that said
+            # "running" after its answer was drawn waited for a redraw that never came)
+            with self._cv:
+                self.running, self._delivering = None, (kind, key)
             try:
                 self._done(kind, key, result)
             finally:
                 with self._cv:
-                    self.running = None
+                    self._delivering = None
                     self._cv.notify_all()
 
 

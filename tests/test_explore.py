@@ -274,6 +274,30 @@ def test_one_job_at_a_time_and_the_latest_pending_wins():
     q.close()
 
 
+def test_a_result_is_handed_over_when_its_job_no_longer_runs():
+    """The callback (which asks for the redraw that shows the answer) sees no job running, and the same job is not
+    asked again while its answer is handed over; wait() returns only after the hand-over."""
+    import threading
+
+    gate, seen, inside = _Gate(), [], threading.Event()
+    release = threading.Event()
+
+    def done(kind, key, res):
+        seen.append((q.running, q.idle()))
+        q.submit(kind, key, "again")  # a redraw during the hand-over asks for what it shows
+        inside.set()
+        release.wait(10)
+
+    q = LatestWins(lambda job: gate.submit(None, job), done)
+    q.submit("sigma_max", "s", "job")
+    assert _until(lambda: q.running is not None)
+    gate.release(0, "result")
+    assert inside.wait(10) and not q.wait(0.2)  # handing over: not idle yet
+    release.set()
+    assert q.wait(10) and seen == [(None, False)] and len(gate.jobs) == 1
+    q.close()
+
+
 def test_the_certificate_comes_first_and_cancel_drops_what_waits():
     gate = _Gate()
     q = LatestWins(lambda job: gate.submit(None, job), lambda *a: None)
