@@ -64,7 +64,9 @@ TESTS = ROOT / "tests"
 FAST = "not slow and not browser and not notebooks and not docs"
 
 _CERT = ["tests/test_verify_terms.py", "tests/test_cert_mutants.py", "tests/test_cert_survivors.py",
-         "tests/test_certify.py", "tests/test_delayed.py", "tests/test_lifted.py"]
+         "tests/test_cert_survivors_more.py", "tests/test_certify.py", "tests/test_delayed.py", "tests/test_lifted.py",
+         # issue 29's decomposed method (agents, product, decomposed, lmi) and the σ search past 1 (search, edge)
+         "tests/test_decomposed.py", "tests/test_sigma.py", "tests/test_agents_survivors.py"]
 
 #: module -> (tests to run against its mutants (files, node ids; a "-k" pair filters them), functions/classes in
 #: scope (None: the whole module; "claims": the claim functions)).  Files that do not exist yet are skipped.

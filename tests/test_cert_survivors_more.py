@@ -93,3 +93,39 @@ def test_a_trace_delay_model_covers_zero_up_to_its_largest_delay():
 
     ds = delay_set(TraceDelay(lambda s, r, k, rng: 0.004, max_seconds=0.004, mode="same"), H)
     assert (ds.p_min, ds.p_max, ds.mode) == (0, 2, "same")
+
+
+def test_the_mirror_asks_by_default_that_each_agent_keeps_its_channels_order():
+    """mirror(loop) is the relabelling that keeps each agent's channel order (same_order=True) unless told."""
+    from petlab.certificates.symmetry import mirror
+
+    asked = []
+
+    class Loop:  # the attributes mirror reads; the channels' answer records what was asked
+        N, n, nx, dim = 2, 1, 1, 4
+        W = np.array([[1.0], [-1.0]]) / np.sqrt(2)
+        system = type("S", (), {"graph": type("G", (), {"adjacency": np.array([[0, 1], [1, 0]])})()})()
+
+        def channel_permutation(self, agents, same_order):
+            asked.append(same_order)
+            return [1, 0]
+
+    assert mirror(Loop()) is not None and mirror(Loop(), same_order=False) is not None
+    assert asked == [True, False]
+
+
+def test_forms_are_invariant_only_when_both_q_and_kappa_match_to_1e_12():
+    """forms_invariant: T Q_i T = Q'_π(i) to 1e-12 of the largest entry AND κ_i = κ'_π(i) for every agent."""
+    from petlab.certificates.symmetry import forms_invariant
+
+    T = np.eye(2)[::-1]
+    Q = np.array([[[2.0, 0.5], [0.5, 1.0]], [[1.0, -0.5], [-0.5, 2.0]]])
+    image = np.stack([T @ Q[1] @ T, T @ Q[0] @ T])  # agent i's forms at π(i) = 1 − i
+    kappa = np.array([1.0, 3.0])
+    assert forms_invariant(T, [1, 0], (Q, kappa), (image, kappa[::-1]))
+    assert not forms_invariant(T, [1, 0], (Q, kappa), (image, kappa))  # the same Q, κ not mirrored
+    assert not forms_invariant(T, [1, 0], (Q, kappa), (image + 0.1, kappa[::-1]))  # κ mirrored, Q not
+    off = np.zeros_like(image)
+    off[0, 0, 0] = 1.5e-12 * 2.0  # between 1e-12 and 2e-12 of the largest entry (2): not invariant
+    assert not forms_invariant(T, [1, 0], (Q, kappa), (image + off, kappa[::-1]))
+    assert forms_invariant(T, [1, 0], (Q, kappa), (image + off / 2, kappa[::-1]))  # 0.75e-12: rounding
