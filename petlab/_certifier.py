@@ -47,7 +47,7 @@ import numpy as np
 from ._validate import PetlabValueError
 
 __all__ = ["NOT_COVERED", "CERTIFYING", "Request", "Outcome", "SigmaOutcome", "Design", "Method", "LatestWins",
-           "Certifier", "seed_rows", "tables_module", "RELATIVE_MODELS", "delays_key", "with_delays"]
+           "Certifier", "seed_rows", "tables_module", "RELATIVE_MODELS", "with_delays"]
 
 #: The status of a setting the certificate method refuses (its message says why).
 NOT_COVERED = "not covered"
@@ -82,10 +82,10 @@ def delays_key(cfg) -> tuple | None:
     return (None if cfg.delay_set is None else tuple(cfg.delay_set), cfg.delay_fixed, cfg.delay_mode)
 
 
-def with_delays(cfg, rule: str, eta: float, sigma: float, b: float | None = None) -> "Request":
-    """The :class:`Request` of ``rule`` at σ and η on ``cfg``'s h, d and delays (``b``: the configuration's)."""
+def with_delays(cfg, rule: str, eta: float, sigma: float) -> "Request":
+    """The :class:`Request` of ``rule`` at σ and η on ``cfg``'s b, h, d and delays."""
     key = delays_key(cfg)
-    return Request(rule, float(sigma), float(eta), float(cfg.b if b is None else b), float(cfg.sampling_period),
+    return Request(rule, float(sigma), float(eta), float(cfg.b), float(cfg.sampling_period),
                    float(cfg.delay_bound), delays=key, model=None if key is None else cfg.delay_model())
 
 

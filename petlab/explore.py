@@ -390,6 +390,7 @@ class Explorer(_widget_base().VBox):
         unknown = sorted(set(values) - set(CONTROLS))
         if unknown:
             raise PetlabValueError(f"unknown explorer control(s) {unknown}; the controls are {list(CONTROLS)}")
+        from .delays import seconds_to_steps
         from .strategies import STRATEGY_NAMES
 
         self.config = cfg
@@ -404,7 +405,7 @@ class Explorer(_widget_base().VBox):
         strategies = [s for s in STRATEGY_NAMES if s != "dfj"] if start["strategy"] != "dfj" else list(STRATEGY_NAMES)
         strategies.insert(strategies.index("relative") + 1, RELATIVE_MODELS)  # the relative rule with models: certifiable
         if d0 > 0:  # with delays the certificates need a dead time of the longest delay (eq:CondDelay): offered too
-            p_max = int(math.ceil(d0 / h0 - 1e-9))
+            p_max = int(seconds_to_steps(d0, h0))
             strategies += [f"{rule}:dead_time={p_max}" for rule in DEAD_TIME_RULES]
         if start["strategy"] not in strategies:
             strategies.append(start["strategy"])
@@ -556,11 +557,9 @@ class Explorer(_widget_base().VBox):
 
     # -- the certificate of the setting drawn --------------------------------------------------------
     def _request(self, v: dict, cfg):
-        from ._certifier import Request, delays_key
+        from ._certifier import with_delays
 
-        delays = delays_key(cfg)
-        return Request(v["strategy"], float(v["sigma"]), float(v["eta"]), float(v["b"]), float(v["h"]), float(v["d"]),
-                       delays=delays, model=None if delays is None else cfg.delay_model())
+        return with_delays(cfg, v["strategy"], v["eta"], v["sigma"])  # cfg: the controls v (configure)
 
     def _certificate(self, v: dict, cfg) -> tuple:
         """(verdict text, bound or None) for the picture; the certificate line's HTML for the widget."""
