@@ -365,17 +365,18 @@ class Decomposed(Problem):
         return tau_of
 
     def _forms_of(self):
-        """Arrival code → the rule's forms with those arrivals (cached)."""
+        """Arrivals ((C,) bools) → the rule's forms with those arrivals (cached)."""
         from .forms import trigger_forms
 
         f, loop, cache = self.forms, self.loop, {}
 
-        def forms_of(code):
-            if code not in cache:
-                arr = np.array([(code >> c) & 1 for c in range(loop.C)], dtype=bool)
-                cache[code] = trigger_forms(loop, f.rule, sigma=f.sigma, eta=f.eta, b=f.b, delay_bound=f.delay_bound,
-                                            arrived=arr)
-            return cache[code]
+        def forms_of(arrived):
+            arr = np.asarray(arrived, dtype=bool).reshape(loop.C)
+            key = arr.tobytes()
+            if key not in cache:
+                cache[key] = trigger_forms(loop, f.rule, sigma=f.sigma, eta=f.eta, b=f.b, delay_bound=f.delay_bound,
+                                           arrived=arr.copy())
+            return cache[key]
         return forms_of
 
     def inequalities(self, cert):
@@ -551,5 +552,5 @@ class DecomposedCertificate(DelayedCertificate):
         # The storage of the first instant's mode (every clock 1, nothing in flight), on its coordinates.
         self.require_certified()
         start = tuple(a.modes.index((1, tuple(False for _ in a.channels))) for a in self.problem.pieces.agents)
-        r = self.problem.index.coordinates(0)
+        r = self.problem.index.coordinates(np.zeros(self.loop.C, dtype=bool))
         return self.storages.full(np.array([start]))[0][np.ix_(r, r)]

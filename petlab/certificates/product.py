@@ -26,11 +26,14 @@ __all__ = ["ProductIndex", "DecomposedStorage", "transition_lmis", "mode_bounds"
 BATCH = 4096
 
 
-def _bits(flags: np.ndarray) -> np.ndarray:
-    """Each row of bools as an integer (bit c for column c)."""
-    flags = np.asarray(flags, dtype=np.int64)
-    return flags @ (1 << np.arange(flags.shape[-1], dtype=np.int64)) if flags.shape[-1] else np.zeros(len(flags),
-                                                                                                      np.int64)
+def _ids(*flags: np.ndarray) -> np.ndarray:
+    """One id per row of the flag arrays side by side, ``(T, ·)`` bools: equal rows have equal ids, different rows
+    different ones (the rows themselves compared, not packed into the bits of an integer, which a network of more
+    than 21 channels would overflow).  Ids are the rows' ranks in lexicographic order (False before True)."""
+    rows = np.concatenate([np.asarray(f, dtype=bool).reshape(len(f), -1) for f in flags], axis=1)
+    if rows.shape[1] == 0:
+        return np.zeros(len(rows), dtype=np.int64)
+    return np.unique(rows, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
 
 
 class ProductIndex:
@@ -108,14 +111,13 @@ class ProductIndex:
             out |= self._flights[j][modes[:, j]]
         return out
 
-    def coordinates(self, code: int) -> np.ndarray:
-        """The coordinates of ξ a mode with the channels ``code`` (bits) in flight has: x̃, e, those lags."""
+    def coordinates(self, flying) -> np.ndarray:
+        """The coordinates of ξ a mode with the channels ``flying`` ((C,) bools) in flight has: x̃, e, those lags."""
         loop = self.loop
         core = loop.nx + loop.N * loop.n
         idx = list(range(core))
-        for c in range(self.C):
-            if (int(code) >> c) & 1:
-                idx.extend(range(core + c * loop.n, core + (c + 1) * loop.n))
+        for c in np.flatnonzero(np.asarray(flying, dtype=bool)):
+            idx.extend(range(core + c * loop.n, core + (c + 1) * loop.n))
         return np.array(idx)
 
 
@@ -171,7 +173,7 @@ def transition_lmis(index: ProductIndex, storage: DecomposedStorage, tau_of, for
     tau_of : callable
         ``(K, arrays) → (T, N)`` multipliers.
     forms_of : callable
-        ``arrival code → TriggerForms`` with those arrivals.
+        ``arrivals ((C,) bools) → TriggerForms`` with those arrivals.
     K : (T, N) int ndarray
         The transitions.
     always : bool
@@ -189,18 +191,15 @@ def transition_lmis(index: ProductIndex, storage: DecomposedStorage, tau_of, for
     arr = index.arrays(K)
     tau = tau_of(K, arr)
     sign = np.where(arr["fired"], 1.0, -1.0) * arr["free"]
-    akey = _bits(arr["arrived"])
-    mkey = (akey << (index.C + N)) | (_bits(arr["fired"]) << index.C) | _bits(arr["delayed"])
-    ukeys, inv = np.unique(mkey, return_inverse=True)
-    first = np.zeros(len(ukeys), dtype=np.int64)
+    inv = _ids(arr["arrived"], arr["fired"], arr["delayed"])  # the transitions with one map
+    first = np.zeros(int(inv.max()) + 1 if len(inv) else 0, dtype=np.int64)
     first[inv[::-1]] = np.arange(len(K))[::-1]
     maps = np.array([loop.step_delta(arr["arrived"][t], arr["fired"][t], arr["delayed"][t]) for t in first])
-    pa, pb = _bits(index.in_flight(arr["source"])), _bits(index.in_flight(arr["target"]))
+    fa, fb = index.in_flight(arr["source"]), index.in_flight(arr["target"])
     norms = _storage_norms(index, storage, arr["source"], batch)
-    group = (pa << (2 * index.C)) | (pb << index.C) | akey
-    for sel in _groups(group, batch):
+    for sel in _groups(_ids(fa, fb, arr["arrived"]), batch):
         t0 = int(sel[0])
-        r, r2 = index.coordinates(pa[t0]), index.coordinates(pb[t0])
+        r, r2 = index.coordinates(fa[t0]), index.coordinates(fb[t0])
         J = np.eye(loop.dim)[np.ix_(r2, r)]
         Pa = storage.full(arr["source"][sel])[:, r][:, :, r]
         Pb = storage.full(arr["target"][sel])[:, r2][:, :, r2]
@@ -209,7 +208,7 @@ def transition_lmis(index: ProductIndex, storage: DecomposedStorage, tau_of, for
         JPbD = J.T @ PbD
         core = ((J.T @ Pb @ J - Pa) + JPbD + np.transpose(JPbD, (0, 2, 1)) + np.transpose(D, (0, 2, 1)) @ PbD) / h
         core = (core + np.transpose(core, (0, 2, 1))) / 2  # symmetric up to rounding: exactly, for its norm
-        f = forms_of(int(akey[t0]))
+        f = forms_of(arr["arrived"][t0])
         terms = () if always else tuple((sign[sel, i], tau[sel, i], f.Q[i][np.ix_(r, r)], float(f.kappa[i]))
                                         for i in range(N))
         rows = K[sel]
@@ -222,10 +221,10 @@ def _storage_norms(index: ProductIndex, storage: DecomposedStorage, sources: np.
     flat = index.flat(sources)
     uniq, inv = np.unique(flat, return_inverse=True)
     modes = sources[np.unique(flat, return_index=True)[1]]
-    code = _bits(index.in_flight(modes))
+    flying = index.in_flight(modes)
     out = np.empty(len(uniq))
-    for sel in _groups(code, batch):
-        r = index.coordinates(code[sel[0]])
+    for sel in _groups(_ids(flying), batch):
+        r = index.coordinates(flying[sel[0]])
         w = np.linalg.eigvalsh(storage.full(modes[sel])[:, r][:, :, r])
         out[sel] = np.max(np.abs(w), axis=-1)
     return out[inv]
@@ -248,9 +247,9 @@ def mode_bounds(index: ProductIndex, storage: DecomposedStorage, modes: np.ndarr
     """
     from .verify import StorageBound
 
-    code = _bits(index.in_flight(modes))
-    for sel in _groups(code, batch):
-        r = index.coordinates(code[sel[0]])
+    flying = index.in_flight(modes)
+    for sel in _groups(_ids(flying), batch):
+        r = index.coordinates(flying[sel[0]])
         yield StorageBound(storage.full(modes[sel])[:, r][:, :, r], np.eye(index.loop.dim)[:, r])
 
 
@@ -292,9 +291,9 @@ def pair_factors(index: ProductIndex, storage: DecomposedStorage, modes: np.ndar
         Dp[q][:, i * n:(i + 1) * n], Dp[q][:, k * n:(k + 1) * n] = np.eye(n), -np.eye(n)
     nA, nB = float(np.linalg.norm(loop.system.A, 2)), float(np.linalg.norm(loop.system.B, 2))
     pf, grid, slope = np.zeros((N, N)), 0.0, 0.0
-    code = _bits(index.in_flight(modes))
-    for sel in _groups(code, batch):
-        r = index.coordinates(code[sel[0]])
+    flying = index.in_flight(modes)
+    for sel in _groups(_ids(flying), batch):
+        r = index.coordinates(flying[sel[0]])
         Lc = np.linalg.cholesky(storage.full(modes[sel])[:, r][:, :, r])
 
         def inv_sq(M):  # ‖M P^{-1/2}‖² of every mode: λ_max(M P⁻¹ Mᵀ) through L⁻¹Mᵀ
