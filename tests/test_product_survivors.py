@@ -69,7 +69,7 @@ def _coordinates(loop, flying):
 @pytest.mark.parametrize("batch", [4096, 5])
 def test_pair_factors_agree_with_a_mode_by_mode_recomputation(index, batch):
     """f_ij = max_m λ_max(D_ij C(0) P_m⁻¹ C(0)ᵀ D_ijᵀ); the grid's largest value over τ; and the bound between grid
-    points (√grid + h/(2(points−1))·max_m √2·e^{‖A‖h}(‖A‖‖X P_m^{-1/2}‖ + ‖B‖‖U P_m^{-1/2}‖))², each mode's P_m
+    points max_m (√grid_m + h/(2(points−1))·√2·e^{‖A‖h}(‖A‖‖X P_m^{-1/2}‖ + ‖B‖‖U P_m^{-1/2}‖))², each mode's P_m
     inverted here (not through a Cholesky factor), in batches of any size."""
     loop, storage, points = index.loop, _storage(index, scale=1000.0), 5
     modes = index.modes_all()
@@ -80,26 +80,28 @@ def test_pair_factors_agree_with_a_mode_by_mode_recomputation(index, batch):
         for q, m in enumerate(modes[:, j]):
             flight[q, a.in_flight(int(m))] = True
     nA, nB = np.linalg.norm(loop.system.A, 2), np.linalg.norm(loop.system.B, 2)
-    want_pf, want_grid, slope = np.zeros((N, N)), 0.0, 0.0
+    want_pf, want_grid, want_bound, slopes = np.zeros((N, N)), 0.0, 0.0, []
     for q, m in enumerate(modes):
         r = _coordinates(loop, flight[q])
         P = (storage.P0 + sum(storage.E[j][m[j]] for j in range(N)))[np.ix_(r, r)]
         Pinv = np.linalg.inv(P)
+        mode_grid = 0.0
         for k, tau in enumerate(np.linspace(0.0, h, points)):
             C = loop.flow_matrix(float(tau))[:, r]
             for i in range(N):
                 for l in range(i + 1, N):
                     D = C[i * n:(i + 1) * n] - C[l * n:(l + 1) * n]
                     top = np.linalg.eigvalsh(D @ Pinv @ D.T)[-1]
-                    want_grid = max(want_grid, top)
+                    want_grid, mode_grid = max(want_grid, top), max(mode_grid, top)
                     if k == 0:
                         want_pf[i, l] = want_pf[l, i] = max(want_pf[i, l], top)
         X, U = loop.x_prev[:, r], loop.u_prev[:, r]
         nX = math.sqrt(np.linalg.eigvalsh(X @ Pinv @ X.T)[-1])
         nU = math.sqrt(np.linalg.eigvalsh(U @ Pinv @ U.T)[-1])
-        slope = max(slope, math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU))
-    want_bound = (math.sqrt(want_grid) + h / (2 * (points - 1)) * slope) ** 2
-    assert 0 < want_grid < 1 and 0 < slope < 1  # below the factors' start values (0): a start at 1 would show
+        slope = math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU)
+        want_bound = max(want_bound, (math.sqrt(mode_grid) + h / (2 * (points - 1)) * slope) ** 2)
+        slopes.append(slope)
+    assert 0 < want_grid < 1 and 0 < max(slopes) < 1  # below 1: a maximum started at 1 instead of 0 would show
     np.testing.assert_allclose(pf, want_pf, rtol=1e-9, atol=0)
     assert abs(grid - want_grid) <= 1e-9 * want_grid
     assert abs(bound - want_bound) <= 1e-9 * want_bound

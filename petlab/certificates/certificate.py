@@ -19,47 +19,68 @@ from .sdp import INTERSAMPLE_POINTS
 __all__ = ["Certificate", "DelayedCertificate", "intersample_factor"]
 
 
-def intersample_factor(loop, P: np.ndarray, selection: np.ndarray | None = None) -> tuple:
-    """``max_{τ∈[0,h]} max_{i<j} ‖C_ij(τ) T P^{-1/2}‖²``, bounded from above (not only sampled).
+def intersample_factor(loop, P: np.ndarray, selection: np.ndarray | None = None, *,
+                       points: int = INTERSAMPLE_POINTS) -> tuple:
+    """The pairwise factors at the samples and ``max_{τ∈[0,h]} max_{i<j} ‖C_ij(τ) T P^{-1/2}‖²`` bounded from above
+    (not only sampled), of one storage or a stack of storages on the same coordinates (the largest over the stack).
 
-    On a grid of :data:`INTERSAMPLE_POINTS` points the largest value is evaluated exactly; every τ
-    lies within ``δ = h/(2(K−1))`` of a grid point and ``‖dC_ij/dτ T P^{-1/2}‖ ≤ √2 e^{‖A‖h}
-    (‖A‖ ‖X T P^{-1/2}‖ + ‖B‖ ‖U T P^{-1/2}‖)`` (X, U: ``x(t_{μ−1})`` and ``u(t_{μ−1})`` from ξ; the flow of
-    eq:agents), so ``(√grid max + δ · that)²`` bounds the whole period.
+    ``f_ij = λ_max(C_ij(0) T P⁻¹ Tᵀ C_ijᵀ)`` gives ``‖x_i − x_j‖² ≤ f_ij V`` at the samples.  Between them: on a grid
+    of ``points`` instants the largest value is evaluated exactly; every τ lies within ``δ = h/(2(K−1))`` of a grid
+    point and ``‖dC_ij/dτ T P^{-1/2}‖ ≤ √2 e^{‖A‖h} (‖A‖ ‖X T P^{-1/2}‖ + ‖B‖ ‖U T P^{-1/2}‖)`` (X, U: ``x(t_{μ−1})``
+    and ``u(t_{μ−1})`` from ξ; the flow of eq:agents), so ``(√grid max + δ · that)²`` bounds the whole period (each
+    storage with its own grid maximum and slope; the largest over the stack).
+    Each ``‖M P^{-1/2}‖²`` is ``λ_max(Yᵀ Y)`` with ``Y = L⁻¹Mᵀ`` and ``P = LLᵀ`` (one Cholesky factor per storage).
+    The one implementation of these bounds: the exact enumeration calls it per mode, the decomposed method per
+    batch of modes (:func:`petlab.certificates.product.pair_factors`).
 
     Parameters
     ----------
     loop : Loop
         The lifted loop.
-    P : (k, k) ndarray
-        A storage, positive definite.
+    P : (k, k) or (M, k, k) ndarray
+        A storage, or a stack of storages, positive definite.
     selection : (dim, k) ndarray, optional
-        ``T_m``: the coordinates of ξ the storage is on (default all).
+        ``T_m``: the coordinates of ξ the storages are on (default all).
+    points : int
+        Grid points of [0, h] (at least 2).
 
     Returns
     -------
-    (float, float)
-        The largest value on the grid, and the bound over the whole period.
+    pair_factor : (N, N) ndarray
+        ``f_ij`` (the largest over the stack), zero on the diagonal.
+    grid : float
+        The largest value on the grid.
+    bound : float
+        The bound over the whole period.
     """
-    w, v = np.linalg.eigh(P)
-    Pmh = (v / np.sqrt(w)) @ v.T  # P^{-1/2}
-    h, A, B = loop.h, loop.system.A, loop.system.B
+    P = np.asarray(P, dtype=float)
+    P = P[None] if P.ndim == 2 else P
+    N, n, h = loop.N, loop.n, loop.h
+    Lc = np.linalg.cholesky(P)
 
-    def on(M):  # a matrix of ξ, on the storage's coordinates
-        return M if selection is None else M @ selection
+    def inv_sq(M):  # M T P⁻¹ Tᵀ Mᵀ of every storage, through L⁻¹ (M T)ᵀ
+        MT = M if selection is None else M @ selection
+        Y = np.linalg.solve(Lc, np.broadcast_to(MT.T, (len(P),) + MT.T.shape))
+        return np.transpose(Y, (0, 2, 1)) @ Y
 
-    grid = 0.0
-    n = loop.n
-    for tau_s in np.linspace(0.0, h, INTERSAMPLE_POINTS):
-        F = on(loop.flow_matrix(min(tau_s, h))) @ Pmh
-        for i in range(loop.N):
-            for j in range(i + 1, loop.N):
-                grid = max(grid, float(np.linalg.norm(F[i * n:(i + 1) * n] - F[j * n:(j + 1) * n], 2)) ** 2)
-    nA = float(np.linalg.norm(A, 2))
-    slope = math.sqrt(2) * math.exp(nA * h) * (nA * float(np.linalg.norm(on(loop.x_prev) @ Pmh, 2))
-                                               + float(np.linalg.norm(B, 2)) * float(np.linalg.norm(on(loop.u_prev) @ Pmh, 2)))
-    delta = h / (2 * (INTERSAMPLE_POINTS - 1))
-    return grid, (math.sqrt(grid) + delta * slope) ** 2
+    pairs = [(i, k) for i in range(N) for k in range(i + 1, N)]
+    Dp = np.zeros((len(pairs), n, N * n))  # x_i − x_k of every pair, from the agents' states
+    for q, (i, k) in enumerate(pairs):
+        Dp[q][:, i * n:(i + 1) * n], Dp[q][:, k * n:(k + 1) * n] = np.eye(n), -np.eye(n)
+    pf, grid = np.zeros((N, N)), np.zeros(len(P))
+    for q_t, tau in enumerate(np.linspace(0.0, h, points)):
+        G = np.einsum("qab,kbc,qdc->kqad", Dp, inv_sq(loop.flow_matrix(float(tau))), Dp)  # every pair's n × n block
+        top = np.linalg.eigvalsh(G)[..., -1]  # (storages, pairs)
+        grid = np.maximum(grid, top.max(axis=1))
+        if q_t == 0:
+            for q, (i, k) in enumerate(pairs):
+                pf[i, k] = pf[k, i] = float(top[:, q].max())
+    nA, nB = float(np.linalg.norm(loop.system.A, 2)), float(np.linalg.norm(loop.system.B, 2))
+    nX = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.x_prev))[:, -1])
+    nU = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.u_prev))[:, -1])
+    slope = math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU)
+    delta = h / (2 * (points - 1))
+    return pf, float(grid.max()), float(np.max((np.sqrt(grid) + delta * slope) ** 2))
 
 
 @dataclass(eq=False)

@@ -508,12 +508,8 @@ class Problem:
         pf = np.zeros((loop.N, loop.N))
         grid = rho = 0.0
         for P, T in zip(cert.storages, self.selections):
-            Pinv = np.linalg.inv(P)
-            for i, j, C in loop.pair_matrices:
-                CT = C if T is None else C @ T
-                pf[i, j] = pf[j, i] = max(pf[i, j], float(np.linalg.eigvalsh(CT @ Pinv @ CT.T)[-1]))
-            g, r = intersample_factor(loop, P, T)
-            grid, rho = max(grid, g), max(rho, r)
+            f, g, r = intersample_factor(loop, P, T)
+            pf, grid, rho = np.maximum(pf, f), max(grid, g), max(rho, r)
         cert.pair_factor, cert.intersample_grid, cert.intersample_factor = pf, grid, rho
         cert.pair_bound = float(pf.max() * cert.V_inf)
         cert.intersample_bound = float(rho * cert.V_inf)

@@ -255,12 +255,8 @@ def mode_bounds(index: ProductIndex, storage: DecomposedStorage, modes: np.ndarr
 
 def pair_factors(index: ProductIndex, storage: DecomposedStorage, modes: np.ndarray, *, points: int,
                  batch: int = BATCH) -> tuple:
-    """The pairwise factors of every mode: at the samples, and bounded over the whole period.
-
-    ``f_ij = max_m λ_max(C_ij T_m P_m⁻¹ T_mᵀ C_ijᵀ)`` at τ = 0 (``‖x_i − x_j‖² ≤ f_ij V``), and
-    ``max_{τ∈[0,h]} max_ij ‖C_ij(τ) T_m P_m^{-1/2}‖²`` bounded from above as
-    :func:`petlab.certificates.intersample_factor` bounds it (its exact value on a grid of ``points`` instants, and
-    the flow's Lipschitz bound in between), for every mode at once (one Cholesky factor per mode).
+    """The pairwise factors of every mode at the samples, and the bound over the whole period: the largest over the
+    modes of :func:`petlab.certificates.intersample_factor`, called on the modes in batches with the same coordinates.
 
     Parameters
     ----------
@@ -279,36 +275,14 @@ def pair_factors(index: ProductIndex, storage: DecomposedStorage, modes: np.ndar
     bound : float
         The bound over the whole period.
     """
-    import math
+    from .certificate import intersample_factor
 
     loop = index.loop
-    N, n, h = loop.N, loop.n, loop.h
-    taus = np.linspace(0.0, h, points)
-    flows = [loop.flow_matrix(float(t)) for t in taus]
-    pairs = [(i, k) for i in range(N) for k in range(i + 1, N)]
-    Dp = np.zeros((len(pairs), n, N * n))
-    for q, (i, k) in enumerate(pairs):
-        Dp[q][:, i * n:(i + 1) * n], Dp[q][:, k * n:(k + 1) * n] = np.eye(n), -np.eye(n)
-    nA, nB = float(np.linalg.norm(loop.system.A, 2)), float(np.linalg.norm(loop.system.B, 2))
-    pf, grid, slope = np.zeros((N, N)), 0.0, 0.0
+    pf, grid, bound = np.zeros((loop.N, loop.N)), 0.0, 0.0
     flying = index.in_flight(modes)
     for sel in _groups(_ids(flying), batch):
         r = index.coordinates(flying[sel[0]])
-        Lc = np.linalg.cholesky(storage.full(modes[sel])[:, r][:, :, r])
-
-        def inv_sq(M):  # ‖M P^{-1/2}‖² of every mode: λ_max(M P⁻¹ Mᵀ) through L⁻¹Mᵀ
-            Y = np.linalg.solve(Lc, np.broadcast_to(M[:, r].T, (len(sel),) + M[:, r].T.shape))
-            return np.transpose(Y, (0, 2, 1)) @ Y
-
-        for q_t, F in enumerate(flows):
-            G = np.einsum("qab,kbc,qdc->kqad", Dp, inv_sq(F), Dp)  # every pair's n × n block
-            top = np.linalg.eigvalsh(G)[..., -1]  # (modes, pairs)
-            grid = max(grid, float(top.max()))
-            if q_t == 0:
-                for q, (i, k) in enumerate(pairs):
-                    pf[i, k] = pf[k, i] = max(pf[i, k], float(top[:, q].max()))
-        nX = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.x_prev))[:, -1])
-        nU = np.sqrt(np.linalg.eigvalsh(inv_sq(loop.u_prev))[:, -1])
-        slope = max(slope, float(np.max(math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU))))
-    delta = h / (2 * (points - 1))
-    return pf, grid, (math.sqrt(grid) + delta * slope) ** 2
+        f, g, b = intersample_factor(loop, storage.full(modes[sel])[:, r][:, :, r], np.eye(loop.dim)[:, r],
+                                     points=points)
+        pf, grid, bound = np.maximum(pf, f), max(grid, g), max(bound, b)
+    return pf, grid, bound
