@@ -66,7 +66,9 @@ FAST = "not slow and not browser and not notebooks and not docs"
 _CERT = ["tests/test_verify_terms.py", "tests/test_cert_mutants.py", "tests/test_cert_survivors.py",
          "tests/test_cert_survivors_more.py", "tests/test_certify.py", "tests/test_delayed.py", "tests/test_lifted.py",
          # issue 29's decomposed method (agents, product, decomposed, lmi) and the σ search past 1 (search, edge)
-         "tests/test_decomposed.py", "tests/test_sigma.py", "tests/test_agents_survivors.py"]
+         "tests/test_decomposed.py", "tests/test_sigma.py", "tests/test_agents_survivors.py",
+         # round four's survivors of the product index and of the certificate record
+         "tests/test_product_survivors.py", "tests/test_cert_survivors_r4.py"]
 
 #: module -> (tests to run against its mutants (files, node ids; a "-k" pair filters them), functions/classes in
 #: scope (None: the whole module; "claims": the claim functions)).  Files that do not exist yet are skipped.
@@ -106,7 +108,7 @@ SCOPE = {
 }
 
 #: the compiled kernel's tests: against the oracle (tests/reference.py), fast
-KERNEL_TESTS = ["tests/test_kernel_mutants.py", "tests/test_core.py"]
+KERNEL_TESTS = ["tests/test_kernel_mutants.py", "tests/test_core.py", "tests/test_kernel_survivors.py"]
 
 #: modules re-executed after a mutant of the key is installed, beyond those derived from its classes: their
 #: objects were built from the old one (the claims' ClaimSpec instances, made by the old decorator, would keep the

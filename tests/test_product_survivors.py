@@ -35,6 +35,15 @@ def _storage(index, seed=3, scale=1.0):
     return DecomposedStorage(scale * (X @ X.T / dim + 0.5 * np.eye(dim)), [scale * e for e in E])
 
 
+def test_a_decomposed_storage_is_frozen(index):
+    """The storage a certificate was verified with cannot be replaced afterwards (as every part of a re-check)."""
+    import dataclasses
+
+    st = _storage(index)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st.P0 = np.eye(index.loop.dim)
+
+
 def test_flat_is_the_position_in_modes_all(index):
     """``flat`` is documented as the row of a mode in ``modes_all`` (the per-mode norms are looked up by it)."""
     modes = index.modes_all()
@@ -66,13 +75,13 @@ def _coordinates(loop, flying):
     return np.array(idx)
 
 
-@pytest.mark.parametrize("batch", [4096, 5])
-def test_pair_factors_agree_with_a_mode_by_mode_recomputation(index, batch):
+@pytest.mark.parametrize("batch,which", [(4096, "all"), (5, "all"), (4096, "one")])
+def test_pair_factors_agree_with_a_mode_by_mode_recomputation(index, batch, which):
     """f_ij = max_m λ_max(D_ij C(0) P_m⁻¹ C(0)ᵀ D_ijᵀ); the grid's largest value over τ; and the bound between grid
     points max_m (√grid_m + h/(2(points−1))·√2·e^{‖A‖h}(‖A‖‖X P_m^{-1/2}‖ + ‖B‖‖U P_m^{-1/2}‖))², each mode's P_m
-    inverted here (not through a Cholesky factor), in batches of any size."""
+    inverted here (not through a Cholesky factor), in batches of any size, for every mode or for one."""
     loop, storage, points = index.loop, _storage(index, scale=1000.0), 5
-    modes = index.modes_all()
+    modes = index.modes_all() if which == "all" else index.modes_all()[7:8]
     pf, grid, bound = pair_factors(index, storage, modes, points=points, batch=batch)
     N, n, h = loop.N, loop.n, loop.h
     flight = np.zeros((len(modes), loop.C), dtype=bool)
@@ -101,7 +110,8 @@ def test_pair_factors_agree_with_a_mode_by_mode_recomputation(index, batch):
         slope = math.sqrt(2) * math.exp(nA * h) * (nA * nX + nB * nU)
         want_bound = max(want_bound, (math.sqrt(mode_grid) + h / (2 * (points - 1)) * slope) ** 2)
         slopes.append(slope)
-    assert 0 < want_grid < 1 and 0 < max(slopes) < 1  # below 1: a maximum started at 1 instead of 0 would show
+    if which == "all":
+        assert 0 < want_grid < 1 and 0 < max(slopes) < 1  # below 1: a maximum started at 1 instead of 0 would show
     np.testing.assert_allclose(pf, want_pf, rtol=1e-9, atol=0)
     assert abs(grid - want_grid) <= 1e-9 * want_grid
     assert abs(bound - want_bound) <= 1e-9 * want_bound

@@ -20,7 +20,7 @@ from itertools import product
 
 import numpy as np
 
-__all__ = ["ProductIndex", "DecomposedStorage", "transition_lmis", "mode_bounds", "BATCH"]
+__all__ = ["ProductIndex", "DecomposedStorage", "transition_lmis", "mode_bounds", "pair_factors", "BATCH"]
 
 #: Transitions (or modes) evaluated in one stacked eigenvalue call.
 BATCH = 4096
