@@ -1047,14 +1047,15 @@ def run_module(modname, args, equivalent, out: Path):
     traced = _trace(modname, tests, shared) if not kernel else None
     solves = None if kernel or modname in SOLVE_CACHE_OFF or not traced.get("cache_ok", False) else shared
     if kernel:  # the tests of every mutant: all of them (numba's code cannot be traced), oracle results cached
+        tests = list(args.also) + [t for t in tests if t not in args.also]  # the test files of --also first
         base_secs, code, failed = _kernel_baseline(schemata, tests)
         if code != 0:
             sys.exit(f"mutation: the kernel's tests fail unmutated ({failed}, pytest exit {code})")
         selected, secs_of = [tests] * len(muts), {}
     else:
         selected = _selection(tree, muts, traced, tests)
-        if args.also:  # test files written after the traced run: every mutant runs them whole, after its own
-            selected = [sel + args.also for sel in selected]
+        if args.also:  # test files written after the traced run (new tests, aimed at the survivors): every mutant
+            selected = [args.also + sel for sel in selected]  # runs them whole, first, then its own
         secs_of = traced["durations"]
         base_secs = sum(secs_of.values())
     print(f"{modname}: {len(muts)} mutants (1 in {args.sample}), tests {base_secs:.1f} s unmutated", flush=True)
@@ -1138,8 +1139,8 @@ def main(argv=None):
                     help="run again only the survivors (and the timeouts) of the module's table in --out (after new "
                          "tests were added); their earlier outcome is kept in the column first_outcome")
     ap.add_argument("--also", nargs="*", default=[], metavar="TEST_FILE",
-                    help="with --retest: test files not in the traced run (new tests), run whole for every mutant "
-                         "that has tests")
+                    help="with --retest: test files not in the traced run (new tests), run whole, first, for every "
+                         "mutant that has tests")
     ap.add_argument("--resume", action="store_true", help="keep the rows of the module's table and run the rest")
     ap.add_argument("--tests-of", metavar="REV", help="use only the test files of this git revision (a first run)")
     args = ap.parse_args(argv)
