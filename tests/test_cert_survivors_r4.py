@@ -88,3 +88,26 @@ def test_the_attacks_random_delays_draw_from_the_whole_delay_set(delayed):
         np.random.default_rng(seed)  # a seed numpy takes (not negative)
         seeds.add(seed)
     assert len(seeds) == 6 and min(seeds) > 0  # one each, none the fixed sequences' 0
+
+
+def test_a_delay_set_needs_a_positive_sampling_period():
+    from petlab.certificates import delay_set
+
+    with pytest.raises(petlab.PetlabValueError, match="sampling_period"):
+        delay_set(0.004, 0.0)
+    assert delay_set(0.004, H).p_max == 2
+
+
+@pytest.mark.parametrize("delays,mode", [(0.006, "same"), ((0.004, 0.006), "per-neighbour")])
+def test_every_agents_modes_are_in_clock_then_flags_order(delays, mode):
+    """Each agent's modes are sorted by (clock, in-flight flags), so its first is the initial exchange's (clock 1,
+    nothing in flight) — the mode whose x̂ block the decomposed method pins — the same on every run and machine."""
+    from petlab.certificates import agent_modes, delayed_loop
+
+    s = petlab.load_paper_example().system()
+    mas = petlab.MultiAgentSystem((s.A, s.B), petlab.path_graph(3), P=s.P, alpha=s.alpha)
+    loop = delayed_loop(mas, H, delays, mode=mode)
+    for a in agent_modes(loop):
+        assert list(a.modes) == sorted(a.modes), a.agent
+        assert a.modes[0] == (1, (False,) * len(a.channels))
+        assert len(set(a.modes)) == len(a.modes) > 2
