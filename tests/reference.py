@@ -392,3 +392,19 @@ def eta_reference(system, x0, h, b, d=None, *, include_lambda_bar=False):
     coef = np.sum(terms, axis=0)
     return Reference(terms=terms, coefficients=coef, slope=float(np.max(coef)) * N / t1.beta, V0=t1.V0,
                      beta=t1.beta, eta_min=float(np.max(coef)) * t1.V0)
+
+
+# -- comparing a run with the oracle's (the tests that check the library against it share these) -------------------
+def rel_error(a, b):
+    """``max|a − b| / max|b|`` (absolute where b is all zero)."""
+    scale = np.abs(b).max()
+    return np.abs(a - b).max() / (scale if scale > 0 else 1.0)
+
+
+def message_rows(m):
+    """Messages (a result's array or the oracle's dict) as rows (sender, receiver, event step, delay, arrival step),
+    sorted."""
+    if isinstance(m, dict):
+        m = np.column_stack([m[k] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")])
+    m = np.asarray(m).reshape(-1, 5)
+    return m[np.lexsort(m.T[::-1])]

@@ -9,7 +9,9 @@ unrolled path) and n = 3 (its general loops), M = 1 and M > 1.
 
 import numpy as np
 import pytest
+from reference import message_rows as _msgs
 from reference import reference_simulate
+from reference import rel_error as _rel
 
 import petlab
 from petlab.strategies import Internal, Strategy, internal, quad
@@ -53,18 +55,6 @@ class HeldRelative(RelativeThreshold):
 
     name = "relative-zoh"
     propagate_models = False
-
-
-def _rel(a, b):
-    scale = np.abs(b).max()
-    return np.abs(a - b).max() / (scale if scale > 0 else 1.0)
-
-
-def _msgs(m):
-    if isinstance(m, dict):
-        m = np.column_stack([m[k] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")])
-    m = np.asarray(m).reshape(-1, 5)
-    return m[np.lexsort(m.T[::-1])]
 
 
 def _assert_matches(res, ref):

@@ -12,7 +12,9 @@ import sys
 
 import numpy as np
 import pytest
+from reference import message_rows as _msgs
 from reference import reference_simulate
+from reference import rel_error as _rel
 
 import petlab
 from petlab._kernel_codes import EXACT_DISAGREEMENT_N, REFRESH_EVERY
@@ -32,18 +34,6 @@ class Relative(Strategy):
 
     def threshold_terms(self, ctx):
         return [quad("z", np.eye(ctx.n), ctx.sigma)]
-
-
-def _rel(a, b):
-    scale = np.abs(b).max()
-    return np.abs(a - b).max() / (scale if scale > 0 else 1.0)
-
-
-def _msgs(m):
-    if isinstance(m, dict):
-        m = np.column_stack([m[k] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")])
-    m = np.asarray(m).reshape(-1, 5)
-    return m[np.lexsort(m.T[::-1])]
 
 
 def _same(res, ref, events=True):

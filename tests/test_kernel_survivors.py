@@ -12,6 +12,7 @@ recorded z against the recorded models, over a run long enough that carried sums
 
 import numpy as np
 import pytest
+from reference import message_rows as _msgs
 from reference import reference_simulate
 
 import petlab
@@ -91,14 +92,6 @@ def _tail_instants(steps):
 def _events(ref):
     mu, agent = np.nonzero(ref["triggered"])
     return np.column_stack([mu, agent + 1])
-
-
-def _msgs(m):
-    """Messages as rows (sender, receiver, event step, delay, arrival step), sorted."""
-    if isinstance(m, dict):
-        m = np.column_stack([m[k] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")])
-    m = np.asarray(m).reshape(-1, 5)
-    return m[np.lexsort(m.T[::-1])]
 
 
 def _min_gaps(ref, h):

@@ -9,7 +9,9 @@ could not be told apart by is written in data/mutation/equivalent.toml.
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from reference import message_rows as _msgs
 from reference import reference_simulate
+from reference import rel_error as _rel
 
 import petlab
 from petlab.strategies import Internal, Strategy, const, internal, quad
@@ -26,18 +28,6 @@ def three():
     g = petlab.Graph.from_edges([[1, 2], [2, 3], [3, 4], [4, 1], [1, 3]], weights=[0.5, 1.5, 2.0, 0.75, 3.0])
     x0 = np.random.default_rng(21).uniform(-3, 3, size=(4, 3)) * np.arange(1, 5)[:, None]
     return petlab.MultiAgentSystem((A, B), g, alpha=0.05), x0
-
-
-def _rel(a, b):
-    scale = np.abs(b).max()
-    return np.abs(a - b).max() / (scale if scale > 0 else 1.0)
-
-
-def _msgs(m):
-    if isinstance(m, dict):
-        m = np.column_stack([m[k] for k in ("sender", "receiver", "event_step", "delay_steps", "arrival_step")])
-    m = np.asarray(m).reshape(-1, 5)
-    return m[np.lexsort(m.T[::-1])]
 
 
 def _pairmax(x):
